@@ -1,0 +1,2 @@
+//! `fw-sim`: the firmware node on a host SocketCAN interface.
+fn main() {}

@@ -1,0 +1,14 @@
+//! # neurocan-firmware
+//!
+//! The code that runs on the microcontroller, and the same code that the host simulation,
+//! the QEMU image and the CAN node simulator run: one implementation, never a copy.
+//!
+//! Rules every module keeps: `no_std`, no heap, sizes fixed at compile time (const
+//! generics), no panic on any input, no `unsafe`.
+//!
+//! - [`nn`]: fixed-size networks built from NeuroCAN model files.
+#![no_std]
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod nn;

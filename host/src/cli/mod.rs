@@ -1,0 +1,28 @@
+//! The `neurocan` command line: one subcommand module per area, dispatched from [`run`].
+use clap::{Parser, Subcommand};
+
+pub mod model;
+
+/// NeuroCAN: identify a plant with a neural network, design a neural controller, run it on
+/// firmware and test the loop over CAN.
+#[derive(Debug, Parser)]
+#[command(name = "neurocan", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Inspect, export and import model files.
+    #[command(subcommand)]
+    Model(model::ModelCommand),
+}
+
+/// Parse the command line and run the subcommand.
+pub fn run() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Model(cmd) => model::run(cmd),
+    }
+}

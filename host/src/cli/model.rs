@@ -1,0 +1,130 @@
+//! `neurocan model …`: inspect, export to JSON and import from JSON.
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Subcommand;
+use neurocan_shared::model::{decode, ModelFile};
+
+/// Model file subcommands.
+#[derive(Debug, Subcommand)]
+pub enum ModelCommand {
+    /// Print header, sizes, envelope, provenance and CRC status of a model file.
+    Inspect {
+        /// The model file.
+        file: PathBuf,
+    },
+    /// Write a model file as JSON (to stdout, or to --out).
+    Export {
+        /// The model file.
+        file: PathBuf,
+        /// Export as JSON (the only format for now).
+        #[arg(long)]
+        json: bool,
+        /// Output path (default: standard output).
+        #[arg(short, long)]
+        out: Option<PathBuf>,
+    },
+    /// Verify a JSON model and write the binary model file.
+    Import {
+        /// The JSON model.
+        json: PathBuf,
+        /// Output model file.
+        #[arg(short, long)]
+        out: PathBuf,
+    },
+}
+
+fn read(path: &PathBuf) -> Result<Vec<u8>> {
+    std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))
+}
+
+/// Run a model subcommand.
+pub fn run(cmd: ModelCommand) -> Result<()> {
+    match cmd {
+        ModelCommand::Inspect { file } => {
+            let bytes = read(&file)?;
+            let view = decode(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            print!("{}", describe(&view, bytes.len()));
+            Ok(())
+        }
+        ModelCommand::Export { file, json: _, out } => {
+            let bytes = read(&file)?;
+            let model = ModelFile::from_bytes(&bytes)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            let text = model.to_json();
+            match out {
+                Some(path) => std::fs::write(&path, text + "\n")
+                    .with_context(|| format!("{}: cannot write", path.display()))?,
+                None => println!("{text}"),
+            }
+            Ok(())
+        }
+        ModelCommand::Import { json, out } => {
+            let text = std::fs::read_to_string(&json)
+                .with_context(|| format!("{}: cannot read", json.display()))?;
+            let model = ModelFile::from_json(&text)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", json.display()))?;
+            let bytes = model
+                .to_bytes()
+                .map_err(|e| anyhow::anyhow!("{}: {e}", json.display()))?;
+            std::fs::write(&out, &bytes)
+                .with_context(|| format!("{}: cannot write", out.display()))?;
+            let crc = decode(&bytes).map(|v| v.crc).unwrap_or_default();
+            println!("{}: {} bytes, CRC {crc:#010x}", out.display(), bytes.len());
+            Ok(())
+        }
+    }
+}
+
+/// A human-readable description of a decoded model.
+pub fn describe(view: &neurocan_shared::model::ModelView<'_>, len: usize) -> String {
+    use std::fmt::Write;
+    let h = &view.header;
+    let mut s = String::new();
+    let _ = writeln!(s, "name:        {}", h.name);
+    let _ = writeln!(s, "kind:        {}", h.kind);
+    let _ = writeln!(
+        s,
+        "format:      version {}",
+        neurocan_shared::model::FORMAT_VERSION
+    );
+    let _ = writeln!(
+        s,
+        "size:        {len} bytes, {} weights",
+        view.weights.len()
+    );
+    let _ = writeln!(s, "crc:         {:#010x} (ok)", view.crc);
+    for (i, l) in h.layers.iter().enumerate() {
+        let _ = writeln!(
+            s,
+            "layer {i}:     {} -> {} {}{}",
+            l.inputs,
+            l.outputs,
+            l.activation,
+            if l.bias { " +bias" } else { " (no bias)" }
+        );
+    }
+    for (i, (n, r)) in h.input_norm.iter().zip(&h.envelope).enumerate() {
+        let _ = writeln!(
+            s,
+            "input {i}:     offset {:+.6e} scale {:.6e}  envelope [{:+.6e}, {:+.6e}]",
+            n.offset, n.scale, r.min, r.max
+        );
+    }
+    for (i, n) in h.output_denorm.iter().enumerate() {
+        let _ = writeln!(
+            s,
+            "output {i}:    offset {:+.6e} scale {:.6e}",
+            n.offset, n.scale
+        );
+    }
+    if !h.params.is_empty() {
+        let _ = writeln!(s, "params:      {:?}", h.params.as_slice());
+    }
+    let _ = writeln!(
+        s,
+        "provenance:  {}",
+        h.provenance.replace('\n', "\n             ")
+    );
+    s
+}

@@ -1,0 +1,11 @@
+//! # neurocan-host
+//!
+//! The host side of NeuroCAN: everything that needs `std`. It trains networks in f64,
+//! turns them into model files (the one place f64 weights are rounded to f32), simulates
+//! plants, runs the experiments and reports, and talks to firmware over SocketCAN.
+//!
+//! - [`reference`]: the f64 reference MLP and its export to a model file.
+#![deny(unsafe_code)]
+
+pub mod cli;
+pub mod reference;

@@ -1,0 +1,12 @@
+//! # neurocan-shared
+//!
+//! The contract both sides of NeuroCAN obey. Everything here is `no_std`, allocation-free
+//! and panic-free on any input, so the firmware can use it as it is; the `std` feature adds
+//! owned types and conveniences for the host.
+//!
+//! - [`model`]: the NeuroCAN model file (postcard, CRC-32), one format for every network kind.
+#![cfg_attr(not(any(test, feature = "std")), no_std)]
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod model;

@@ -1,0 +1,2 @@
+//! `cargo xtask`: every CI step and the main job as one command each.
+fn main() {}
