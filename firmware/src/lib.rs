@@ -6,9 +6,11 @@
 //! Rules every module keeps: `no_std`, no heap, sizes fixed at compile time (const
 //! generics), no panic on any input, no `unsafe`.
 //!
+//! - [`control`]: controllers for the rotary pendulum (PD, NCTC, LQR).
 //! - [`nn`]: fixed-size networks built from NeuroCAN model files.
 #![no_std]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod control;
 pub mod nn;

@@ -1,0 +1,90 @@
+//! `cargo xtask setup`: install, on a fresh Debian 12 machine, what the test tiers need.
+//!
+//! Idempotent: a package already installed is not installed again. Needs root (CI runs as
+//! root). The QEMU packages come from bookworm-backports, whose sources file this writes,
+//! because bookworm's own QEMU conflicts with the image's `qemu-utils`.
+use std::path::Path;
+use std::process::Command;
+
+use anyhow::{bail, Result};
+use clap::Args;
+
+use crate::util::exec;
+
+#[derive(Debug, Args, Default)]
+pub struct SetupArgs {}
+
+/// Debian packages from bookworm main, with the file that shows each is installed.
+const MAIN_PACKAGES: &[(&str, &str)] = &[
+    ("rustc-web", "/usr/bin/rustc"),
+    ("cargo-web", "/usr/bin/cargo"),
+    ("rust-web-src", "/usr/lib/rustlib/src"),
+    ("lld", "/usr/bin/ld.lld"),
+    ("busybox-static", "/bin/busybox"),
+    ("can-utils", "/usr/bin/candump"),
+    ("cpio", "/usr/bin/cpio"),
+    ("gcc-arm-none-eabi", "/usr/bin/arm-none-eabi-objdump"),
+];
+
+/// Packages from bookworm-backports.
+const BACKPORTS_PACKAGES: &[(&str, &str)] = &[
+    ("qemu-system-arm", "/usr/bin/qemu-system-arm"),
+    ("qemu-system-x86", "/usr/bin/qemu-system-x86_64"),
+];
+
+const BACKPORTS_SOURCES: &str = "/etc/apt/sources.list.d/backports.sources";
+const BACKPORTS: &str = "Types: deb
+URIs: http://deb.debian.org/debian
+Suites: bookworm-backports
+Components: main
+Signed-By: /usr/share/keyrings/debian-archive-keyring.gpg
+";
+
+fn missing(list: &[(&'static str, &str)]) -> Vec<&'static str> {
+    list.iter()
+        .filter(|(_, file)| !Path::new(file).exists())
+        .map(|(pkg, _)| *pkg)
+        .collect()
+}
+
+fn apt_install(packages: &[&str], backports: bool) -> Result<()> {
+    let mut cmd = Command::new("apt-get");
+    cmd.env("DEBIAN_FRONTEND", "noninteractive")
+        .args(["install", "-y", "--no-install-recommends"]);
+    if backports {
+        cmd.args(["-t", "bookworm-backports"]);
+    }
+    exec(cmd.args(packages))
+}
+
+pub fn run(_args: SetupArgs) -> Result<()> {
+    let main = missing(MAIN_PACKAGES);
+    let backports = missing(BACKPORTS_PACKAGES);
+    if main.is_empty() && backports.is_empty() {
+        eprintln!("setup: every package is installed");
+        return Ok(());
+    }
+    let is_root = Command::new("id")
+        .arg("-u")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
+        .unwrap_or(false);
+    if !is_root {
+        bail!(
+            "setup needs root to install: {} {}",
+            main.join(" "),
+            backports.join(" ")
+        );
+    }
+    if !backports.is_empty() && !Path::new(BACKPORTS_SOURCES).exists() {
+        std::fs::write(BACKPORTS_SOURCES, BACKPORTS)?;
+    }
+    exec(Command::new("apt-get").arg("update"))?;
+    if !main.is_empty() {
+        apt_install(&main, false)?;
+    }
+    if !backports.is_empty() {
+        apt_install(&backports, true)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,141 @@
+//! `cargo xtask test`: every test tier, in order, with a summary.
+//!
+//! Tiers: `lint` (fmt, clippy, rustdoc), `unit` (cargo test of every crate but the system
+//! tests), `thumb` (the no_std crates built for a Cortex-M4F, so std cannot creep in),
+//! `system` (the `neurocan-tests` crate), `qemu` (the Cortex-M4 image against golden files)
+//! and `hil` (vcan scenarios in a QEMU Linux guest). A tier that cannot run here fails with
+//! the reason; none is skipped silently.
+use std::time::Instant;
+
+use anyhow::{bail, Result};
+use clap::{Args, ValueEnum};
+
+use crate::util::{cargo, exec, CrossToolchain};
+
+/// The Cortex-M target the no_std crates must build for.
+pub const THUMB_TARGET: &str = "thumbv7em-none-eabihf";
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Tier {
+    Lint,
+    Unit,
+    Thumb,
+    System,
+    Qemu,
+    Hil,
+}
+
+impl Tier {
+    const ALL: [Tier; 6] = [
+        Tier::Lint,
+        Tier::Unit,
+        Tier::Thumb,
+        Tier::System,
+        Tier::Qemu,
+        Tier::Hil,
+    ];
+}
+
+#[derive(Debug, Args)]
+pub struct TestArgs {
+    /// Run only these tiers (default: all, in order).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    tier: Vec<Tier>,
+    /// Go on after a failing tier and report all of them.
+    #[arg(long)]
+    keep_going: bool,
+}
+
+fn lint() -> Result<()> {
+    exec(cargo().args(["fmt", "--all", "--", "--check"]))?;
+    exec(cargo().args([
+        "clippy",
+        "--workspace",
+        "--all-targets",
+        "--",
+        "-D",
+        "warnings",
+    ]))?;
+    exec(cargo().env("RUSTDOCFLAGS", "-D warnings").args([
+        "doc",
+        "--no-deps",
+        "--workspace",
+        "--exclude",
+        "xtask",
+    ]))
+}
+
+fn unit() -> Result<()> {
+    exec(cargo().args(["test", "--workspace", "--exclude", "neurocan-tests"]))
+}
+
+fn system() -> Result<()> {
+    exec(cargo().args(["test", "--package", "neurocan-tests"]))
+}
+
+/// Build the no_std crates of the root workspace for the Cortex-M4F.
+pub fn thumb() -> Result<()> {
+    let toolchain = CrossToolchain::detect(THUMB_TARGET)?;
+    let root = crate::util::root();
+    let mut cmd = toolchain.cargo(&root, "build", THUMB_TARGET);
+    cmd.env("CARGO_TARGET_DIR", root.join("target/thumb"))
+        .args([
+            "--package",
+            "neurocan-shared",
+            "--package",
+            "neurocan-firmware",
+            "--features",
+            "neurocan-firmware/fast-math",
+        ]);
+    exec(&mut cmd)
+}
+
+fn run_tier(tier: Tier) -> Result<()> {
+    match tier {
+        Tier::Lint => lint(),
+        Tier::Unit => unit(),
+        Tier::Thumb => thumb(),
+        Tier::System => system(),
+        Tier::Qemu => crate::qemu::run(Default::default()),
+        Tier::Hil => crate::hil::run(Default::default()),
+    }
+}
+
+pub fn run(args: TestArgs) -> Result<()> {
+    let tiers = if args.tier.is_empty() {
+        Tier::ALL.to_vec()
+    } else {
+        args.tier
+    };
+    let mut results = Vec::new();
+    for tier in tiers {
+        eprintln!("\n=== tier {tier:?} ===");
+        let start = Instant::now();
+        let result = run_tier(tier);
+        let secs = start.elapsed().as_secs_f64();
+        match &result {
+            Ok(()) => eprintln!("=== tier {tier:?}: passed in {secs:.1} s ==="),
+            Err(e) => eprintln!("=== tier {tier:?}: FAILED in {secs:.1} s: {e:#} ==="),
+        }
+        let failed = result.is_err();
+        results.push((tier, result, secs));
+        if failed && !args.keep_going {
+            break;
+        }
+    }
+    eprintln!("\nsummary:");
+    for (tier, result, secs) in &results {
+        let verdict = match result {
+            Ok(()) => "passed".to_owned(),
+            Err(e) => format!("FAILED: {e:#}"),
+        };
+        eprintln!("  {tier:?}: {verdict} ({secs:.1} s)");
+    }
+    let failed = results.iter().filter(|(_, r, _)| r.is_err()).count();
+    let passed = results.len() - failed;
+    println!("tiers: {passed} passed, {failed} failed");
+    if failed > 0 {
+        bail!("{failed} test tier(s) failed");
+    }
+    Ok(())
+}
