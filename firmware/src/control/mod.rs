@@ -8,6 +8,26 @@
 //! Conventions (the plant module of `neurocan-shared` documents the physics): the arm angle
 //! `alpha` and pendulum angle `beta` in radians, `beta = 0` upright, rates in rad/s, torque
 //! in N·m on the arm.
+//!
+//! - [`pd`]: PD on the pendulum angle (the thesis' baseline).
+//! - [`lqr`]: state feedback on all four states (gains designed on the host).
+//! - [`nctc`]: neural computed-torque control (`n_CR` then `n_u`), optionally with integral
+//!   action and arm-state feedback, with envelope checks and a safe fallback law.
+//!
+//! Every controller is built from a plain configuration struct whose `validate` is checked
+//! by the constructor; a built controller never fails. Each one saturates its torque to
+//! `±torque_limit` and runs at the fixed period it was configured with (the caller calls
+//! `step` once per period).
+
+pub mod lqr;
+pub mod nctc;
+pub mod pd;
+
+pub use lqr::{Lqr, LqrConfig};
+pub use nctc::{InverseNet, Nctc, NctcConfig, SafeLaw};
+pub use pd::{Pd, PdConfig};
+
+use core::fmt;
 
 /// Measured state of the rotary pendulum.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -73,4 +93,119 @@ pub trait Controller {
     fn step(&mut self, state: &PendulumState, reference: &Reference) -> StepOutput;
     /// Forget internal state (integrators, previous samples).
     fn reset(&mut self);
+}
+
+/// Why a controller configuration is refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum ConfigError {
+    /// The control period is not a positive finite number of seconds.
+    Period,
+    /// The torque limit is not a positive finite number of N·m.
+    TorqueLimit,
+    /// A gain (named) is not finite.
+    Gain(&'static str),
+    /// A limit (named) is negative or not a number.
+    Limit(&'static str),
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Period => f.write_str("control period must be positive and finite (s)"),
+            Self::TorqueLimit => f.write_str("torque limit must be positive and finite (N·m)"),
+            Self::Gain(name) => write!(f, "gain `{name}` is not finite"),
+            Self::Limit(name) => write!(f, "limit `{name}` must be zero or positive"),
+        }
+    }
+}
+
+impl core::error::Error for ConfigError {}
+
+/// Clip `torque` to `±limit`; the flag says whether it was clipped. A non-finite torque
+/// becomes zero and counts as clipped, so the output is always finite.
+pub fn saturate(torque: f32, limit: f32) -> (f32, bool) {
+    if !torque.is_finite() {
+        return (0.0, true);
+    }
+    let clipped = torque.clamp(-limit, limit);
+    (clipped, clipped != torque)
+}
+
+/// Whether every reference component is finite.
+pub(crate) fn reference_is_finite(reference: &Reference) -> bool {
+    reference.beta.is_finite()
+        && reference.beta_rate.is_finite()
+        && reference.beta_accel.is_finite()
+}
+
+/// The output for a step whose inputs were not finite: zero torque and the flag.
+pub(crate) fn non_finite_output() -> StepOutput {
+    StepOutput {
+        torque: 0.0,
+        flags: StepFlags {
+            non_finite_input: true,
+            ..StepFlags::default()
+        },
+    }
+}
+
+pub(crate) fn check_period(period: f32) -> Result<(), ConfigError> {
+    if period.is_finite() && period > 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::Period)
+    }
+}
+
+pub(crate) fn check_torque_limit(limit: f32) -> Result<(), ConfigError> {
+    if limit.is_finite() && limit > 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::TorqueLimit)
+    }
+}
+
+pub(crate) fn check_gain(name: &'static str, gain: f32) -> Result<(), ConfigError> {
+    if gain.is_finite() {
+        Ok(())
+    } else {
+        Err(ConfigError::Gain(name))
+    }
+}
+
+pub(crate) fn check_limit(name: &'static str, limit: f32) -> Result<(), ConfigError> {
+    // `>= 0.0` is false for NaN; +inf is allowed and means "no limit".
+    if limit >= 0.0 {
+        Ok(())
+    } else {
+        Err(ConfigError::Limit(name))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn saturate_clips_and_flags() {
+        assert_eq!(saturate(0.5, 1.0), (0.5, false));
+        assert_eq!(saturate(2.0, 1.0), (1.0, true));
+        assert_eq!(saturate(-3.0, 1.0), (-1.0, true));
+        assert_eq!(saturate(f32::NAN, 1.0), (0.0, true));
+        assert_eq!(saturate(f32::INFINITY, 1.0), (0.0, true));
+    }
+
+    #[test]
+    fn config_checks_name_the_field() {
+        assert_eq!(check_period(0.0), Err(ConfigError::Period));
+        assert_eq!(check_period(f32::NAN), Err(ConfigError::Period));
+        assert_eq!(check_torque_limit(-1.0), Err(ConfigError::TorqueLimit));
+        assert_eq!(
+            check_gain("kp", f32::INFINITY),
+            Err(ConfigError::Gain("kp"))
+        );
+        assert_eq!(check_limit("x", f32::NAN), Err(ConfigError::Limit("x")));
+        assert_eq!(check_limit("x", f32::INFINITY), Ok(()));
+    }
 }

@@ -1,0 +1,429 @@
+//! Neural computed-torque control (NCTC, thesis section III) of the pendulum angle.
+//!
+//! One step:
+//! 1. `e = β_d − β`, `ė = β̇_d − β̇`, and (with integral action) `∫e` over the period;
+//! 2. the wanted pendulum acceleration `a = β̈_d + L1·ė + L0·e + K_i·∫e − k_α·α − k_α̇·α̇`
+//!    (the last two terms are the optional arm-state feedback, zero for the thesis' NCTC),
+//!    clipped to `±pendulum_accel_limit`;
+//! 3. `α̈_w = n_CR(a, α, β, α̇, β̇)`: the arm acceleration that gives that pendulum
+//!    acceleration, clipped to `±arm_accel_limit`;
+//! 4. `u = n_u(α̈_w, α, β, α̇, β̇)`: the torque that gives that arm acceleration, saturated.
+//!
+//! Both nets are [`InverseNet`]s with the input order `[wanted acceleration, α, β, α̇, β̇]`
+//! (the thesis' `n(q, q̇, a)` with the acceleration first) and one output. The clipping of
+//! steps 2–3 keeps the acceleration inputs inside the range the nets were trained on (the
+//! host sets the limits from the training data), so an envelope violation means the *state*
+//! left the region the nets know. Then, or when a net output is not finite, the step uses
+//! the configured [`SafeLaw`] instead, raises `envelope_violation` and `fallback`, and
+//! clears the integrator. The integrator also does not accumulate while the torque is
+//! saturated (anti-windup) and is clamped to `±integral_limit`.
+
+use nalgebra::SVector;
+
+use super::lqr::LqrConfig;
+use super::{
+    check_gain, check_limit, check_period, check_torque_limit, non_finite_output,
+    reference_is_finite, saturate, ConfigError, Controller, PendulumState, Reference, StepFlags,
+    StepOutput,
+};
+use crate::nn::Mlp;
+
+/// The inverse nets `n_CR` and `n_u`: inputs `[wanted acceleration, α, β, α̇, β̇]`, one
+/// output, `H` hidden units (thesis: 20).
+pub type InverseNet<const H: usize = 20> = Mlp<5, H, 1>;
+
+/// The law that replaces NCTC when a net's input leaves its training envelope.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SafeLaw {
+    /// Zero torque.
+    ZeroTorque,
+    /// Four-state feedback with these gains (its period and limit are ignored: the NCTC's
+    /// own apply).
+    Lqr(LqrConfig),
+}
+
+/// Configuration of [`Nctc`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NctcConfig {
+    /// Gain `L0` on `e` (1/s²).
+    pub l0: f32,
+    /// Gain `L1` on `ė` (1/s).
+    pub l1: f32,
+    /// Integral gain `K_i` on `∫e` (1/s³); zero for plain NCTC.
+    pub ki: f32,
+    /// Clamp on `|∫e|` (rad·s); +inf for none.
+    pub integral_limit: f32,
+    /// Arm-state feedback `[k_α, k_α̇]` subtracted from `a` (1/s², 1/s); zero for the
+    /// thesis' NCTC. The host designs them with LQR on the feedback-linearised system.
+    pub arm_gains: [f32; 2],
+    /// Clip on `|a|` (rad/s²): the pendulum accelerations `n_CR` was trained on.
+    pub pendulum_accel_limit: f32,
+    /// Clip on `|α̈_w|` (rad/s²): the arm accelerations `n_u` was trained on.
+    pub arm_accel_limit: f32,
+    /// Control period (s).
+    pub period: f32,
+    /// Torque saturation (N·m), positive.
+    pub torque_limit: f32,
+    /// Law used when a net's input leaves its envelope.
+    pub fallback: SafeLaw,
+}
+
+impl NctcConfig {
+    /// Check every field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check_gain("l0", self.l0)?;
+        check_gain("l1", self.l1)?;
+        check_gain("ki", self.ki)?;
+        check_gain("k_alpha", self.arm_gains[0])?;
+        check_gain("k_alpha_rate", self.arm_gains[1])?;
+        check_limit("integral_limit", self.integral_limit)?;
+        check_limit("pendulum_accel_limit", self.pendulum_accel_limit)?;
+        check_limit("arm_accel_limit", self.arm_accel_limit)?;
+        check_period(self.period)?;
+        check_torque_limit(self.torque_limit)?;
+        match &self.fallback {
+            SafeLaw::ZeroTorque => Ok(()),
+            SafeLaw::Lqr(lqr) => LqrConfig {
+                period: self.period,
+                torque_limit: self.torque_limit,
+                ..*lqr
+            }
+            .validate(),
+        }
+    }
+}
+
+/// The neural computed-torque controller.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Nctc<const H: usize = 20> {
+    config: NctcConfig,
+    n_cr: InverseNet<H>,
+    n_u: InverseNet<H>,
+    integral: f32,
+}
+
+impl<const H: usize> Nctc<H> {
+    /// Build from the computed-reference net `n_cr`, the inverse-dynamics net `n_u` and a
+    /// validated configuration.
+    pub fn new(
+        config: NctcConfig,
+        n_cr: InverseNet<H>,
+        n_u: InverseNet<H>,
+    ) -> Result<Self, ConfigError> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            n_cr,
+            n_u,
+            integral: 0.0,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &NctcConfig {
+        &self.config
+    }
+
+    /// The integrator state `∫e` (rad·s).
+    pub fn integral(&self) -> f32 {
+        self.integral
+    }
+
+    /// Multiply-adds in one step: both nets' forward passes plus the law's nine.
+    pub const MULTIPLY_ADDS: usize = 2 * InverseNet::<H>::MULTIPLY_ADDS + 9;
+
+    fn fallback(&mut self, state: &PendulumState, reference: &Reference) -> StepOutput {
+        self.integral = 0.0;
+        let raw = match &self.config.fallback {
+            SafeLaw::ZeroTorque => 0.0,
+            SafeLaw::Lqr(lqr) => lqr.raw_torque(state, reference),
+        };
+        let (torque, saturated) = saturate(raw, self.config.torque_limit);
+        StepOutput {
+            torque,
+            flags: StepFlags {
+                saturated,
+                envelope_violation: true,
+                fallback: true,
+                non_finite_input: false,
+            },
+        }
+    }
+}
+
+impl<const H: usize> Controller for Nctc<H> {
+    fn step(&mut self, state: &PendulumState, reference: &Reference) -> StepOutput {
+        if !state.is_finite() || !reference_is_finite(reference) {
+            return non_finite_output();
+        }
+        let c = &self.config;
+        let e = reference.beta - state.beta;
+        let e_rate = reference.beta_rate - state.beta_rate;
+        let integral = if c.ki != 0.0 {
+            (self.integral + e * c.period).clamp(-c.integral_limit, c.integral_limit)
+        } else {
+            0.0
+        };
+        let wanted = reference.beta_accel + c.l1 * e_rate + c.l0 * e + c.ki * integral
+            - c.arm_gains[0] * state.alpha
+            - c.arm_gains[1] * state.alpha_rate;
+        let wanted = wanted.clamp(-c.pendulum_accel_limit, c.pendulum_accel_limit);
+        let [alpha, beta, alpha_rate, beta_rate] = state.to_array();
+        let x_cr = SVector::<f32, 5>::from([wanted, alpha, beta, alpha_rate, beta_rate]);
+        if self.n_cr.envelope_violation(&x_cr).is_some() {
+            return self.fallback(state, reference);
+        }
+        let arm_accel = self.n_cr.predict(&x_cr).x;
+        if !arm_accel.is_finite() {
+            return self.fallback(state, reference);
+        }
+        let arm_accel = arm_accel.clamp(-c.arm_accel_limit, c.arm_accel_limit);
+        let x_u = SVector::<f32, 5>::from([arm_accel, alpha, beta, alpha_rate, beta_rate]);
+        if self.n_u.envelope_violation(&x_u).is_some() {
+            return self.fallback(state, reference);
+        }
+        let raw = self.n_u.predict(&x_u).x;
+        if !raw.is_finite() {
+            return self.fallback(state, reference);
+        }
+        let (torque, saturated) = saturate(raw, c.torque_limit);
+        if !saturated {
+            self.integral = integral;
+        }
+        StepOutput {
+            torque,
+            flags: StepFlags {
+                saturated,
+                ..StepFlags::default()
+            },
+        }
+    }
+
+    fn reset(&mut self) {
+        self.integral = 0.0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+
+    use std::vec::Vec;
+
+    use neurocan_shared::model::{decode, Activation, Interval, ModelFile};
+
+    use super::*;
+
+    /// A 5-20-1 tanh net computing `≈ Σ coeffs·x` (one hidden unit with a tiny weight,
+    /// the output weight undoing it), with the given envelope on every input.
+    fn linear_net(coeffs: [f32; 5], envelope: f32) -> InverseNet {
+        const SMALL: f32 = 1e-4;
+        let mut weights = Vec::new();
+        for unit in 0..20 {
+            for c in coeffs {
+                weights.push(if unit == 0 { c * SMALL } else { 0.0 });
+            }
+        }
+        weights.extend([0.0; 20]);
+        weights.push(1.0 / SMALL);
+        weights.extend([0.0; 19]);
+        let mut file = ModelFile::mlp("test", 5, 20, 1, Activation::Tanh, false, weights);
+        file.envelope = std::vec![
+            Interval {
+                min: -envelope,
+                max: envelope
+            };
+            5
+        ];
+        let bytes = file.to_bytes().unwrap();
+        InverseNet::from_model(&decode(&bytes).unwrap()).unwrap()
+    }
+
+    fn config(ki: f32, fallback: SafeLaw) -> NctcConfig {
+        NctcConfig {
+            l0: 10.0,
+            l1: 2.0,
+            ki,
+            integral_limit: 1.0,
+            arm_gains: [0.0, 0.0],
+            pendulum_accel_limit: 100.0,
+            arm_accel_limit: 100.0,
+            period: 0.01,
+            torque_limit: 1.0,
+            fallback,
+        }
+    }
+
+    /// `n_CR`: α̈ = −0.5·a; `n_u`: u = 0.01·α̈.
+    fn nctc(ki: f32, fallback: SafeLaw) -> Nctc {
+        Nctc::new(
+            config(ki, fallback),
+            linear_net([-0.5, 0.0, 0.0, 0.0, 0.0], 200.0),
+            linear_net([0.01, 0.0, 0.0, 0.0, 0.0], 200.0),
+        )
+        .unwrap()
+    }
+
+    const LQR: SafeLaw = SafeLaw::Lqr(LqrConfig {
+        gains: [0.0, 2.0, 0.0, 0.0],
+        period: 0.01,
+        torque_limit: 1.0,
+    });
+
+    #[test]
+    fn law_composes_both_nets() {
+        let mut c = nctc(0.0, SafeLaw::ZeroTorque);
+        let s = PendulumState {
+            beta: 0.1,
+            beta_rate: 0.5,
+            ..PendulumState::default()
+        };
+        let out = c.step(&s, &Reference::default());
+        // a = 10·(−0.1) + 2·(−0.5) = −2, α̈ = 1, u = 0.01.
+        assert!((out.torque - 0.01).abs() < 1e-5, "{}", out.torque);
+        assert_eq!(out.flags, StepFlags::default());
+    }
+
+    #[test]
+    fn torque_is_saturated() {
+        let mut c = Nctc::new(
+            config(0.0, SafeLaw::ZeroTorque),
+            linear_net([-0.5, 0.0, 0.0, 0.0, 0.0], 200.0),
+            linear_net([1.0, 0.0, 0.0, 0.0, 0.0], 200.0),
+        )
+        .unwrap();
+        let s = PendulumState {
+            beta: 0.5,
+            ..PendulumState::default()
+        };
+        let out = c.step(&s, &Reference::default());
+        assert_eq!(out.torque, 1.0);
+        assert!(out.flags.saturated && !out.flags.fallback);
+    }
+
+    #[test]
+    fn state_outside_envelope_falls_back_to_lqr() {
+        let mut c = nctc(1.0, LQR);
+        let s = PendulumState {
+            beta: 0.1,
+            ..PendulumState::default()
+        };
+        c.step(&s, &Reference::default());
+        assert!(c.integral() != 0.0);
+        let outside = PendulumState {
+            beta: 0.1,
+            alpha_rate: 300.0,
+            ..PendulumState::default()
+        };
+        let out = c.step(&outside, &Reference::default());
+        assert!(out.flags.envelope_violation && out.flags.fallback);
+        assert!((out.torque - -0.2).abs() < 1e-6, "LQR: −2·0.1");
+        assert_eq!(c.integral(), 0.0, "fallback clears the integrator");
+    }
+
+    #[test]
+    fn fallback_to_zero_torque() {
+        let mut c = nctc(0.0, SafeLaw::ZeroTorque);
+        let outside = PendulumState {
+            alpha: -250.0,
+            beta: 0.3,
+            ..PendulumState::default()
+        };
+        let out = c.step(&outside, &Reference::default());
+        assert_eq!(out.torque, 0.0);
+        assert!(out.flags.fallback);
+    }
+
+    #[test]
+    fn wanted_acceleration_is_clipped_into_the_envelope() {
+        let mut cfg = config(0.0, SafeLaw::ZeroTorque);
+        cfg.pendulum_accel_limit = 150.0;
+        let mut c = Nctc::new(
+            cfg,
+            linear_net([-0.5, 0.0, 0.0, 0.0, 0.0], 200.0),
+            linear_net([0.001, 0.0, 0.0, 0.0, 0.0], 200.0),
+        )
+        .unwrap();
+        // a = 10·(−30) = −300 would leave the ±200 envelope; clipped to −150 it does not.
+        let s = PendulumState {
+            beta: 30.0,
+            ..PendulumState::default()
+        };
+        let out = c.step(&s, &Reference::default());
+        assert!(!out.flags.envelope_violation);
+        assert!((out.torque - 0.075).abs() < 1e-4, "{}", out.torque);
+    }
+
+    #[test]
+    fn non_finite_input_gives_zero_torque_and_keeps_integral() {
+        let mut c = nctc(1.0, LQR);
+        let s = PendulumState {
+            beta: 0.1,
+            ..PendulumState::default()
+        };
+        c.step(&s, &Reference::default());
+        let before = c.integral();
+        let nan = PendulumState {
+            beta: f32::NAN,
+            ..PendulumState::default()
+        };
+        let out = c.step(&nan, &Reference::default());
+        assert_eq!(out.torque, 0.0);
+        assert!(out.flags.non_finite_input && !out.flags.fallback);
+        assert_eq!(c.integral(), before);
+    }
+
+    #[test]
+    fn integral_accumulates_clamps_and_resets() {
+        let mut c = nctc(1.0, LQR);
+        let s = PendulumState {
+            beta: -0.01,
+            ..PendulumState::default()
+        };
+        c.step(&s, &Reference::default());
+        assert!((c.integral() - 1e-4).abs() < 1e-9);
+        for _ in 0..20_000 {
+            c.step(&s, &Reference::default());
+        }
+        assert_eq!(c.integral(), 1.0, "clamped at integral_limit");
+        c.reset();
+        assert_eq!(c.integral(), 0.0);
+    }
+
+    #[test]
+    fn integrator_holds_while_saturated() {
+        let mut c = Nctc::new(
+            config(1.0, SafeLaw::ZeroTorque),
+            linear_net([-0.5, 0.0, 0.0, 0.0, 0.0], 200.0),
+            linear_net([1.0, 0.0, 0.0, 0.0, 0.0], 200.0),
+        )
+        .unwrap();
+        let s = PendulumState {
+            beta: 0.5,
+            ..PendulumState::default()
+        };
+        assert!(c.step(&s, &Reference::default()).flags.saturated);
+        assert_eq!(c.integral(), 0.0);
+    }
+
+    #[test]
+    fn bad_config_is_refused() {
+        let mut cfg = config(0.0, SafeLaw::ZeroTorque);
+        cfg.arm_accel_limit = -1.0;
+        let n = linear_net([0.0; 5], 1.0);
+        assert_eq!(
+            Nctc::new(cfg, n.clone(), n.clone()),
+            Err(ConfigError::Limit("arm_accel_limit"))
+        );
+        let mut cfg = config(0.0, SafeLaw::ZeroTorque);
+        cfg.fallback = SafeLaw::Lqr(LqrConfig {
+            gains: [f32::NAN, 0.0, 0.0, 0.0],
+            period: 0.0,
+            torque_limit: 0.0,
+        });
+        assert_eq!(
+            Nctc::new(cfg, n.clone(), n),
+            Err(ConfigError::Gain("k_alpha"))
+        );
+    }
+}
