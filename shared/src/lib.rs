@@ -5,8 +5,10 @@
 //! owned types and conveniences for the host.
 //!
 //! - [`model`]: the NeuroCAN model file (postcard, CRC-32), one format for every network kind.
+//! - [`plant`]: plant physics (Furuta pendulum, Appendix E plant, RK4), bit-identical f64.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
 pub mod model;
+pub mod plant;
