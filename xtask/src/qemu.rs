@@ -1,10 +1,388 @@
-//! `cargo xtask qemu`: the Cortex-M4 image under QEMU (filled in by the target work).
-use anyhow::{bail, Result};
+//! `cargo xtask qemu`: the Cortex-M4F image under QEMU, compared with golden files.
+//!
+//! Builds `firmware/qemu` (release, for `thumbv7em-none-eabihf`, with whichever
+//! [`CrossToolchain`] this machine has), prints the image's flash and RAM sizes, runs it under
+//! `qemu-system-arm -machine mps2-an386 -icount shift=0` with a timeout, and splits its
+//! semihosting output into sections:
+//!
+//! - `## golden NAME`: compared line by line with `firmware/qemu/golden/NAME.txt` (bit
+//!   patterns of every network output and closed-loop trace row); `--overwrite` rewrites
+//!   them instead, deliberately. A golden file with no section in the output is an error too.
+//! - `## report NAME`: measurements (instruction counts) that depend on the compiler's code
+//!   generation, so they are printed and written to `target/qemu/report.txt`, not compared.
+//!
+//! The image exits through semihosting: non-zero when a check on the target failed or it
+//! panicked, and this command fails then too. It also builds the board firmware
+//! (`firmware/nucleo`) and checks its budget, unless `--skip-board`, so that the board
+//! image builds in every CI run that runs this tier.
+use std::collections::BTreeMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
 use clap::Args;
+use object::{Object, ObjectSection, SectionFlags, SectionKind};
+
+use crate::test::THUMB_TARGET;
+use crate::util::{display, exec, root, CrossToolchain};
+
+/// Seconds QEMU may run before it is killed (the image needs a few).
+const DEFAULT_TIMEOUT_SECS: u64 = 120;
+/// Where `## golden` sections are kept, relative to the workspace root.
+const GOLDEN_DIR: &str = "firmware/qemu/golden";
+/// Start of the emulated board's RAM (`firmware/qemu/memory.x`).
+const QEMU_RAM_ORIGIN: u64 = 0x2000_0000;
 
 #[derive(Debug, Args, Default)]
-pub struct QemuArgs {}
+pub struct QemuArgs {
+    /// Rewrite the golden files from this run instead of comparing with them.
+    #[arg(long)]
+    overwrite: bool,
+    /// Do not build the board firmware (firmware/nucleo).
+    #[arg(long)]
+    skip_board: bool,
+    /// Seconds QEMU may run before it is killed.
+    #[arg(long)]
+    timeout: Option<u64>,
+}
 
-pub fn run(_args: QemuArgs) -> Result<()> {
-    bail!("cargo xtask qemu is not built yet")
+/// Bytes an image occupies in flash and in RAM, from its ELF section headers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ImageSize {
+    /// Code and read-only data plus the initial values of `.data`: what is programmed.
+    pub flash: u64,
+    /// Statically allocated RAM (`.data`, `.bss`, `.uninit`); the stack comes on top.
+    pub ram: u64,
+}
+
+/// Read the flash and RAM footprint of the ELF at `path`; sections at or above
+/// `ram_origin` count as RAM.
+pub fn image_size(path: &Path, ram_origin: u64) -> Result<ImageSize> {
+    let data = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let file = object::File::parse(&*data)
+        .with_context(|| format!("{} is not an ELF file", path.display()))?;
+    let mut size = ImageSize { flash: 0, ram: 0 };
+    for section in file.sections() {
+        let SectionFlags::Elf { sh_flags } = section.flags() else {
+            continue;
+        };
+        if sh_flags & u64::from(object::elf::SHF_ALLOC) == 0 {
+            continue;
+        }
+        let in_ram = section.address() >= ram_origin;
+        let has_bytes = section.kind() != SectionKind::UninitializedData;
+        if has_bytes {
+            size.flash += section.size();
+        }
+        if in_ram {
+            size.ram += section.size();
+        }
+    }
+    Ok(size)
+}
+
+/// Build the workspace at `dir` for the thumb target in release mode, with the toolchain
+/// this machine has; returns the path of binary `bin`.
+pub fn build_image(dir: &Path, bin: &str) -> Result<PathBuf> {
+    let toolchain = CrossToolchain::detect(THUMB_TARGET)?;
+    let mut cmd = toolchain.cargo(dir, "build", THUMB_TARGET);
+    cmd.arg("--release");
+    exec(&mut cmd)?;
+    let elf = dir
+        .join("target")
+        .join(THUMB_TARGET)
+        .join("release")
+        .join(bin);
+    if !elf.exists() {
+        bail!("the build succeeded but {} is missing", elf.display());
+    }
+    Ok(elf)
+}
+
+/// What the image printed and how QEMU ended.
+struct Run {
+    stdout: String,
+    success: bool,
+    status: String,
+}
+
+/// Run the image under QEMU, killing it after `timeout`.
+fn run_qemu(elf: &Path, timeout: Duration) -> Result<Run> {
+    let mut cmd = Command::new("qemu-system-arm");
+    cmd.args([
+        "-cpu",
+        "cortex-m4",
+        "-machine",
+        "mps2-an386",
+        "-nographic",
+        "-monitor",
+        "none",
+        "-serial",
+        "none",
+        "-semihosting-config",
+        "enable=on,target=native",
+        "-icount",
+        "shift=0",
+        "-kernel",
+    ])
+    .arg(elf)
+    .stdin(Stdio::null())
+    .stdout(Stdio::piped())
+    .stderr(Stdio::inherit());
+    eprintln!("$ {}", display(&cmd));
+    let mut child = cmd.spawn().with_context(|| {
+        "cannot start qemu-system-arm: install it with `cargo xtask setup` \
+         (package qemu-system-arm from bookworm-backports)"
+    })?;
+    let mut pipe = child.stdout.take().context("QEMU's stdout is not piped")?;
+    let reader = std::thread::spawn(move || {
+        let mut text = String::new();
+        pipe.read_to_string(&mut text).map(|_| text)
+    });
+    let start = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait()? {
+            break status;
+        }
+        if start.elapsed() > timeout {
+            // Best effort: the process may have exited in between.
+            let _ = child.kill();
+            let _ = child.wait();
+            bail!(
+                "QEMU did not exit within {} s (the image hung or the timeout is too short; \
+                 --timeout raises it)",
+                timeout.as_secs()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let stdout = reader
+        .join()
+        .map_err(|_| anyhow::anyhow!("the thread reading QEMU's output panicked"))?
+        .context("QEMU's output is not UTF-8")?;
+    Ok(Run {
+        stdout,
+        success: status.success(),
+        status: status.to_string(),
+    })
+}
+
+/// Output sections by kind and name, each the lines that follow its `## KIND NAME` header.
+#[derive(Debug, Default)]
+struct Sections {
+    golden: BTreeMap<String, String>,
+    report: BTreeMap<String, String>,
+}
+
+fn split_sections(stdout: &str) -> Result<Sections> {
+    let mut sections = Sections::default();
+    let mut current: Option<(bool, String)> = None;
+    for (number, line) in stdout.lines().enumerate() {
+        if let Some(header) = line.strip_prefix("## ") {
+            let (kind, name) = header
+                .split_once(' ')
+                .with_context(|| format!("QEMU output line {}: bad header {line:?}", number + 1))?;
+            let golden = match kind {
+                "golden" => true,
+                "report" => false,
+                _ => bail!(
+                    "QEMU output line {}: unknown section kind {kind:?}",
+                    number + 1
+                ),
+            };
+            if !name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+            {
+                bail!("QEMU output line {}: bad section name {name:?}", number + 1);
+            }
+            let map = if golden {
+                &mut sections.golden
+            } else {
+                &mut sections.report
+            };
+            if map.insert(name.to_owned(), String::new()).is_some() {
+                bail!("QEMU output line {}: section {name} twice", number + 1);
+            }
+            current = Some((golden, name.to_owned()));
+            continue;
+        }
+        let Some((golden, name)) = &current else {
+            bail!(
+                "QEMU output line {}: text before any section: {line:?}",
+                number + 1
+            );
+        };
+        let map = if *golden {
+            &mut sections.golden
+        } else {
+            &mut sections.report
+        };
+        if let Some(text) = map.get_mut(name) {
+            text.push_str(line);
+            text.push('\n');
+        }
+    }
+    Ok(sections)
+}
+
+/// The first line where `actual` differs from `expected`, described for a human.
+fn first_difference(expected: &str, actual: &str) -> Option<String> {
+    let mut expected_lines = expected.lines();
+    let mut actual_lines = actual.lines();
+    for number in 1.. {
+        match (expected_lines.next(), actual_lines.next()) {
+            (None, None) => return None,
+            (e, a) if e == a => continue,
+            (e, a) => {
+                return Some(format!(
+                    "line {number}: expected {:?}, got {:?}",
+                    e.unwrap_or("<end of file>"),
+                    a.unwrap_or("<end of output>")
+                ))
+            }
+        }
+    }
+    None
+}
+
+/// Compare (or with `overwrite`, write) every golden section; returns the failures.
+fn check_golden(sections: &Sections, overwrite: bool) -> Result<Vec<String>> {
+    let dir = root().join(GOLDEN_DIR);
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut failures = Vec::new();
+    for (name, text) in &sections.golden {
+        let path = dir.join(format!("{name}.txt"));
+        if overwrite {
+            std::fs::write(&path, text)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            eprintln!("wrote {}", path.display());
+            continue;
+        }
+        let expected = match std::fs::read_to_string(&path) {
+            Ok(expected) => expected,
+            Err(e) => {
+                failures.push(format!(
+                    "{}: cannot read ({e}); `cargo xtask qemu --overwrite` creates it",
+                    path.display()
+                ));
+                continue;
+            }
+        };
+        match first_difference(&expected, text) {
+            None => eprintln!(
+                "golden {name}: {} lines identical to {}",
+                text.lines().count(),
+                path.display()
+            ),
+            Some(diff) => failures.push(format!("{}: {diff}", path.display())),
+        }
+    }
+    for entry in
+        std::fs::read_dir(&dir).with_context(|| format!("cannot list {}", dir.display()))?
+    {
+        let path = entry?.path();
+        let Some(name) = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_suffix(".txt"))
+        else {
+            continue;
+        };
+        if !sections.golden.contains_key(name) {
+            let fix = if overwrite {
+                "delete it if the section is gone for good"
+            } else {
+                "the image no longer prints this section"
+            };
+            failures.push(format!(
+                "{}: no such section in the output ({fix})",
+                path.display()
+            ));
+        }
+    }
+    Ok(failures)
+}
+
+pub fn run(args: QemuArgs) -> Result<()> {
+    let dir = root().join("firmware/qemu");
+    let elf = build_image(&dir, "neurocan-qemu")?;
+    let size = image_size(&elf, QEMU_RAM_ORIGIN)?;
+    let timeout = Duration::from_secs(args.timeout.unwrap_or(DEFAULT_TIMEOUT_SECS));
+    let run = run_qemu(&elf, timeout)?;
+    let sections = split_sections(&run.stdout);
+    if !run.success {
+        eprintln!("{}", run.stdout);
+        bail!(
+            "the image failed under QEMU ({}); its output is above",
+            run.status
+        );
+    }
+    let sections = sections?;
+
+    let mut report = format!(
+        "image {}\nflash {} bytes, static RAM {} bytes (stack on top)\n",
+        elf.strip_prefix(root()).unwrap_or(&elf).display(),
+        size.flash,
+        size.ram
+    );
+    for (name, text) in &sections.report {
+        report.push_str(&format!("\n[{name}]\n{text}"));
+    }
+    let report_path = root().join("target/qemu/report.txt");
+    if let Some(parent) = report_path.parent() {
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("cannot create {}", parent.display()))?;
+    }
+    std::fs::write(&report_path, &report)
+        .with_context(|| format!("cannot write {}", report_path.display()))?;
+    println!("{report}(written to {})", report_path.display());
+
+    let failures = check_golden(&sections, args.overwrite)?;
+    if !args.skip_board {
+        crate::flash::build_board()?;
+    }
+    if !failures.is_empty() {
+        for failure in &failures {
+            eprintln!("golden mismatch: {failure}");
+        }
+        bail!(
+            "{} golden file(s) differ from the QEMU run; if the change is intended, \
+             `cargo xtask qemu --overwrite` and review the diff",
+            failures.len()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sections_split_by_kind_and_name() {
+        let out = "## golden a\n1\n2\n## report b\nx\n## golden c\n";
+        let s = split_sections(out).unwrap();
+        assert_eq!(s.golden["a"], "1\n2\n");
+        assert_eq!(s.golden["c"], "");
+        assert_eq!(s.report["b"], "x\n");
+    }
+
+    #[test]
+    fn text_outside_sections_and_duplicates_are_errors() {
+        assert!(split_sections("stray\n## golden a\n").is_err());
+        assert!(split_sections("## golden a\n## golden a\n").is_err());
+        assert!(split_sections("## weird a\n").is_err());
+    }
+
+    #[test]
+    fn first_difference_names_the_line() {
+        assert_eq!(first_difference("a\nb\n", "a\nb\n"), None);
+        let diff = first_difference("a\nb\n", "a\nc\n").unwrap();
+        assert!(diff.starts_with("line 2"), "{diff}");
+        let diff = first_difference("a\n", "a\nb\n").unwrap();
+        assert!(diff.contains("<end of file>"), "{diff}");
+    }
 }
