@@ -8,9 +8,11 @@
 //!
 //! - [`control`]: controllers for the rotary pendulum (PD, NCTC, LQR).
 //! - [`nn`]: fixed-size networks built from NeuroCAN model files.
+//! - [`twin`]: the closed loop of a controller and the plant model, run alike on host and target.
 #![no_std]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
 pub mod control;
 pub mod nn;
+pub mod twin;
