@@ -32,8 +32,15 @@
 //! header is structurally valid (layer chain, normalisation, envelope and weight counts agree,
 //! every number is finite, every scale non-zero), so a consumer only checks that the kind and
 //! sizes are the ones it was built for. Checks run in this order, so that each kind of damage
-//! gets its own error: length of the prefix, magic, version, declared length, CRC, then the
-//! postcard body, then the semantics.
+//! gets its own error: magic (as far as the bytes go), length of the prefix, version, declared
+//! length against the bytes given, CRC, then the postcard body, then the semantics. So a
+//! single flipped bit is reported as `BadMagic`, `UnsupportedVersion`, `BadLength` or
+//! `Truncated` (in the length field), or `BadCrc` (anywhere else: CRC-32 catches every
+//! single-bit error), and a cut-off file as `Truncated`.
+//!
+//! A consumer that needs more (a kind, sizes, activations) checks the [`ModelView`] and
+//! reports [`DecodeError::WrongKind`], [`DecodeError::ShapeMismatch`] or
+//! [`DecodeError::UnsupportedActivation`], naming what it expected and what it found.
 
 use core::fmt;
 
@@ -61,8 +68,10 @@ pub const MAX_FILE_LEN: usize = 32 * 1024;
 pub const FILE_CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
 /// What a model file describes. The postcard tag is the declaration index: append only.
+/// In JSON a kind is its [`NetworkKind::name`] (`"mlp"`, `"echo-state"`, …).
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[non_exhaustive]
+#[serde(rename_all = "kebab-case")]
 pub enum NetworkKind {
     /// Multilayer perceptron (the thesis' two-layer net: one hidden layer, linear output).
     Mlp,
@@ -96,8 +105,10 @@ impl fmt::Display for NetworkKind {
 }
 
 /// Activation function of a layer. The postcard tag is the declaration index: append only.
+/// In JSON an activation is its [`Activation::name`] (`"tanh"`, …).
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[non_exhaustive]
+#[serde(rename_all = "kebab-case")]
 pub enum Activation {
     /// Identity.
     Linear,
@@ -145,11 +156,12 @@ pub struct Layer {
 }
 
 impl Layer {
-    /// Number of `f32` values this layer stores (weights, then biases).
+    /// Number of `f32` values this layer stores (weights, then biases). Saturates instead of
+    /// overflowing on a 16-bit `usize`; on 32 bits `u16 × u16 + u16` always fits.
     pub const fn parameter_count(&self) -> usize {
-        let weights = self.inputs as usize * self.outputs as usize;
+        let weights = (self.inputs as usize).saturating_mul(self.outputs as usize);
         if self.bias {
-            weights + self.outputs as usize
+            weights.saturating_add(self.outputs as usize)
         } else {
             weights
         }
@@ -224,9 +236,12 @@ impl ModelHeader<'_> {
         self.layers.last().map_or(0, |l| l.outputs as usize)
     }
 
-    /// Number of `f32` values the layers need.
+    /// Number of `f32` values the layers need. Saturates at `usize::MAX` (four huge layers
+    /// overflow a 32-bit `usize`), which no real weight count can equal.
     pub fn parameter_count(&self) -> usize {
-        self.layers.iter().map(Layer::parameter_count).sum()
+        self.layers
+            .iter()
+            .fold(0usize, |n, l| n.saturating_add(l.parameter_count()))
     }
 
     /// Structural checks that hold for every kind; see the module contract.
@@ -237,6 +252,13 @@ impl ModelHeader<'_> {
                 expected: 1,
                 found: 0,
             });
+        }
+        if let Some(layer) = self
+            .layers
+            .iter()
+            .position(|l| l.inputs == 0 || l.outputs == 0)
+        {
+            return Err(DecodeError::EmptyLayer { layer: layer as u8 });
         }
         for (index, pair) in self.layers.windows(2).enumerate() {
             if pair[0].outputs != pair[1].inputs {
@@ -352,17 +374,20 @@ impl<'a> ModelView<'a> {
     /// The bias view is empty when the layer has no bias.
     pub fn layer_weights(&self, index: usize) -> Option<(WeightsView<'a>, WeightsView<'a>)> {
         let layer = self.header.layers.get(index)?;
-        let start: usize = self.header.layers[..index]
+        let start = self
+            .header
+            .layers
+            .get(..index)?
             .iter()
-            .map(Layer::parameter_count)
-            .sum();
-        let n = layer.inputs as usize * layer.outputs as usize;
+            .try_fold(0usize, |n, l| n.checked_add(l.parameter_count()))?;
+        let n = (layer.inputs as usize).checked_mul(layer.outputs as usize)?;
         let weights = self.weights.slice(start, n)?;
-        let biases = if layer.bias {
-            self.weights.slice(start + n, layer.outputs as usize)?
+        let bias_count = if layer.bias {
+            layer.outputs as usize
         } else {
-            self.weights.slice(start + n, 0)?
+            0
         };
+        let biases = self.weights.slice(start.checked_add(n)?, bias_count)?;
         Some((weights, biases))
     }
 }
@@ -462,6 +487,11 @@ pub enum DecodeError {
         /// Value in the file.
         found: u32,
     },
+    /// Layer `layer` has no inputs or no units.
+    EmptyLayer {
+        /// The empty layer (0 is the first).
+        layer: u8,
+    },
     /// Layer `layer`'s inputs differ from the previous layer's outputs.
     LayerChain {
         /// The layer whose inputs are wrong.
@@ -537,6 +567,7 @@ impl fmt::Display for DecodeError {
                 "shape mismatch in {}: expected {expected}, found {found}",
                 field.name()
             ),
+            Self::EmptyLayer { layer } => write!(f, "layer {layer} has no inputs or no units"),
             Self::LayerChain {
                 layer,
                 expected,
@@ -597,9 +628,11 @@ impl fmt::Display for EncodeError {
 
 impl core::error::Error for EncodeError {}
 
+/// The little-endian `u32` at `at`, or 0 if the bytes are not there (callers check lengths
+/// first; this only keeps the decoder free of panicking indexing).
 fn read_u32(bytes: &[u8], at: usize) -> u32 {
     let mut raw = [0u8; 4];
-    if let Some(src) = bytes.get(at..at + 4) {
+    if let Some(src) = at.checked_add(4).and_then(|end| bytes.get(at..end)) {
         raw.copy_from_slice(src);
     }
     u32::from_le_bytes(raw)
@@ -633,22 +666,25 @@ fn validate_weights(
 /// Decode and validate a model file. See the module contract.
 pub fn decode(bytes: &[u8]) -> Result<ModelView<'_>, DecodeError> {
     let available = bytes.len().min(u32::MAX as usize) as u32;
-    if bytes.len() < PREFIX_LEN {
+    // Whatever part of the magic is there must match, so that a short file that is not a
+    // model at all says so rather than "truncated"; a truncated model keeps its magic.
+    let magic_len = bytes.len().min(MAGIC.len());
+    if bytes.get(..magic_len) != MAGIC.get(..magic_len) {
+        return Err(DecodeError::BadMagic);
+    }
+    let (Some(&[v0, v1]), true) = (bytes.get(4..6), bytes.len() >= PREFIX_LEN) else {
         return Err(DecodeError::Truncated {
             needed: PREFIX_LEN as u32,
             available,
         });
-    }
-    if bytes[..4] != MAGIC {
-        return Err(DecodeError::BadMagic);
-    }
-    let version = u16::from_le_bytes([bytes[4], bytes[5]]);
+    };
+    let version = u16::from_le_bytes([v0, v1]);
     if version != FORMAT_VERSION {
         return Err(DecodeError::UnsupportedVersion { found: version });
     }
     let declared = read_u32(bytes, 6);
     let declared_len = declared as usize;
-    if declared_len < PREFIX_LEN + CRC_LEN || declared_len > MAX_FILE_LEN {
+    if !(PREFIX_LEN + CRC_LEN..=MAX_FILE_LEN).contains(&declared_len) {
         return Err(DecodeError::BadLength {
             declared,
             available,
@@ -668,16 +704,18 @@ pub fn decode(bytes: &[u8]) -> Result<ModelView<'_>, DecodeError> {
     }
     let crc_at = declared_len - CRC_LEN;
     let stored = read_u32(bytes, crc_at);
-    let computed = FILE_CRC.checksum(&bytes[..crc_at]);
+    let (Some(covered), Some(body)) = (bytes.get(..crc_at), bytes.get(PREFIX_LEN..crc_at)) else {
+        return Err(DecodeError::Malformed);
+    };
+    let computed = FILE_CRC.checksum(covered);
     if stored != computed {
         return Err(DecodeError::BadCrc { stored, computed });
     }
-    let body = &bytes[PREFIX_LEN..crc_at];
     let (header, rest): (ModelHeader<'_>, _) =
         postcard::take_from_bytes(body).map_err(|_| DecodeError::Malformed)?;
     let (count, raw): (u32, _) =
         postcard::take_from_bytes(rest).map_err(|_| DecodeError::Malformed)?;
-    if raw.len() != count as usize * 4 {
+    if (count as usize).checked_mul(4) != Some(raw.len()) {
         return Err(DecodeError::Malformed);
     }
     let weights = WeightsView { bytes: raw };
@@ -696,7 +734,8 @@ pub fn encoded_len(header: &ModelHeader<'_>, weight_count: usize) -> Result<usiz
         .map_err(|_| EncodeError::Invalid(DecodeError::Malformed))?;
     let count_len = postcard::experimental::serialized_size(&(weight_count as u32))
         .map_err(|_| EncodeError::Invalid(DecodeError::Malformed))?;
-    Ok(PREFIX_LEN + header_len + count_len + 4 * weight_count + CRC_LEN)
+    Ok((PREFIX_LEN + header_len + count_len + CRC_LEN)
+        .saturating_add(weight_count.saturating_mul(4)))
 }
 
 /// Write a model file into `out` and return its length. The model is validated first, so

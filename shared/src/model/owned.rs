@@ -63,6 +63,14 @@ pub enum ModelFileError {
     Encode(EncodeError),
     /// Decoding refused the bytes.
     Decode(DecodeError),
+    /// The JSON does not fit the schema; `path` names the field (`weights[3]`,
+    /// `layers[0].activation`, or `.` for the whole document).
+    Json {
+        /// Path of the offending field.
+        path: String,
+        /// What is wrong with it, with line and column.
+        message: String,
+    },
 }
 
 impl core::fmt::Display for ModelFileError {
@@ -77,6 +85,7 @@ impl core::fmt::Display for ModelFileError {
             ),
             Self::Encode(e) => e.fmt(f),
             Self::Decode(e) => e.fmt(f),
+            Self::Json { path, message } => write!(f, "field {path}: {message}"),
         }
     }
 }
@@ -148,9 +157,19 @@ impl ModelFile {
     }
 
     /// Parse the JSON form (no validation beyond the JSON schema; call [`Self::to_bytes`]
-    /// to validate the model itself).
-    pub fn from_json(text: &str) -> Result<Self, serde_json::Error> {
-        serde_json::from_str(text)
+    /// to validate the model itself). An error names the field it is about.
+    pub fn from_json(text: &str) -> Result<Self, ModelFileError> {
+        let mut de = serde_json::Deserializer::from_str(text);
+        let model: Self =
+            serde_path_to_error::deserialize(&mut de).map_err(|e| ModelFileError::Json {
+                path: e.path().to_string(),
+                message: e.inner().to_string(),
+            })?;
+        de.end().map_err(|e| ModelFileError::Json {
+            path: ".".to_owned(),
+            message: e.to_string(),
+        })?;
+        Ok(model)
     }
 
     /// A two-layer MLP description with identity normalisation and an unbounded envelope,
