@@ -4,9 +4,13 @@
 //! here re-implements a control law. This module designs their gains and nets and runs the
 //! experiments:
 //!
+//! - [`design`]: linearisation and gains (PD, NCTC, NCTC+I, NCTC with arm feedback, LQR).
+//! - [`inverse`]: samples from the identified model, LM training of `n_u` and `n_CR`.
 //! - [`lqr`]: zero-order-hold discretisation and discrete LQR with a stability check.
 //! - [`sim`]: closed-loop harness (plant + firmware controller, noise, one sample of delay).
 //! - [`metrics`]: settling time, overshoot, RMS error, peak torque, arm drift, envelope.
+pub mod design;
+pub mod inverse;
 pub mod lqr;
 pub mod metrics;
 pub mod sim;
