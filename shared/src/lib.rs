@@ -10,5 +10,6 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod can;
 pub mod model;
 pub mod plant;

@@ -1,0 +1,344 @@
+//! Golden bytes both ways, decoder robustness and id layout.
+use embedded_can::{ExtendedId, Frame, Id, StandardId};
+use proptest::prelude::*;
+
+use super::*;
+
+fn node1() -> NodeId {
+    NodeId::new(1).unwrap()
+}
+
+/// Encode `message` for node 1, check id and bytes, decode the golden bytes back.
+fn golden(message: Message, id: u16, bytes: &[u8]) {
+    let frame: RawFrame = message.encode(node1()).unwrap();
+    assert_eq!(frame.id(), Id::Standard(StandardId::new(id).unwrap()));
+    assert_eq!(frame.data(), bytes, "{message:?}");
+    let golden = RawFrame::new(StandardId::new(id).unwrap(), bytes).unwrap();
+    let (node, decoded) = Message::decode_frame(&golden).unwrap();
+    assert_eq!(node, node1());
+    assert_eq!(decoded, message);
+}
+
+#[test]
+fn sensor_state_golden() {
+    golden(
+        Message::Sensor(SensorState {
+            alpha: 0.5,
+            beta: -0.1,
+            alpha_rate: 1.0,
+            beta_rate: -2.5,
+            seq: 7,
+        }),
+        0x021,
+        &[0xFA, 0x00, 0xCE, 0x4F, 0x06, 0x18, 0xFC, 0x07],
+    );
+}
+
+#[test]
+fn sensor_not_available_is_nan() {
+    let frame: RawFrame = Message::Sensor(SensorState {
+        alpha: f32::NAN,
+        beta: 0.0,
+        alpha_rate: 0.0,
+        beta_rate: 0.0,
+        seq: 255,
+    })
+    .encode(node1())
+    .unwrap();
+    assert_eq!(frame.data(), [0x00, 0x20, 0, 0, 0, 0, 0, 0xFF]);
+    let (_, Message::Sensor(s)) = Message::decode_frame(&frame).unwrap() else {
+        panic!("not a sensor frame");
+    };
+    assert!(s.alpha.is_nan());
+    assert_eq!(s.beta, 0.0);
+}
+
+#[test]
+fn actuator_command_golden() {
+    golden(
+        Message::Actuator(ActuatorCommand {
+            torque: -1.234,
+            seq: 7,
+            flags: ActuatorFlags {
+                saturated: true,
+                watchdog: true,
+                ..Default::default()
+            },
+            controller: ControllerId::Nctc,
+            mode: NodeMode::Running,
+        }),
+        0x031,
+        &[0x2E, 0xFB, 0x07, 0x11, 0x21],
+    );
+}
+
+#[test]
+fn reference_golden() {
+    golden(
+        Message::Reference(ReferenceSetpoint {
+            beta: 0.5235,
+            beta_rate: -0.25,
+            beta_accel: 1.5,
+        }),
+        0x041,
+        &[0x17, 0x04, 0xCE, 0xFF, 0x1E, 0x00],
+    );
+}
+
+#[test]
+fn mode_commands_golden() {
+    golden(Message::Mode(ModeCommand::Idle), 0x011, &[0, 0]);
+    golden(Message::Mode(ModeCommand::Arm), 0x011, &[1, 0]);
+    golden(
+        Message::Mode(ModeCommand::Run(ControllerId::Nctc)),
+        0x011,
+        &[2, 1],
+    );
+    golden(Message::Mode(ModeCommand::Stop), 0x011, &[3, 0]);
+}
+
+#[test]
+fn transfer_golden() {
+    golden(
+        Message::TransferControl(TransferControl::Begin {
+            role: ModelRole::ComputedReference,
+            length: 700,
+            file_crc: 0xDEAD_BEEF,
+        }),
+        0x051,
+        &[0x01, 0x01, 0xBC, 0x02, 0xEF, 0xBE, 0xAD, 0xDE],
+    );
+    golden(
+        Message::TransferControl(TransferControl::Commit),
+        0x051,
+        &[2, 0, 0, 0, 0, 0, 0, 0],
+    );
+    golden(
+        Message::TransferStatus(TransferStatus {
+            op: TransferOp::Data,
+            role: 0,
+            result: TransferResult::BadCrc,
+            detail: 0,
+            received: 700,
+            staged_roles: 0,
+            active_roles: 3,
+        }),
+        0x061,
+        &[0x04, 0x00, 0x08, 0x00, 0xBC, 0x02, 0x00, 0x03],
+    );
+}
+
+#[test]
+fn telemetry_golden() {
+    golden(
+        Message::Status(Status {
+            mode: NodeMode::Running,
+            controller: ControllerId::Nctc,
+            faults: FaultFlags(FaultFlags::WATCHDOG | FaultFlags::NON_FINITE),
+            overruns: 300,
+            envelope_violations: 2,
+            watchdog_trips: 1,
+            seq: 42,
+        }),
+        0x071,
+        &[0x12, 0x09, 0x2C, 0x01, 0x02, 0x00, 0x01, 0x2A],
+    );
+    golden(
+        Message::ModelInfo(ModelInfo {
+            role: ModelRole::ComputedReference,
+            active_crc: Some(0x1234_5678),
+            staged: false,
+            active_slot: 1,
+        }),
+        0x091,
+        &[0x11, 0x78, 0x56, 0x34, 0x12, 0x01],
+    );
+    golden(
+        Message::Counters(Counters {
+            unknown_ids: 1,
+            bad_frames: 0x0203,
+            non_finite_inputs: 4,
+            bus_errors: 0xFFFF,
+        }),
+        0x081,
+        &[1, 0, 3, 2, 4, 0, 0xFF, 0xFF],
+    );
+    golden(
+        Message::Heartbeat(Heartbeat {
+            counter: 9,
+            mode: NodeMode::Armed,
+            uptime_s: 513,
+        }),
+        0x0A1,
+        &[9, 1, 1, 2],
+    );
+}
+
+#[test]
+fn iso_tp_frames_carry_their_bytes() {
+    let bytes = IsoTpBytes {
+        len: 8,
+        data: [0x10, 20, 1, 2, 3, 4, 5, 6],
+    };
+    golden(Message::IsoTpData(bytes), 0x0B1, &bytes.data);
+    golden(Message::IsoTpFlow(bytes), 0x0C1, &bytes.data);
+}
+
+#[test]
+fn node_id_goes_in_the_low_nibble() {
+    let node = NodeId::new(15).unwrap();
+    let frame: RawFrame = Message::Mode(ModeCommand::Arm).encode(node).unwrap();
+    assert_eq!(frame.id(), Id::Standard(StandardId::new(0x01F).unwrap()));
+    assert_eq!(Message::decode_frame(&frame).unwrap().0, node);
+    assert_eq!(NodeId::new(16), None);
+    for kind in MessageKind::ALL {
+        let id = kind.id(node);
+        assert_eq!(split_id(id).unwrap(), (kind, node));
+    }
+}
+
+#[test]
+fn encoder_refuses_bad_values() {
+    let sensor = |alpha: f32| {
+        Message::Sensor(SensorState {
+            alpha,
+            ..Default::default()
+        })
+        .encode::<RawFrame>(node1())
+    };
+    assert_eq!(
+        sensor(16.5),
+        Err(EncodeError::OutOfRange { signal: "Alpha" })
+    );
+    assert_eq!(
+        sensor(f32::INFINITY),
+        Err(EncodeError::NonFinite { signal: "Alpha" })
+    );
+    // The "not available" raw value is not used for a number.
+    assert_eq!(
+        sensor(-16.384),
+        Err(EncodeError::OutOfRange { signal: "Alpha" })
+    );
+    assert!(sensor(-16.382).is_ok());
+    let torque = |torque: f32| {
+        Message::Actuator(ActuatorCommand {
+            torque,
+            ..Default::default()
+        })
+        .encode::<RawFrame>(node1())
+    };
+    assert_eq!(
+        torque(f32::NAN),
+        Err(EncodeError::NonFinite { signal: "Torque" })
+    );
+    assert_eq!(
+        torque(40.0),
+        Err(EncodeError::OutOfRange { signal: "Torque" })
+    );
+}
+
+#[test]
+fn decoder_errors() {
+    let id = |raw| StandardId::new(raw).unwrap();
+    let decode = |raw: u16, data: &[u8]| Message::decode(Id::Standard(id(raw)), data);
+    assert_eq!(
+        decode(0x7F1, &[]),
+        Err(DecodeError::UnknownId { id: 0x7F1 })
+    );
+    assert_eq!(
+        decode(0x001, &[]),
+        Err(DecodeError::UnknownId { id: 0x001 })
+    );
+    assert_eq!(
+        decode(0x021, &[0; 7]),
+        Err(DecodeError::WrongDlc {
+            kind: MessageKind::SensorState,
+            expected: 8,
+            found: 7
+        })
+    );
+    assert_eq!(
+        decode(0x011, &[9, 0]),
+        Err(DecodeError::BadValue {
+            signal: "Command",
+            raw: 9
+        })
+    );
+    assert_eq!(
+        decode(0x011, &[2, 7]),
+        Err(DecodeError::BadValue {
+            signal: "Controller",
+            raw: 7
+        })
+    );
+    assert_eq!(
+        decode(0x0B1, &[]),
+        Err(DecodeError::WrongDlc {
+            kind: MessageKind::IsoTpData,
+            expected: 8,
+            found: 0
+        })
+    );
+    let ext = Id::Extended(ExtendedId::new(0x021).unwrap());
+    assert_eq!(Message::decode(ext, &[0; 8]), Err(DecodeError::ExtendedId));
+    let remote = RawFrame::new_remote(id(0x021), 8).unwrap();
+    assert_eq!(
+        Message::decode_frame(&remote),
+        Err(DecodeError::RemoteFrame)
+    );
+}
+
+#[test]
+fn specs_fit_their_frames() {
+    for (spec, kind) in signal::MESSAGES.iter().zip(MessageKind::ALL) {
+        assert_eq!(spec.kind, kind);
+        let mut used = 0u64;
+        for s in spec.signals {
+            assert!(
+                s.len >= 1 && u32::from(s.start) + u32::from(s.len) <= u32::from(spec.dlc) * 8,
+                "{}.{}",
+                spec.name,
+                s.name
+            );
+            let mask = if s.len == 64 {
+                u64::MAX
+            } else {
+                ((1u64 << s.len) - 1) << s.start
+            };
+            assert_eq!(used & mask, 0, "{}.{} overlaps", spec.name, s.name);
+            used |= mask;
+        }
+    }
+}
+
+proptest! {
+    #[test]
+    fn decoder_never_panics(raw in 0u16..0x800, data in proptest::collection::vec(any::<u8>(), 0..9)) {
+        let id = StandardId::new(raw).unwrap();
+        if let Ok((node, message)) = Message::decode(Id::Standard(id), &data) {
+            // Whatever decodes re-encodes to a frame with the same id.
+            if let Ok(frame) = message.encode::<RawFrame>(node) {
+                prop_assert_eq!(frame.id(), Id::Standard(id));
+            }
+        }
+    }
+
+    #[test]
+    fn sensor_round_trips_on_the_grid(a in -8191i32..8192, b in -8191i32..8192, c in -8191i32..8192, d in -8191i32..8192, seq in any::<u8>()) {
+        let state = SensorState {
+            alpha: a as f32 * 0.002,
+            beta: b as f32 * 0.0005,
+            alpha_rate: c as f32 * 0.01,
+            beta_rate: d as f32 * 0.01,
+            seq,
+        };
+        let frame: RawFrame = Message::Sensor(state).encode(node1()).unwrap();
+        let (_, decoded) = Message::decode_frame(&frame).unwrap();
+        let Message::Sensor(s) = decoded else { panic!("kind changed") };
+        prop_assert!((s.alpha - state.alpha).abs() < 1e-5);
+        prop_assert!((s.beta - state.beta).abs() < 1e-6);
+        prop_assert!((s.alpha_rate - state.alpha_rate).abs() < 1e-4);
+        prop_assert!((s.beta_rate - state.beta_rate).abs() < 1e-4);
+        prop_assert_eq!(s.seq, seq);
+    }
+}
