@@ -10,3 +10,4 @@
 pub mod cli;
 pub mod control;
 pub mod reference;
+pub mod train;
