@@ -64,13 +64,6 @@ pub struct Instructions {
     pub centi: u64,
 }
 
-impl Instructions {
-    /// The count rounded to a whole instruction.
-    pub fn whole(self) -> u64 {
-        (self.centi + 50) / 100
-    }
-}
-
 impl fmt::Display for Instructions {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}.{:02}", self.centi / 100, self.centi % 100)

@@ -1,0 +1,67 @@
+//! The host half of the digital-twin check: `firmware::twin` run on x86-64 must print the
+//! trace that the same code printed on the emulated Cortex-M4F, bit for bit.
+//!
+//! The golden files `firmware/qemu/golden/twin-*.txt` are written by the QEMU image
+//! (`cargo xtask qemu --overwrite`) and compared by `cargo xtask qemu`; this test compares the
+//! host's trace with the same files, so host == golden == target. A mismatch names the first
+//! differing row; the header line names the activation kernel, the first thing to check.
+use std::fmt::Write;
+use std::path::PathBuf;
+
+use neurocan_firmware::control::{Controller, Lqr, Pd};
+use neurocan_firmware::twin::{self, Header, Scenario};
+use neurocan_shared::plant::furuta::THESIS_LAB;
+use neurocan_shared::plant::{FurutaPendulum, Integrator};
+
+fn golden(name: &str) -> (PathBuf, String) {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../firmware/qemu/golden")
+        .join(format!("twin-{name}.txt"));
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    (path, text)
+}
+
+/// The trace exactly as the QEMU image prints it (without the section header).
+fn host_trace<C: Controller>(controller: &mut C, scenario: &Scenario) -> String {
+    let plant = FurutaPendulum::new(THESIS_LAB).expect("built-in plant is valid");
+    let mut text = String::new();
+    writeln!(text, "{}", Header(scenario)).unwrap();
+    twin::run(&plant, &Integrator::DEFAULT, controller, scenario, |row| {
+        writeln!(text, "{row}").unwrap();
+    });
+    text
+}
+
+fn assert_same_as_target(name: &str, host: &str) {
+    let (path, target) = golden(name);
+    for (number, (h, t)) in host.lines().zip(target.lines()).enumerate() {
+        assert_eq!(
+            h,
+            t,
+            "{}: line {} differs between host (left) and target (right)",
+            path.display(),
+            number + 1
+        );
+    }
+    assert_eq!(
+        host.lines().count(),
+        target.lines().count(),
+        "{}: host and target traces differ in length",
+        path.display()
+    );
+}
+
+#[test]
+fn pd_trace_is_bit_identical_to_the_cortex_m4() {
+    let mut pd = Pd::new(twin::PD).unwrap();
+    let host = host_trace(&mut pd, &twin::tilt("pd"));
+    assert_same_as_target("pd", &host);
+}
+
+#[test]
+fn lqr_trace_is_bit_identical_to_the_cortex_m4() {
+    let mut lqr = Lqr::new(twin::LQR).unwrap();
+    let host = host_trace(&mut lqr, &twin::tilt("lqr"));
+    assert_same_as_target("lqr", &host);
+}
