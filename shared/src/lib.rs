@@ -4,6 +4,7 @@
 //! and panic-free on any input, so the firmware can use it as it is; the `std` feature adds
 //! owned types and conveniences for the host.
 //!
+//! - [`golden`]: golden vector files (inputs, exact output bits) for bit-exact target checks.
 //! - [`model`]: the NeuroCAN model file (postcard, CRC-32), one format for every network kind.
 //! - [`plant`]: plant physics (Furuta pendulum, Appendix E plant, RK4), bit-identical f64.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
@@ -11,5 +12,6 @@
 #![warn(missing_docs)]
 
 pub mod can;
+pub mod golden;
 pub mod model;
 pub mod plant;

@@ -9,7 +9,7 @@
 use core::fmt;
 
 use nalgebra::{SMatrix, SVector};
-use neurocan_shared::model::{Activation, DecodeError, Field, ModelView, NetworkKind};
+use neurocan_shared::model::{Activation, DecodeError, Field, ModelView, NetworkKind, WeightsView};
 
 use super::activation::{DefaultKernel, Kernel};
 
@@ -75,11 +75,39 @@ fn shape(field: Field, expected: usize, found: usize) -> MlpError {
     })
 }
 
+/// `R × C` from `R·C` row-major weights (the file order), or `None` for another count.
+/// Never panics: the transpose of a column-major `C × R` fill is the row-major `R × C`.
+fn rows_from<const R: usize, const C: usize>(w: WeightsView<'_>) -> Option<SMatrix<f32, R, C>> {
+    if w.len() != R * C {
+        return None;
+    }
+    let mut transposed = SMatrix::<f32, C, R>::zeros();
+    for (slot, value) in transposed.iter_mut().zip(w.iter()) {
+        *slot = value;
+    }
+    Some(transposed.transpose())
+}
+
+/// A vector from exactly `N` values, or `None` for another count.
+fn vector_from<const N: usize>(values: impl Iterator<Item = f32>) -> Option<SVector<f32, N>> {
+    let mut v = SVector::<f32, N>::zeros();
+    let mut count = 0;
+    for value in values {
+        *v.get_mut(count)? = value;
+        count += 1;
+    }
+    (count == N).then_some(v)
+}
+
 impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
     /// Number of multiply-adds in one forward pass (both layers, normalisation excluded).
     pub const MULTIPLY_ADDS: usize = H * I + O * H;
 
     /// Build from a decoded model file, checking its kind and every size against `I, H, O`.
+    ///
+    /// The error names what this net expected and what the file has. The checks do not
+    /// rely on the decoder's validation (a caller may have edited the public header), so
+    /// no inconsistent view can make this panic.
     pub fn from_model(model: &ModelView<'_>) -> Result<Self, MlpError> {
         let header = &model.header;
         if header.kind != NetworkKind::Mlp {
@@ -91,14 +119,16 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         let [hidden, output] = header.layers.as_slice() else {
             return Err(shape(Field::Layers, 2, header.layers.len()));
         };
-        if hidden.inputs as usize != I {
-            return Err(shape(Field::Inputs, I, hidden.inputs as usize));
-        }
-        if hidden.outputs as usize != H {
-            return Err(shape(Field::Hidden, H, hidden.outputs as usize));
-        }
-        if output.outputs as usize != O {
-            return Err(shape(Field::Outputs, O, output.outputs as usize));
+        let sizes = [
+            (Field::Inputs, I, hidden.inputs),
+            (Field::Hidden, H, hidden.outputs),
+            (Field::Hidden, H, output.inputs),
+            (Field::Outputs, O, output.outputs),
+        ];
+        for (field, expected, found) in sizes {
+            if found as usize != expected {
+                return Err(shape(field, expected, found as usize));
+            }
         }
         let activation = match hidden.activation {
             Activation::Tanh => HiddenActivation::Tanh,
@@ -116,39 +146,56 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
                 found: output.activation,
             }));
         }
-        let malformed = MlpError(DecodeError::Malformed);
-        let (w1, b1) = model.layer_weights(0).ok_or(malformed)?;
-        let (w2, b2) = model.layer_weights(1).ok_or(malformed)?;
-        // File order is row-major (one row per unit); nalgebra stores column-major.
-        let mut w1_iter = w1.iter();
-        let w1 = SMatrix::<f32, H, I>::from_row_iterator(&mut w1_iter);
+        let lists = [
+            (Field::InputNorm, I, header.input_norm.len()),
+            (Field::OutputDenorm, O, header.output_denorm.len()),
+            (Field::Envelope, I, header.envelope.len()),
+        ];
+        for (field, expected, found) in lists {
+            if found != expected {
+                return Err(shape(field, expected, found));
+            }
+        }
+        let weights_mismatch = shape(
+            Field::Weights,
+            header.parameter_count(),
+            model.weights.len(),
+        );
+        if model.weights.len() != header.parameter_count() {
+            return Err(weights_mismatch);
+        }
+        let (w1, b1) = model.layer_weights(0).ok_or(weights_mismatch)?;
+        let (w2, b2) = model.layer_weights(1).ok_or(weights_mismatch)?;
         let b1 = if hidden.bias {
-            SVector::<f32, H>::from_iterator(b1.iter())
+            vector_from::<H>(b1.iter())
         } else {
-            SVector::<f32, H>::zeros()
+            Some(SVector::zeros())
         };
-        let mut w2_iter = w2.iter();
-        let w2 = SMatrix::<f32, O, H>::from_row_iterator(&mut w2_iter);
         let b2 = if output.bias {
-            SVector::<f32, O>::from_iterator(b2.iter())
+            vector_from::<O>(b2.iter())
         } else {
-            SVector::<f32, O>::zeros()
+            Some(SVector::zeros())
         };
-        let h = &model.header;
-        Ok(Self {
-            w1,
-            b1,
-            w2,
-            b2,
-            activation,
-            in_offset: SVector::from_iterator(h.input_norm.iter().map(|a| a.offset)),
-            in_scale: SVector::from_iterator(h.input_norm.iter().map(|a| a.scale)),
-            out_offset: SVector::from_iterator(h.output_denorm.iter().map(|a| a.offset)),
-            out_scale: SVector::from_iterator(h.output_denorm.iter().map(|a| a.scale)),
-            envelope_min: SVector::from_iterator(h.envelope.iter().map(|r| r.min)),
-            envelope_max: SVector::from_iterator(h.envelope.iter().map(|r| r.max)),
-            crc: model.crc,
-        })
+        let norm = &header.input_norm;
+        let denorm = &header.output_denorm;
+        let envelope = &header.envelope;
+        let built = (|| {
+            Some(Self {
+                w1: rows_from::<H, I>(w1)?,
+                b1: b1?,
+                w2: rows_from::<O, H>(w2)?,
+                b2: b2?,
+                activation,
+                in_offset: vector_from(norm.iter().map(|a| a.offset))?,
+                in_scale: vector_from(norm.iter().map(|a| a.scale))?,
+                out_offset: vector_from(denorm.iter().map(|a| a.offset))?,
+                out_scale: vector_from(denorm.iter().map(|a| a.scale))?,
+                envelope_min: vector_from(envelope.iter().map(|r| r.min))?,
+                envelope_max: vector_from(envelope.iter().map(|r| r.max))?,
+                crc: model.crc,
+            })
+        })();
+        built.ok_or(weights_mismatch)
     }
 
     /// The CRC-32 of the model file this net was built from: its identity.
