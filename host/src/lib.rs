@@ -7,7 +7,9 @@
 //! - [`reference`]: the f64 reference MLP and its export to a model file.
 #![deny(unsafe_code)]
 
+pub mod can;
 pub mod cli;
 pub mod control;
 pub mod reference;
+pub mod signals;
 pub mod train;

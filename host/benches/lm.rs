@@ -1,0 +1,49 @@
+//! One Levenberg–Marquardt epoch for the thesis' case: 501 samples, a 5-40-2 net without
+//! output bias (320 weights, a 1002 × 320 Jacobian). Target: at most 5 ms per epoch.
+//!
+//! An epoch is what `train` does per epoch: forward pass, `JᵀJ` and `Jᵀe`, Cholesky of
+//! `JᵀJ + μI`, the trial step and its loss (one trial, since `μ₀` is accepted here).
+use criterion::{criterion_group, criterion_main, Criterion};
+use nalgebra::DMatrix;
+use neurocan_host::reference::ReferenceMlp;
+use neurocan_host::train::{initialise, normal_equations, train, Init, Samples, TrainOptions};
+use neurocan_shared::model::Activation;
+
+fn thesis_case() -> (ReferenceMlp, Samples) {
+    // Deterministic smooth data of the identifier's shape (5 inputs, 2 outputs).
+    let n = 501;
+    let inputs = DMatrix::from_fn(n, 5, |k, c| {
+        let t = k as f64 * 0.01;
+        (t * (1.0 + c as f64) * 1.7).sin() * (1.0 + c as f64)
+    });
+    let targets = DMatrix::from_fn(n, 2, |k, o| {
+        let x = inputs.row(k);
+        (x[1] + 0.3 * x[0]).sin() * 10.0 - x[3] * (o as f64 + 1.0) + 0.1 * x[4] * x[2]
+    });
+    let samples = Samples::new(inputs, targets).expect("finite samples");
+    let mut net = ReferenceMlp::zeros(5, 40, 2, Activation::Tanh, false);
+    initialise(&mut net, &samples, Init::InputScaled, 1);
+    (net, samples)
+}
+
+fn lm_epoch(c: &mut Criterion) {
+    let (net, samples) = thesis_case();
+    assert_eq!(net.parameter_count(), 320);
+    let options = TrainOptions {
+        init: Init::Keep,
+        max_epochs: 1,
+        ..TrainOptions::default()
+    };
+    c.bench_function("lm_epoch_501x5-40-2", |b| {
+        b.iter(|| {
+            let mut n = net.clone();
+            train(&mut n, &samples, None, &options).expect("valid options")
+        })
+    });
+    c.bench_function("normal_equations_501x5-40-2", |b| {
+        b.iter(|| normal_equations(&net, &samples))
+    });
+}
+
+criterion_group!(benches, lm_epoch);
+criterion_main!(benches);
