@@ -365,3 +365,165 @@ fn stored_models_are_the_documented_nets() {
         assert!(model.input_norm.iter().all(|a| a.scale != 1.0));
     }
 }
+
+// ---------------------------------------------------------------------------------------
+// f32 firmware against the f64 reference
+
+/// Unit roundoff of f32 (round to nearest): every f32 operation, and every rounding of an
+/// f64 to f32, has a relative error of at most this.
+const U: f64 = f32::EPSILON as f64 / 2.0;
+
+/// The a-priori bound on the *normalised* error of output `k` (see
+/// [`f32_firmware_matches_the_f64_reference`]), first order in `U`:
+///
+/// - input normalisation `x_n = (x - o)·s`: the subtraction, the product and the rounding of
+///   `o` and `s` to f32 give `|Δx_n| ≤ ε_x = U·(2·max|o·s| + 3)` for `|x_n| ≤ 1`;
+/// - hidden pre-activation `z_j = Σ_i W1_ji x_n,i + b1_j`, an (I+1)-term sum of rounded
+///   weights: `|Δz_j| ≤ ‖W1_j‖₁·ε_x + (I+2)·U·(‖W1_j‖₁ + |b1_j|)`;
+/// - `h_j = tanh(z_j)` (slope ≤ 1; `libm::tanhf` within 2 ulp, ulp ≤ U below 1):
+///   `|Δh_j| ≤ |Δz_j| + 2U`;
+/// - output `y_n = Σ_j W2_kj h_j + b2_k`, an (H+1)-term sum: `|Δy_n| ≤ Σ_j |W2_kj|·|Δh_j| +
+///   (H+2)·U·(‖W2_k‖₁ + |b2_k|)`;
+/// - de-normalisation `y = y_n·s' + o'`: `3U` relative to `|s'|·(‖W2_k‖₁ + |b2_k|) + |o'|`.
+fn normalised_error_bound(net: &ReferenceMlp, k: usize) -> f64 {
+    let (i, h) = (net.inputs() as f64, net.hidden() as f64);
+    let max_os = net
+        .input_norm
+        .iter()
+        .map(|s| (s.offset * s.scale).abs())
+        .fold(0.0, f64::max);
+    let eps_x = U * (2.0 * max_os + 3.0);
+    let dh: Vec<f64> = (0..net.hidden())
+        .map(|j| {
+            let row_l1: f64 = net.w1.row(j).iter().map(|w| w.abs()).sum();
+            let dz = row_l1 * eps_x + (i + 2.0) * U * (row_l1 + net.b1[j].abs());
+            dz + 2.0 * U
+        })
+        .collect();
+    let w2_l1: f64 = net.w2.row(k).iter().map(|w| w.abs()).sum();
+    let b2 = if net.output_bias {
+        net.b2[k].abs()
+    } else {
+        0.0
+    };
+    let dyn_k = net
+        .w2
+        .row(k)
+        .iter()
+        .zip(&dh)
+        .map(|(w, d)| w.abs() * d)
+        .sum::<f64>()
+        + (h + 2.0) * U * (w2_l1 + b2);
+    let s = net.output_denorm[k];
+    let magnitude = s.scale.abs() * (w2_l1 + b2) + s.offset.abs();
+    (s.scale.abs() * dyn_k) / magnitude + 3.0 * U
+}
+
+/// `|s'|·(‖W2_k‖₁ + |b2_k|) + |o'|`: the largest `|y_k|` the net can produce (since
+/// `|h| ≤ 1`), the scale the error is measured against.
+fn output_magnitude(net: &ReferenceMlp, k: usize) -> f64 {
+    let w2_l1: f64 = net.w2.row(k).iter().map(|w| w.abs()).sum();
+    let b2 = if net.output_bias {
+        net.b2[k].abs()
+    } else {
+        0.0
+    };
+    let s = net.output_denorm[k];
+    s.scale.abs() * (w2_l1 + b2) + s.offset.abs()
+}
+
+/// Runs `inputs` through the firmware net (exact kernel) and returns its outputs.
+fn run_firmware<const I: usize, const H: usize, const O: usize>(
+    model: &[u8],
+    inputs: &[Vec<f32>],
+) -> Vec<Vec<f32>> {
+    firmware_outputs::<I, H, O>(model, inputs)
+}
+
+/// Maximum normalised and plain relative errors of `got` against `reference` per output.
+struct Errors {
+    normalised: Vec<f64>,
+    relative: Vec<f64>,
+}
+
+fn errors(
+    net: &ReferenceMlp,
+    inputs: &[Vec<f32>],
+    got: &[Vec<f32>],
+    reference: &ReferenceMlp,
+) -> Errors {
+    let o = net.outputs();
+    let mut e = Errors {
+        normalised: vec![0.0; o],
+        relative: vec![0.0; o],
+    };
+    for (x, y32) in inputs.iter().zip(got) {
+        let x64: Vec<f64> = x.iter().map(|&v| f64::from(v)).collect();
+        let y64 = reference.predict(&x64);
+        for k in 0..o {
+            let diff = (f64::from(y32[k]) - y64[k]).abs();
+            let magnitude = output_magnitude(net, k);
+            e.normalised[k] = e.normalised[k].max(diff / magnitude);
+            // Plain relative error only where the output is not near a zero crossing
+            // (at least 1% of its possible magnitude); near zero it is unbounded.
+            if y64[k].abs() >= 0.01 * magnitude {
+                e.relative[k] = e.relative[k].max(diff / y64[k].abs());
+            }
+        }
+    }
+    e
+}
+
+/// The firmware's f32 `Mlp` against the host's f64 `ReferenceMlp` on 10,000 random inputs
+/// inside the training envelope, for both golden nets (trained-like weights).
+///
+/// The error is measured relative to the output's magnitude scale `|s'|·(‖W2_k‖₁ + |b2_k|) +
+/// |o'|` (the largest output the net can give), not to `|y|`: an output that crosses zero
+/// has an unbounded plain relative error although its absolute error stays tiny, so the
+/// plain figure is reported only away from zero crossings. The bound is the first-order
+/// worst case of [`normalised_error_bound`]: rounding the f64 weights to f32 once, the
+/// (I+1)- and (H+1)-term f32 sums, the normalisation and tanhf; conditioning enters through
+/// `‖W1_j‖₁` (how much a hidden unit amplifies input errors) and `‖W2_k‖₁`. The worst case
+/// assumes every rounding goes the same way; the measured error is typically ~√n smaller.
+#[test]
+fn f32_firmware_matches_the_f64_reference() {
+    for net in golden_nets() {
+        let file = net.reference.to_model_file(net.name, net.provenance);
+        let model = file.to_bytes().unwrap();
+        // The same f32 weights evaluated in f64: isolates the f32 arithmetic.
+        let rounded = ReferenceMlp::from_model_file(&file).unwrap();
+        let mut rng = rng(0x70 + net.input_seed);
+        let inputs: Vec<Vec<f32>> = (0..10_000)
+            .map(|_| inside_envelope(&mut rng, &net.reference.envelope))
+            .collect();
+        let got = match (net.reference.hidden(), net.reference.outputs()) {
+            (40, 2) => run_firmware::<5, 40, 2>(&model, &inputs),
+            (20, 1) => run_firmware::<5, 20, 1>(&model, &inputs),
+            sizes => panic!("no net of sizes {sizes:?}"),
+        };
+        let against_trained = errors(&net.reference, &inputs, &got, &net.reference);
+        let arithmetic_only = errors(&net.reference, &inputs, &got, &rounded);
+        for k in 0..net.reference.outputs() {
+            let bound = normalised_error_bound(&net.reference, k);
+            println!(
+                "{} output {k}: max normalised error {:.3e} (arithmetic only {:.3e}), \
+                 bound {bound:.3e} = {:.0} U; max plain relative error away from zero \
+                 {:.3e}",
+                net.stem,
+                against_trained.normalised[k],
+                arithmetic_only.normalised[k],
+                bound / U,
+                against_trained.relative[k],
+            );
+            assert!(
+                against_trained.normalised[k] <= bound,
+                "{} output {k}: error {} above the bound {bound}",
+                net.stem,
+                against_trained.normalised[k]
+            );
+            assert!(arithmetic_only.normalised[k] <= bound);
+            // The bound itself is small: a few hundred roundings at most.
+            assert!(bound < 500.0 * U, "{}: bound {bound}", net.stem);
+        }
+    }
+}
