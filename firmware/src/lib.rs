@@ -15,4 +15,5 @@
 
 pub mod control;
 pub mod nn;
+pub mod node;
 pub mod twin;

@@ -1,0 +1,771 @@
+//! The CAN node: the firmware's control loop on a bus, generic over the `embedded-can`
+//! driver and a monotonic clock, so the same code runs on the board, in `fw-sim` on
+//! SocketCAN and against the in-process test bus.
+//!
+//! # What it does (the rule a caller relies on)
+//!
+//! Call [`Node::poll`] often (from the main loop or a CAN interrupt's task). Each call reads
+//! every pending frame, then runs the timers. A sensor frame runs one control step and is
+//! answered at once by an actuator frame with the same sequence number; telemetry (status,
+//! counters, model info) and the heartbeat go out at their fixed periods. Nothing here
+//! allocates, blocks or panics, whatever arrives:
+//!
+//! - **Modes.** `Idle` and `Armed` send zero torque; `Running` runs the selected controller;
+//!   `Stopped` (stop command) and `Fault` (watchdog, bus-off) send zero torque and stay until
+//!   an arm command. Every mode command is acknowledged by an immediate status frame.
+//! - **Watchdog.** Armed or running, a gap of more than `watchdog_periods` control periods
+//!   without a sensor frame trips it: mode `Fault`, fault flag set, and a zero-torque
+//!   actuator frame with the watchdog flag is sent at once.
+//! - **Models.** Two slots per NCTC net ([`ModelRole`]). An upload (begin, ISO-TP data)
+//!   goes to the inactive slot of its role and is checked completely (length, file CRC,
+//!   model decode, kind and shape `Mlp<5, 20, 1>`); commit makes every staged net active in
+//!   one step between two control steps; a failed or aborted upload leaves the active nets
+//!   and the running controller untouched. The node runs PD until NCTC nets are committed.
+//! - **Bad input.** Frames with unknown ids, wrong DLCs or invalid fields, "not available"
+//!   sensor values, receive and transmit errors, error-passive and bus-off are counted and
+//!   reported in telemetry; bus-off also faults the loop.
+
+use core::fmt;
+
+use embedded_can::{nb::Can, Frame, Id};
+use neurocan_shared::can::isotp::{self, RxEvent};
+use neurocan_shared::can::{
+    split_id, ActuatorCommand, ActuatorFlags, ControllerId, Counters, FaultFlags, Heartbeat,
+    IsoTpBytes, Message, ModeCommand, ModelInfo, ModelRole, NodeId, NodeMode, ReferenceSetpoint,
+    SensorState, Status, TransferControl, TransferOp, TransferResult, TransferStatus,
+};
+use neurocan_shared::model::{self, DecodeError};
+
+use crate::control::lqr::{Lqr, LqrConfig};
+use crate::control::nctc::{InverseNet, Nctc, NctcConfig};
+use crate::control::pd::{Pd, PdConfig};
+use crate::control::{ConfigError, Controller, PendulumState, Reference, StepOutput};
+use crate::twin;
+
+/// Hidden units of the NCTC nets the node accepts.
+pub const NCTC_HIDDEN: usize = 20;
+
+/// Frames read per [`Node::poll`] at most, so timers run even on a flooded bus.
+pub const MAX_FRAMES_PER_POLL: usize = 64;
+
+/// A monotonic clock in microseconds.
+pub trait Clock {
+    /// Microseconds since an arbitrary start; never goes backwards.
+    fn now_us(&self) -> u64;
+}
+
+/// The error state of the CAN controller.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BusState {
+    /// Normal.
+    ErrorActive,
+    /// Error counters above 127: the controller only sends passive error flags.
+    ErrorPassive,
+    /// Error counter above 255: the controller is off the bus.
+    BusOff,
+}
+
+/// What a driver error says about the controller's state: implemented by the error type
+/// of the CAN driver the node runs on.
+pub trait CanFault: embedded_can::Error {
+    /// The controller state this error reports, if it reports one.
+    fn bus_state(&self) -> Option<BusState>;
+}
+
+/// The node's settings: tunables in one place.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NodeConfig {
+    /// The node's address.
+    pub node: NodeId,
+    /// The control period (µs) the controllers are designed for.
+    pub period_us: u32,
+    /// Periods without a sensor frame before the watchdog trips.
+    pub watchdog_periods: u32,
+    /// Period of status, counters and model info (µs).
+    pub telemetry_period_us: u32,
+    /// Period of the heartbeat (µs).
+    pub heartbeat_period_us: u32,
+    /// ISO-TP receiver settings of the model transfer.
+    pub isotp: isotp::Config,
+    /// PD law (the default controller).
+    pub pd: PdConfig,
+    /// LQR law.
+    pub lqr: LqrConfig,
+    /// NCTC law (runs once both nets are committed).
+    pub nctc: NctcConfig,
+}
+
+impl NodeConfig {
+    /// The twin's controllers at 100 Hz, watchdog after 5 periods, telemetry at 10 Hz,
+    /// heartbeat at 1 Hz, ISO-TP blocks of 8 frames with no separation time.
+    pub const fn new(node: NodeId) -> Self {
+        Self {
+            node,
+            period_us: 10_000,
+            watchdog_periods: 5,
+            telemetry_period_us: 100_000,
+            heartbeat_period_us: 1_000_000,
+            isotp: isotp::Config {
+                block_size: 8,
+                st_min: 0,
+                timeout_us: 1_000_000,
+            },
+            pd: twin::PD,
+            lqr: twin::LQR,
+            nctc: twin::NCTC,
+        }
+    }
+
+    /// The watchdog bound: the longest gap between sensor frames tolerated (µs).
+    pub const fn watchdog_us(&self) -> u64 {
+        self.period_us as u64 * self.watchdog_periods as u64
+    }
+}
+
+/// Why a node cannot be built.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum NodeError {
+    /// A controller configuration is invalid.
+    Controller(ConfigError),
+    /// The control period is zero.
+    Period,
+}
+
+impl fmt::Display for NodeError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Controller(e) => write!(f, "controller configuration: {e}"),
+            Self::Period => write!(f, "control period must be positive"),
+        }
+    }
+}
+
+impl core::error::Error for NodeError {}
+
+/// Two slots for one net: the active one and the one uploads go to.
+#[derive(Clone, Debug)]
+struct SlotPair {
+    slots: [Option<InverseNet<NCTC_HIDDEN>>; 2],
+    active: u8,
+    staged: bool,
+}
+
+impl SlotPair {
+    const fn new() -> Self {
+        Self {
+            slots: [None, None],
+            active: 0,
+            staged: false,
+        }
+    }
+
+    fn active(&self) -> Option<&InverseNet<NCTC_HIDDEN>> {
+        self.slots
+            .get(usize::from(self.active & 1))
+            .and_then(Option::as_ref)
+    }
+
+    fn inactive_mut(&mut self) -> &mut Option<InverseNet<NCTC_HIDDEN>> {
+        let index = usize::from((self.active & 1) ^ 1);
+        let [first, second] = &mut self.slots;
+        if index == 0 {
+            first
+        } else {
+            second
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Transfer {
+    Idle,
+    Receiving {
+        role: ModelRole,
+        length: u16,
+        file_crc: u32,
+    },
+}
+
+fn bump(counter: &mut u16) {
+    *counter = counter.saturating_add(1);
+}
+
+/// Map a model decode error to the code the host shows.
+pub fn transfer_result(error: DecodeError) -> TransferResult {
+    match error {
+        DecodeError::Truncated { .. } => TransferResult::Truncated,
+        DecodeError::BadMagic
+        | DecodeError::UnsupportedVersion { .. }
+        | DecodeError::BadLength { .. } => TransferResult::BadHeader,
+        DecodeError::BadCrc { .. } => TransferResult::BadCrc,
+        DecodeError::WrongKind { .. }
+        | DecodeError::ShapeMismatch { .. }
+        | DecodeError::UnsupportedActivation { .. } => TransferResult::WrongShape,
+        _ => TransferResult::Malformed,
+    }
+}
+
+fn isotp_result(error: isotp::IsoTpError) -> (TransferResult, u8) {
+    match error {
+        isotp::IsoTpError::Sequence { expected, found } => {
+            (TransferResult::Sequence, (expected << 4) | (found & 0x0F))
+        }
+        isotp::IsoTpError::Timeout => (TransferResult::Timeout, 0),
+        isotp::IsoTpError::TooLong { .. } => (TransferResult::TooLong, 0),
+        _ => (TransferResult::Protocol, 0),
+    }
+}
+
+/// The firmware node on driver `C` with clock `K` and a model buffer of `BUF` bytes.
+pub struct Node<C, K, const BUF: usize = 2048>
+where
+    C: Can,
+{
+    can: C,
+    clock: K,
+    config: NodeConfig,
+    mode: NodeMode,
+    controller: ControllerId,
+    faults: FaultFlags,
+    pd: Pd,
+    lqr: Lqr,
+    nctc: Option<Nctc<NCTC_HIDDEN>>,
+    nets: [SlotPair; ModelRole::COUNT],
+    transfer: Transfer,
+    rx: isotp::Receiver<BUF>,
+    reference: Reference,
+    status: Status,
+    counters: Counters,
+    last_sensor_us: u64,
+    next_telemetry_us: u64,
+    next_heartbeat_us: u64,
+    heartbeat_counter: u8,
+    started_us: u64,
+    last_output: StepOutput,
+    bus_state: BusState,
+}
+
+impl<C, K, const BUF: usize> Node<C, K, BUF>
+where
+    C: Can,
+    C::Error: CanFault,
+    K: Clock,
+{
+    /// A node in mode `Idle` running nothing, with PD selected.
+    pub fn new(can: C, clock: K, config: NodeConfig) -> Result<Self, NodeError> {
+        if config.period_us == 0 {
+            return Err(NodeError::Period);
+        }
+        let pd = Pd::new(config.pd).map_err(NodeError::Controller)?;
+        let lqr = Lqr::new(config.lqr).map_err(NodeError::Controller)?;
+        config.nctc.validate().map_err(NodeError::Controller)?;
+        let now = clock.now_us();
+        Ok(Self {
+            can,
+            clock,
+            config,
+            mode: NodeMode::Idle,
+            controller: ControllerId::Pd,
+            faults: FaultFlags::default(),
+            pd,
+            lqr,
+            nctc: None,
+            nets: [SlotPair::new(), SlotPair::new()],
+            transfer: Transfer::Idle,
+            rx: isotp::Receiver::new(config.isotp),
+            reference: Reference::default(),
+            status: Status::default(),
+            counters: Counters::default(),
+            last_sensor_us: now,
+            next_telemetry_us: now,
+            next_heartbeat_us: now,
+            heartbeat_counter: 0,
+            started_us: now,
+            last_output: StepOutput::default(),
+            bus_state: BusState::ErrorActive,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &NodeConfig {
+        &self.config
+    }
+
+    /// The current mode.
+    pub fn mode(&self) -> NodeMode {
+        self.mode
+    }
+
+    /// The selected controller.
+    pub fn controller(&self) -> ControllerId {
+        self.controller
+    }
+
+    /// The status telemetry as it would be sent now.
+    pub fn status(&self) -> Status {
+        Status {
+            mode: self.mode,
+            controller: self.controller,
+            faults: self.faults,
+            ..self.status
+        }
+    }
+
+    /// The error counters.
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// The last control step's output.
+    pub fn last_output(&self) -> StepOutput {
+        self.last_output
+    }
+
+    /// The file CRC of the active net of `role`, if any.
+    pub fn active_crc(&self, role: ModelRole) -> Option<u32> {
+        self.pair(role).active().map(InverseNet::model_crc)
+    }
+
+    /// Whether a net is staged for `role`.
+    pub fn staged(&self, role: ModelRole) -> bool {
+        self.pair(role).staged
+    }
+
+    /// The driver, e.g. to inspect a test bus.
+    pub fn can_mut(&mut self) -> &mut C {
+        &mut self.can
+    }
+
+    fn pair(&self, role: ModelRole) -> &SlotPair {
+        let [n_u, n_cr] = &self.nets;
+        match role {
+            ModelRole::InverseDynamics => n_u,
+            ModelRole::ComputedReference => n_cr,
+        }
+    }
+
+    fn pair_mut(&mut self, role: ModelRole) -> &mut SlotPair {
+        let [n_u, n_cr] = &mut self.nets;
+        match role {
+            ModelRole::InverseDynamics => n_u,
+            ModelRole::ComputedReference => n_cr,
+        }
+    }
+
+    fn role_mask(&self, staged: bool) -> u8 {
+        ModelRole::ALL
+            .into_iter()
+            .filter(|r| {
+                let pair = self.pair(*r);
+                if staged {
+                    pair.staged
+                } else {
+                    pair.active().is_some()
+                }
+            })
+            .fold(0, |mask, r| mask | r.bit())
+    }
+
+    /// Read every pending frame (up to [`MAX_FRAMES_PER_POLL`]), then run the timers.
+    pub fn poll(&mut self) {
+        for _ in 0..MAX_FRAMES_PER_POLL {
+            match self.can.receive() {
+                Ok(frame) => self.on_frame(&frame),
+                Err(nb::Error::WouldBlock) => break,
+                Err(nb::Error::Other(e)) => self.on_bus_error(&e),
+            }
+        }
+        self.run_timers();
+    }
+
+    fn on_bus_error(&mut self, error: &C::Error) {
+        bump(&mut self.counters.bus_errors);
+        match error.bus_state() {
+            Some(BusState::BusOff) => {
+                self.bus_state = BusState::BusOff;
+                self.faults.0 |= FaultFlags::BUS_OFF;
+                if matches!(self.mode, NodeMode::Armed | NodeMode::Running) {
+                    self.mode = NodeMode::Fault;
+                }
+            }
+            Some(BusState::ErrorPassive) => {
+                self.bus_state = BusState::ErrorPassive;
+                self.faults.0 |= FaultFlags::ERROR_PASSIVE;
+            }
+            Some(BusState::ErrorActive) => self.bus_state = BusState::ErrorActive,
+            None => {}
+        }
+    }
+
+    /// The controller state last reported by the driver.
+    pub fn bus_state(&self) -> BusState {
+        self.bus_state
+    }
+
+    fn send(&mut self, message: Message) {
+        let Ok(frame) = message.encode::<C::Frame>(self.config.node) else {
+            self.faults.0 |= FaultFlags::TX_FAILED;
+            return;
+        };
+        match self.can.transmit(&frame) {
+            Ok(_) => {}
+            Err(nb::Error::WouldBlock) => self.faults.0 |= FaultFlags::TX_FAILED,
+            Err(nb::Error::Other(e)) => {
+                self.faults.0 |= FaultFlags::TX_FAILED;
+                self.on_bus_error(&e);
+            }
+        }
+    }
+
+    fn on_frame(&mut self, frame: &C::Frame) {
+        let Id::Standard(id) = frame.id() else {
+            bump(&mut self.counters.unknown_ids);
+            return;
+        };
+        if frame.is_remote_frame() {
+            bump(&mut self.counters.unknown_ids);
+            return;
+        }
+        let Ok((_, node)) = split_id(id) else {
+            bump(&mut self.counters.unknown_ids);
+            return;
+        };
+        if node != self.config.node {
+            return;
+        }
+        let message = match Message::decode_frame(frame) {
+            Ok((_, message)) => message,
+            Err(_) => {
+                bump(&mut self.counters.bad_frames);
+                return;
+            }
+        };
+        match message {
+            Message::Sensor(sensor) => self.on_sensor(sensor),
+            Message::Mode(command) => self.on_mode(command),
+            Message::Reference(r) => self.on_reference(r),
+            Message::TransferControl(t) => self.on_transfer_control(t),
+            Message::IsoTpData(bytes) => self.on_isotp(bytes),
+            // Frames this node sends itself (another board with our id, or an echo).
+            _ => {}
+        }
+    }
+
+    fn on_reference(&mut self, r: ReferenceSetpoint) {
+        self.reference = Reference {
+            beta: r.beta,
+            beta_rate: r.beta_rate,
+            beta_accel: r.beta_accel,
+        };
+    }
+
+    fn reset_controllers(&mut self) {
+        self.pd.reset();
+        self.lqr.reset();
+        if let Some(nctc) = self.nctc.as_mut() {
+            nctc.reset();
+        }
+    }
+
+    fn on_mode(&mut self, command: ModeCommand) {
+        let now = self.clock.now_us();
+        match command {
+            ModeCommand::Idle => {
+                if !matches!(self.mode, NodeMode::Stopped | NodeMode::Fault) {
+                    self.mode = NodeMode::Idle;
+                }
+            }
+            ModeCommand::Arm => {
+                self.mode = NodeMode::Armed;
+                self.faults = FaultFlags::default();
+                self.last_sensor_us = now;
+                self.reset_controllers();
+            }
+            ModeCommand::Run(controller) => {
+                if matches!(self.mode, NodeMode::Armed | NodeMode::Running) {
+                    if controller == ControllerId::Nctc && self.nctc.is_none() {
+                        self.faults.0 |= FaultFlags::CONTROLLER_UNAVAILABLE;
+                    } else {
+                        if self.mode == NodeMode::Armed {
+                            self.last_sensor_us = now;
+                        }
+                        self.controller = controller;
+                        self.mode = NodeMode::Running;
+                        self.reset_controllers();
+                    }
+                }
+            }
+            ModeCommand::Stop => {
+                self.mode = NodeMode::Stopped;
+                self.send_zero_torque(self.status.seq, false);
+            }
+        }
+        self.send_status();
+    }
+
+    fn send_zero_torque(&mut self, seq: u8, watchdog: bool) {
+        self.last_output = StepOutput::default();
+        self.send(Message::Actuator(ActuatorCommand {
+            torque: 0.0,
+            seq,
+            flags: ActuatorFlags {
+                watchdog,
+                fault: true,
+                ..Default::default()
+            },
+            controller: self.controller,
+            mode: self.mode,
+        }));
+    }
+
+    fn on_sensor(&mut self, sensor: SensorState) {
+        let started = self.clock.now_us();
+        self.last_sensor_us = started;
+        let state = PendulumState {
+            alpha: sensor.alpha,
+            beta: sensor.beta,
+            alpha_rate: sensor.alpha_rate,
+            beta_rate: sensor.beta_rate,
+        };
+        let finite = state.is_finite();
+        if !finite {
+            bump(&mut self.counters.non_finite_inputs);
+            self.faults.0 |= FaultFlags::NON_FINITE;
+        }
+        let mut out = StepOutput::default();
+        if self.mode == NodeMode::Running {
+            out = match self.controller {
+                ControllerId::Pd => self.pd.step(&state, &self.reference),
+                ControllerId::Lqr => self.lqr.step(&state, &self.reference),
+                ControllerId::Nctc => match self.nctc.as_mut() {
+                    Some(nctc) => nctc.step(&state, &self.reference),
+                    None => StepOutput::default(),
+                },
+            };
+            if !out.torque.is_finite() {
+                out.torque = 0.0;
+                out.flags.non_finite_input = true;
+            }
+            if out.flags.envelope_violation {
+                bump(&mut self.status.envelope_violations);
+            }
+        }
+        out.flags.non_finite_input |= !finite;
+        self.last_output = out;
+        let stopped = matches!(self.mode, NodeMode::Stopped | NodeMode::Fault);
+        self.send(Message::Actuator(ActuatorCommand {
+            torque: out.torque,
+            seq: sensor.seq,
+            flags: ActuatorFlags {
+                saturated: out.flags.saturated,
+                envelope_violation: out.flags.envelope_violation,
+                fallback: out.flags.fallback,
+                non_finite_input: out.flags.non_finite_input,
+                watchdog: self.faults.has(FaultFlags::WATCHDOG),
+                fault: stopped,
+            },
+            controller: self.controller,
+            mode: self.mode,
+        }));
+        let elapsed = self.clock.now_us().saturating_sub(started);
+        if elapsed > u64::from(self.config.period_us) {
+            bump(&mut self.status.overruns);
+            self.faults.0 |= FaultFlags::OVERRUN;
+        }
+    }
+
+    fn transfer_status(&mut self, op: TransferOp, role: u8, result: TransferResult, detail: u8) {
+        let status = TransferStatus {
+            op,
+            role,
+            result,
+            detail,
+            received: self.rx.received().min(usize::from(u16::MAX)) as u16,
+            staged_roles: self.role_mask(true),
+            active_roles: self.role_mask(false),
+        };
+        self.send(Message::TransferStatus(status));
+    }
+
+    fn on_transfer_control(&mut self, command: TransferControl) {
+        match command {
+            TransferControl::Begin {
+                role,
+                length,
+                file_crc,
+            } => {
+                self.rx.reset();
+                if usize::from(length) > BUF {
+                    self.transfer = Transfer::Idle;
+                    self.transfer_status(TransferOp::Begin, role as u8, TransferResult::TooLong, 0);
+                    return;
+                }
+                self.transfer = Transfer::Receiving {
+                    role,
+                    length,
+                    file_crc,
+                };
+                self.transfer_status(TransferOp::Begin, role as u8, TransferResult::Ok, 0);
+            }
+            TransferControl::Commit => {
+                let staged = self.role_mask(true);
+                if staged == 0 {
+                    self.transfer_status(TransferOp::Commit, 0, TransferResult::NoTransfer, 0);
+                    return;
+                }
+                self.commit();
+                self.transfer_status(TransferOp::Commit, staged, TransferResult::Ok, 0);
+            }
+            TransferControl::Abort => {
+                self.rx.reset();
+                self.transfer = Transfer::Idle;
+                for pair in &mut self.nets {
+                    pair.staged = false;
+                }
+                self.transfer_status(TransferOp::Abort, 0, TransferResult::Ok, 0);
+            }
+        }
+    }
+
+    /// Make every staged net active and rebuild the NCTC from the active nets.
+    fn commit(&mut self) {
+        for pair in &mut self.nets {
+            if pair.staged {
+                pair.active ^= 1;
+                pair.staged = false;
+            }
+        }
+        let n_u = self.pair(ModelRole::InverseDynamics).active().cloned();
+        let n_cr = self.pair(ModelRole::ComputedReference).active().cloned();
+        if let (Some(n_u), Some(n_cr)) = (n_u, n_cr) {
+            // The configuration was validated in `new`, so this cannot fail; if it did, the
+            // NCTC stays unavailable and a run command says so.
+            self.nctc = Nctc::new(self.config.nctc, n_cr, n_u).ok();
+        }
+    }
+
+    fn on_isotp(&mut self, bytes: IsoTpBytes) {
+        let Transfer::Receiving {
+            role,
+            length,
+            file_crc,
+        } = self.transfer
+        else {
+            self.transfer_status(TransferOp::Data, 0, TransferResult::NoTransfer, 0);
+            return;
+        };
+        let now = self.clock.now_us();
+        let out = self.rx.on_frame(bytes.as_slice(), now);
+        if let Some(expected) = self.rx.expected() {
+            if expected != usize::from(length) {
+                self.rx.reset();
+                self.transfer = Transfer::Idle;
+                self.transfer_status(
+                    TransferOp::Data,
+                    role as u8,
+                    TransferResult::LengthMismatch,
+                    0,
+                );
+                return;
+            }
+        }
+        if let Some(flow) = out.flow {
+            self.send(Message::IsoTpFlow(IsoTpBytes {
+                len: isotp::FRAME_LEN as u8,
+                data: flow,
+            }));
+        }
+        match out.event {
+            RxEvent::Pending => {}
+            RxEvent::Failed(e) => {
+                self.transfer = Transfer::Idle;
+                let (result, detail) = isotp_result(e);
+                self.transfer_status(TransferOp::Data, role as u8, result, detail);
+            }
+            RxEvent::Complete { len } => {
+                self.transfer = Transfer::Idle;
+                let result = if len != usize::from(length) {
+                    TransferResult::LengthMismatch
+                } else {
+                    self.stage(role, file_crc)
+                };
+                self.transfer_status(TransferOp::Data, role as u8, result, 0);
+            }
+        }
+    }
+
+    /// Check the received file completely and put it in the inactive slot of `role`.
+    fn stage(&mut self, role: ModelRole, file_crc: u32) -> TransferResult {
+        let Some(bytes) = self.rx.message() else {
+            return TransferResult::NoTransfer;
+        };
+        let view = match model::decode(bytes) {
+            Ok(view) => view,
+            Err(e) => return transfer_result(e),
+        };
+        if view.crc != file_crc {
+            return TransferResult::CrcMismatch;
+        }
+        let net = match InverseNet::<NCTC_HIDDEN>::from_model(&view) {
+            Ok(net) => net,
+            Err(e) => return transfer_result(e.0),
+        };
+        let pair = self.pair_mut(role);
+        *pair.inactive_mut() = Some(net);
+        pair.staged = true;
+        TransferResult::Ok
+    }
+
+    fn send_status(&mut self) {
+        let status = self.status();
+        self.send(Message::Status(status));
+        self.status.seq = self.status.seq.wrapping_add(1);
+    }
+
+    fn run_timers(&mut self) {
+        let now = self.clock.now_us();
+        if matches!(self.mode, NodeMode::Armed | NodeMode::Running)
+            && now.saturating_sub(self.last_sensor_us) > self.config.watchdog_us()
+        {
+            self.mode = NodeMode::Fault;
+            self.faults.0 |= FaultFlags::WATCHDOG;
+            self.status.watchdog_trips = self.status.watchdog_trips.saturating_add(1);
+            self.send_zero_torque(self.status.seq, true);
+            self.send_status();
+        }
+        if let Some(e) = self.rx.poll(now) {
+            if let Transfer::Receiving { role, .. } = self.transfer {
+                self.transfer = Transfer::Idle;
+                let (result, detail) = isotp_result(e);
+                self.transfer_status(TransferOp::Data, role as u8, result, detail);
+            }
+        }
+        if now >= self.next_telemetry_us {
+            self.next_telemetry_us = now.saturating_add(u64::from(self.config.telemetry_period_us));
+            self.send_status();
+            self.send(Message::Counters(self.counters));
+            for role in ModelRole::ALL {
+                let pair = self.pair(role);
+                let info = ModelInfo {
+                    role,
+                    active_crc: pair.active().map(InverseNet::model_crc),
+                    staged: pair.staged,
+                    active_slot: pair.active & 1,
+                };
+                self.send(Message::ModelInfo(info));
+            }
+        }
+        if now >= self.next_heartbeat_us {
+            self.next_heartbeat_us = now.saturating_add(u64::from(self.config.heartbeat_period_us));
+            let uptime = now.saturating_sub(self.started_us) / 1_000_000;
+            let heartbeat = Heartbeat {
+                counter: self.heartbeat_counter,
+                mode: self.mode,
+                uptime_s: uptime.min(u64::from(u16::MAX)) as u16,
+            };
+            self.heartbeat_counter = self.heartbeat_counter.wrapping_add(1);
+            self.send(Message::Heartbeat(heartbeat));
+        }
+    }
+}

@@ -1,0 +1,104 @@
+//! The `candump -L` log format: `(seconds.micros) interface ID#DATA`, one frame per line,
+//! the format `canplayer` and `cantools` read. Parsing names the line it refuses.
+
+use std::fmt::Write as _;
+use std::time::Duration;
+
+use embedded_can::{Frame, Id};
+use neurocan_shared::can::RawFrame;
+
+/// One logged frame (standard ids only: NeuroCAN sends no other).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LogLine {
+    /// Time stamp (s).
+    pub time: f64,
+    /// Interface name.
+    pub interface: String,
+    /// 11-bit identifier.
+    pub id: u16,
+    /// Data bytes.
+    pub data: Vec<u8>,
+}
+
+/// Why a log line cannot be read.
+#[derive(Debug, thiserror::Error)]
+#[error("log line {line}: {reason}: {text:?}")]
+pub struct LogError {
+    /// 1-based line number.
+    pub line: usize,
+    /// What is wrong.
+    pub reason: &'static str,
+    /// The line.
+    pub text: String,
+}
+
+/// Format one frame as a `candump -L` line (no newline).
+pub fn format_line(time: Duration, interface: &str, frame: &RawFrame) -> String {
+    let id = match frame.id() {
+        Id::Standard(id) => format!("{:03X}", id.as_raw()),
+        Id::Extended(id) => format!("{:08X}", id.as_raw()),
+    };
+    let mut data = String::new();
+    for b in frame.data() {
+        let _ = write!(data, "{b:02X}");
+    }
+    format!(
+        "({}.{:06}) {interface} {id}#{data}",
+        time.as_secs(),
+        time.subsec_micros()
+    )
+}
+
+/// Parse a whole log. Blank lines are skipped.
+pub fn parse(text: &str) -> Result<Vec<LogLine>, LogError> {
+    let mut out = Vec::new();
+    for (index, raw) in text.lines().enumerate() {
+        let line = raw.trim();
+        if line.is_empty() {
+            continue;
+        }
+        let err = |reason| LogError {
+            line: index + 1,
+            reason,
+            text: raw.to_owned(),
+        };
+        let mut parts = line.split_whitespace();
+        let stamp = parts.next().ok_or_else(|| err("missing time stamp"))?;
+        let time = stamp
+            .strip_prefix('(')
+            .and_then(|s| s.strip_suffix(')'))
+            .and_then(|s| s.parse::<f64>().ok())
+            .ok_or_else(|| err("bad time stamp"))?;
+        let interface = parts.next().ok_or_else(|| err("missing interface"))?;
+        let frame = parts.next().ok_or_else(|| err("missing frame"))?;
+        let (id, data) = frame
+            .split_once('#')
+            .ok_or_else(|| err("frame without '#'"))?;
+        if id.len() != 3 {
+            return Err(err("not an 11-bit identifier"));
+        }
+        let id = u16::from_str_radix(id, 16).map_err(|_| err("bad identifier"))?;
+        if data.len() % 2 != 0 || data.len() > 16 {
+            return Err(err("bad data length"));
+        }
+        let data = (0..data.len())
+            .step_by(2)
+            .map(|i| u8::from_str_radix(&data[i..i + 2], 16))
+            .collect::<Result<Vec<u8>, _>>()
+            .map_err(|_| err("bad data byte"))?;
+        out.push(LogLine {
+            time,
+            interface: interface.to_owned(),
+            id,
+            data,
+        });
+    }
+    Ok(out)
+}
+
+impl LogLine {
+    /// The frame this line logs.
+    pub fn frame(&self) -> Option<RawFrame> {
+        RawFrame::new(embedded_can::StandardId::new(self.id)?, &self.data)
+    }
+}

@@ -1,0 +1,143 @@
+//! The host's CAN side: links to a bus, the tools behind `neurocan upload|commit|mode|status|
+//! monitor|record|plant`, the in-process test bus, candump logs and the DBC check.
+//!
+//! Every tool is written against [`CanLink`] (send a frame; receive one with a timeout), which
+//! both [`SocketLink`] (Linux SocketCAN, e.g. `vcan0`) and [`bus::Endpoint`] (the in-process
+//! bus) implement, so `cargo test` runs the same tool code the command line runs.
+//!
+//! - [`bus`]: in-process bus with fault injection.
+//! - [`tools`]: upload (ISO-TP, progress), commit, abort, mode, status, the plant node.
+//! - [`log`]: the `candump -L` format, both ways.
+//! - [`dbc`]: the DBC file as an independent reading of the protocol.
+//! - [`sim`]: the setpoint scenario over a bus, and the node on an in-process thread.
+//! - [`nets`]: NCTC nets from the plant's linearisation, for transfer tests and vcan runs.
+
+use std::time::{Duration, Instant};
+
+use embedded_can::Frame;
+use neurocan_shared::can::RawFrame;
+
+pub mod bus;
+pub mod dbc;
+pub mod log;
+pub mod nets;
+pub mod sim;
+pub mod tools;
+
+/// Why a link could not send or receive.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// The interface cannot be opened.
+    #[error("cannot open CAN interface {interface}: {source}")]
+    Open {
+        /// Interface name.
+        interface: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A socket read or write failed.
+    #[error("CAN interface {interface}: {source}")]
+    Io {
+        /// Interface name.
+        interface: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The (in-process) bus refused the frame.
+    #[error("bus error: {0}")]
+    Bus(String),
+}
+
+/// A connection to a CAN bus for the host tools.
+pub trait CanLink {
+    /// Send one frame.
+    fn send(&mut self, frame: &RawFrame) -> Result<(), LinkError>;
+    /// The next frame, or `None` after `timeout`.
+    fn recv(&mut self, timeout: Duration) -> Result<Option<RawFrame>, LinkError>;
+}
+
+/// A SocketCAN interface.
+pub struct SocketLink {
+    socket: socketcan::CanSocket,
+    interface: String,
+}
+
+impl SocketLink {
+    /// Open `interface` (e.g. `vcan0`).
+    pub fn open(interface: &str) -> Result<Self, LinkError> {
+        use socketcan::Socket;
+        let socket = socketcan::CanSocket::open(interface).map_err(|source| LinkError::Open {
+            interface: interface.to_owned(),
+            source,
+        })?;
+        Ok(Self {
+            socket,
+            interface: interface.to_owned(),
+        })
+    }
+
+    fn io(&self, source: std::io::Error) -> LinkError {
+        LinkError::Io {
+            interface: self.interface.clone(),
+            source,
+        }
+    }
+}
+
+impl CanLink for SocketLink {
+    fn send(&mut self, frame: &RawFrame) -> Result<(), LinkError> {
+        use socketcan::Socket;
+        let Some(out) = socketcan::CanFrame::new(frame.id(), frame.data()) else {
+            return Err(LinkError::Bus(format!("frame {frame:?} cannot be sent")));
+        };
+        self.socket.write_frame_insist(&out).map_err(|e| self.io(e))
+    }
+
+    fn recv(&mut self, timeout: Duration) -> Result<Option<RawFrame>, LinkError> {
+        use socketcan::Socket;
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            self.socket
+                .set_read_timeout(left.max(Duration::from_micros(10)))
+                .map_err(|e| self.io(e))?;
+            match self.socket.read_frame() {
+                Ok(socketcan::CanFrame::Data(f)) => return Ok(Some(RawFrame::from_frame(&f))),
+                Ok(_) => continue,
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    return Ok(None)
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(self.io(e)),
+            }
+        }
+    }
+}
+
+/// The host's monotonic clock for the firmware node (`fw-sim`, tests).
+#[derive(Clone, Copy, Debug)]
+pub struct StdClock {
+    start: Instant,
+}
+
+impl Default for StdClock {
+    fn default() -> Self {
+        Self {
+            start: Instant::now(),
+        }
+    }
+}
+
+impl neurocan_firmware::node::Clock for StdClock {
+    fn now_us(&self) -> u64 {
+        self.start.elapsed().as_micros().min(u128::from(u64::MAX)) as u64
+    }
+}
