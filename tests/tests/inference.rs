@@ -527,3 +527,55 @@ fn f32_firmware_matches_the_f64_reference() {
         }
     }
 }
+
+/// Measured bound of the fast activations (`firmware/src/nn/activation.rs`): maximum
+/// `|tanh_fast - tanh_exact|` over all inputs is 1.06e-3 (near |z| = 0.35).
+const FAST_TANH_ERROR: f64 = 1.2e-3;
+
+/// What the fast kernel costs in accuracy on a whole net: each hidden unit is off by at most
+/// `FAST_TANH_ERROR`, so output `k` is off by at most `|s'|·‖W2_k‖₁·FAST_TANH_ERROR` (plus
+/// f32 noise), i.e. at most `FAST_TANH_ERROR` of the output's magnitude scale.
+#[test]
+fn fast_kernel_error_on_the_golden_nets() {
+    use neurocan_firmware::nn::Fast;
+    for net in golden_nets() {
+        let model = net
+            .reference
+            .to_model_file(net.name, net.provenance)
+            .to_bytes()
+            .unwrap();
+        let view = decode(&model).unwrap();
+        let mut rng = rng(0x80 + net.input_seed);
+        let inputs: Vec<Vec<f32>> = (0..10_000)
+            .map(|_| inside_envelope(&mut rng, &net.reference.envelope))
+            .collect();
+        let outputs = net.reference.outputs();
+        let mut worst = vec![0.0f64; outputs];
+        macro_rules! measure {
+            ($i:literal, $h:literal, $o:literal) => {{
+                let mlp = Mlp::<$i, $h, $o>::from_model(&view).unwrap();
+                for x in &inputs {
+                    let x = SVector::<f32, $i>::from_column_slice(x);
+                    let exact = mlp.forward_with::<Exact>(&x).output;
+                    let fast = mlp.forward_with::<Fast>(&x).output;
+                    for k in 0..$o {
+                        let diff = f64::from((fast[k] - exact[k]).abs());
+                        worst[k] = worst[k].max(diff / output_magnitude(&net.reference, k));
+                    }
+                }
+            }};
+        }
+        match (net.reference.hidden(), outputs) {
+            (40, 2) => measure!(5, 40, 2),
+            (20, 1) => measure!(5, 20, 1),
+            sizes => panic!("no net of sizes {sizes:?}"),
+        }
+        for (k, worst) in worst.iter().enumerate() {
+            println!(
+                "{} output {k}: fast kernel max normalised error {worst:.3e} (bound {:.1e})",
+                net.stem, FAST_TANH_ERROR
+            );
+            assert!(*worst <= FAST_TANH_ERROR + 1e-6, "{}: {worst}", net.stem);
+        }
+    }
+}

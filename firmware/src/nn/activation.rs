@@ -4,12 +4,30 @@
 //! can be evaluated both ways (the benchmark and the error tests do). [`DefaultKernel`] is
 //! what `predict` uses: [`Exact`], or `Fast` when the `fast-math` feature is on.
 //!
-//! The fast kernel computes `tanh(x) = 1 - 2 / (exp(2x) + 1)` and
-//! `σ(x) = 1 / (1 + exp(-x))` with micromath's `exp` (a bit-manipulation approximation).
-//! Their maximum absolute error over `[-8, 8]`, the range in which a well-scaled hidden
-//! layer lives (the thesis keeps pre-activations inside ±0.7 at the start of training), is
-//! measured by the test `fast_kernel_error_is_bounded` and bounded there; see that test for
-//! the figures.
+//! The fast kernel computes `tanh(x) = 1 - 2 / (exp(2x) + 1)` (input clamped to ±9) and
+//! `σ(x) = 1 / (1 + exp(-x))` (clamped to ±80) with micromath's `exp`: a range reduction to
+//! `2^n · e^f` and a 4-term Taylor series for `e^f`, `|f| < ln 2`.
+//!
+//! # Measured error of the fast kernel
+//!
+//! Against [`Exact`], on grids of step 1e-4 (1e-5 on `[-2, 2]`), measured by the tests
+//! below (`cargo test -p neurocan-firmware --features fast-math --lib activation --
+//! --nocapture` prints them):
+//!
+//! | function | range | max abs error | where |
+//! | --- | --- | --- | --- |
+//! | tanh | `[-10, 10]` (beyond, both are ±1 to 1e-6) | 1.06e-3 | `|x| ≈ 0.347` (`2x = ±ln 2`) |
+//! | tanh | `[-2, 2]`, where a trained hidden layer mostly works | 1.06e-3 | same |
+//! | sigmoid | `[-20, 20]` | 5.3e-4 | `x ≈ ±0.693` |
+//! | exp (relative) | `[-20, 20]` | 2.4e-3 | |
+//!
+//! The error is largest just where hidden units are most sensitive (small `|z|`), so it does
+//! not average away: on the two golden nets (`tests/golden/`, trained-like weights, 10,000
+//! inputs inside the envelope) the fast kernel moves the outputs by up to 1.4e-4 (5-40-2)
+//! and 2.4e-4 (5-20-1) of the output's magnitude scale `|s'|·‖W2_k‖₁` (test
+//! `fast_kernel_error_on_the_golden_nets` in `tests/tests/inference.rs`), about 2000 times
+//! the f32 rounding error of the exact kernel. The tests assert 1.2e-3 (tanh), 6e-4
+//! (sigmoid) and 2.5e-3 (exp, relative).
 
 /// A set of activation functions.
 pub trait Kernel {
@@ -77,18 +95,61 @@ mod tests {
     extern crate std;
     use super::*;
 
-    /// Measures the fast kernel against the exact one on a fine grid over [-8, 8].
+    /// Largest `|fast(x) - exact(x)|` on a grid of step `step` over `[lo, hi]`, and where.
+    fn max_error(f: fn(f32) -> f32, g: fn(f32) -> f32, lo: f32, hi: f32, step: f32) -> (f32, f32) {
+        let n = ((hi - lo) / step) as u32;
+        (0..=n)
+            .map(|i| lo + i as f32 * step)
+            .map(|x| ((f(x) - g(x)).abs(), x))
+            .fold((0.0, lo), |a, b| if b.0 > a.0 { b } else { a })
+    }
+
+    /// Measures the fast kernel against the exact one; the figures are in the module doc.
     #[test]
     fn fast_kernel_error_is_bounded() {
-        let (mut tanh_err, mut sig_err) = (0.0f32, 0.0f32);
-        for i in 0..=160_000 {
-            let x = -8.0 + i as f32 * 1e-4;
-            tanh_err = tanh_err.max((Fast::tanh(x) - Exact::tanh(x)).abs());
-            sig_err = sig_err.max((Fast::sigmoid(x) - Exact::sigmoid(x)).abs());
+        let (tanh_all, at_all) = max_error(Fast::tanh, Exact::tanh, -10.0, 10.0, 1e-4);
+        let (tanh_core, at_core) = max_error(Fast::tanh, Exact::tanh, -2.0, 2.0, 1e-5);
+        let (sig_all, sig_at) = max_error(Fast::sigmoid, Exact::sigmoid, -20.0, 20.0, 1e-4);
+        std::println!(
+            "fast tanh: max abs error {tanh_all:.3e} at {at_all} over [-10, 10], \
+             {tanh_core:.3e} at {at_core} over [-2, 2]; \
+             fast sigmoid: {sig_all:.3e} at {sig_at} over [-20, 20]"
+        );
+        assert!(tanh_all < 1.2e-3, "fast tanh error {tanh_all}");
+        assert!(
+            tanh_core < 1.2e-3,
+            "fast tanh error {tanh_core} over [-2, 2]"
+        );
+        assert!(sig_all < 6e-4, "fast sigmoid error {sig_all}");
+        // Far outside, both saturate to the same limits; nothing is NaN for finite input.
+        for x in [
+            -1e30f32,
+            -1e3,
+            -50.0,
+            50.0,
+            1e3,
+            1e30,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ] {
+            assert!((Fast::tanh(x) - Exact::tanh(x)).abs() < 1e-6, "tanh({x})");
+            assert!(
+                (Fast::sigmoid(x) - Exact::sigmoid(x)).abs() < 1e-6,
+                "sigmoid({x})"
+            );
         }
-        // Measured here: see the figures printed with --nocapture.
-        std::println!("fast tanh max abs error {tanh_err:e}, fast sigmoid {sig_err:e}");
-        assert!(tanh_err < 5e-3, "fast tanh error {tanh_err}");
-        assert!(sig_err < 5e-3, "fast sigmoid error {sig_err}");
+    }
+
+    /// micromath's `exp` on its own: relative error over the range the activations use.
+    #[test]
+    fn fast_exp_relative_error_is_bounded() {
+        let mut worst = 0.0f32;
+        for i in 0..=400_000 {
+            let x = -20.0 + i as f32 * 1e-4;
+            let exact = Exact::exp(x);
+            worst = worst.max((Fast::exp(x) - exact).abs() / exact);
+        }
+        std::println!("fast exp: max relative error {worst:.3e} over [-20, 20]");
+        assert!(worst < 2.5e-3, "fast exp error {worst}");
     }
 }

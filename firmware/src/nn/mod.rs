@@ -6,5 +6,7 @@
 pub mod activation;
 pub mod mlp;
 
+#[cfg(feature = "fast-math")]
+pub use activation::Fast;
 pub use activation::{DefaultKernel, Exact, Kernel};
 pub use mlp::{Forward, HiddenActivation, Mlp, MlpError};
