@@ -47,10 +47,12 @@ pub const PERIOD: f32 = 0.01;
 pub const TORQUE_LIMIT: f32 = 5.0;
 
 /// PD gains that hold the default plant (`thesis-lab`) upright from a 0.1 rad tilt; the arm
-/// drifts, as the thesis observed for PD. Found by simulating the linearised plant.
+/// drifts, as the thesis observed for PD. Found by simulating the plant. These and the LQR
+/// gains are tied to `THESIS_LAB`'s values: the tests below fail if a change of the set
+/// makes them stop stabilising it.
 pub const PD: PdConfig = PdConfig {
-    kp: -30.0,
-    kd: -3.0,
+    kp: -50.0,
+    kd: -5.0,
     period: PERIOD,
     torque_limit: TORQUE_LIMIT,
 };
@@ -58,7 +60,7 @@ pub const PD: PdConfig = PdConfig {
 /// Discrete LQR gains for the default plant (`thesis-lab`) at 10 ms, `Q = diag(10, 50, 1,
 /// 1)`, `R = 1`, computed offline from the RK4-discretised linearisation about upright.
 pub const LQR: LqrConfig = LqrConfig {
-    gains: [-2.616_638, -25.464_58, -2.375_852, -4.877_507],
+    gains: [-2.803_716, -30.620_77, -2.898_867, -5.900_938],
     period: PERIOD,
     torque_limit: TORQUE_LIMIT,
 };

@@ -85,16 +85,16 @@ pub fn image_size(path: &Path, ram_origin: u64) -> Result<ImageSize> {
 
 /// Build the workspace at `dir` for the thumb target in release mode, with the toolchain
 /// this machine has; returns the path of binary `bin`.
+///
+/// Both image workspaces build into one target directory (`target/thumb-images`), so the
+/// second reuses what they share (`core` built from source, nalgebra, libm, the firmware).
 pub fn build_image(dir: &Path, bin: &str) -> Result<PathBuf> {
     let toolchain = CrossToolchain::detect(THUMB_TARGET)?;
+    let target_dir = root().join("target/thumb-images");
     let mut cmd = toolchain.cargo(dir, "build", THUMB_TARGET);
-    cmd.arg("--release");
+    cmd.arg("--release").env("CARGO_TARGET_DIR", &target_dir);
     exec(&mut cmd)?;
-    let elf = dir
-        .join("target")
-        .join(THUMB_TARGET)
-        .join("release")
-        .join(bin);
+    let elf = target_dir.join(THUMB_TARGET).join("release").join(bin);
     if !elf.exists() {
         bail!("the build succeeded but {} is missing", elf.display());
     }
