@@ -10,7 +10,10 @@
 //! 4. `u = n_u(α̈_w, α, β, α̇, β̇)`: the torque that gives that arm acceleration, saturated.
 //!
 //! Both nets are [`InverseNet`]s with the input order `[wanted acceleration, α, β, α̇, β̇]`
-//! (the thesis' `n(q, q̇, a)` with the acceleration first) and one output. The clipping of
+//! (the thesis' `n(q, q̇, a)` with the acceleration first) and one output. The arm angle
+//! enters the nets wrapped to `[−π, π]`: the pendulum's dynamics do not depend on it (the
+//! plant is symmetric about the motor axis), the nets are trained on one turn, and an arm
+//! that has turned several times must not look like a state outside the envelope. The clipping of
 //! steps 2–3 keeps the acceleration inputs inside the range the nets were trained on (the
 //! host sets the limits from the training data), so an envelope violation means the *state*
 //! left the region the nets know. Then, or when a net output is not finite, the step uses
@@ -169,6 +172,7 @@ impl<const H: usize> Controller for Nctc<H> {
             - c.arm_gains[1] * state.alpha_rate;
         let wanted = wanted.clamp(-c.pendulum_accel_limit, c.pendulum_accel_limit);
         let [alpha, beta, alpha_rate, beta_rate] = state.to_array();
+        let alpha = wrap_angle(alpha);
         let x_cr = SVector::<f32, 5>::from([wanted, alpha, beta, alpha_rate, beta_rate]);
         if self.n_cr.envelope_violation(&x_cr).is_some() {
             return self.fallback(state, reference);
@@ -202,6 +206,11 @@ impl<const H: usize> Controller for Nctc<H> {
     fn reset(&mut self) {
         self.integral = 0.0;
     }
+}
+
+/// `x` wrapped to `[−π, π]` (`x − 2π·round(x / 2π)`).
+fn wrap_angle(x: f32) -> f32 {
+    libm::remainderf(x, core::f32::consts::TAU)
 }
 
 #[cfg(test)]
@@ -322,10 +331,29 @@ mod tests {
     }
 
     #[test]
+    fn arm_angle_enters_the_nets_wrapped() {
+        // n_u depends on α only: u = 0.01·α; α = 2π + 0.5 looks like 0.5.
+        let mut c = Nctc::new(
+            config(0.0, SafeLaw::ZeroTorque),
+            linear_net([0.0; 5], 200.0),
+            linear_net([0.0, 0.01, 0.0, 0.0, 0.0], 4.0),
+        )
+        .unwrap();
+        let s = PendulumState {
+            alpha: core::f32::consts::TAU + 0.5,
+            ..PendulumState::default()
+        };
+        let out = c.step(&s, &Reference::default());
+        assert!(!out.flags.envelope_violation);
+        assert!((out.torque - 0.005).abs() < 1e-5, "{}", out.torque);
+        assert!((wrap_angle(-7.0) - (-7.0 + core::f32::consts::TAU)).abs() < 1e-6);
+    }
+
+    #[test]
     fn fallback_to_zero_torque() {
         let mut c = nctc(0.0, SafeLaw::ZeroTorque);
         let outside = PendulumState {
-            alpha: -250.0,
+            beta_rate: -250.0,
             beta: 0.3,
             ..PendulumState::default()
         };

@@ -5,12 +5,16 @@
 //! experiments:
 //!
 //! - [`design`]: linearisation and gains (PD, NCTC, NCTC+I, NCTC with arm feedback, LQR).
+//! - [`experiment`]: setpoint and servo runs, robustness cases, the results table.
 //! - [`inverse`]: samples from the identified model, LM training of `n_u` and `n_CR`.
 //! - [`lqr`]: zero-order-hold discretisation and discrete LQR with a stability check.
 //! - [`sim`]: closed-loop harness (plant + firmware controller, noise, one sample of delay).
+//! - [`stage`]: the controller stage of `cargo xtask train` (design, nets, experiments).
 //! - [`metrics`]: settling time, overshoot, RMS error, peak torque, arm drift, envelope.
 pub mod design;
+pub mod experiment;
 pub mod inverse;
 pub mod lqr;
 pub mod metrics;
 pub mod sim;
+pub mod stage;

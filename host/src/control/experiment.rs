@@ -1,0 +1,454 @@
+//! The closed-loop experiments: setpoint (thesis Fig. 9) and servo (Fig. 10) for every
+//! controller, on the nominal plant and under perturbations.
+//!
+//! The plant is `neurocan_shared::plant::FurutaPendulum` advanced by its RK4
+//! [`Integrator`] (internal step = period / substeps) with the torque held over each control
+//! period; the controllers are the firmware's structs built from a [`ControllerSet`].
+//!
+//! - Setpoint: from `β = 30°` (arm at rest, pendulum upright-balanced means it must be
+//!   caught and held up) to `β_d = 0`.
+//! - Servo: from the same start, `β_d = A sin(2π f t)`.
+//! - Robustness: pendulum mass ±20 % (its inertia scales with it, a rod), both frictions
+//!   ±20 %, Gaussian sensor noise, one sample of measurement delay.
+
+use neurocan_firmware::control::{InverseNet, Lqr, LqrConfig, Nctc, NctcConfig, Pd, PdConfig};
+use neurocan_shared::plant::{FurutaParams, FurutaPendulum, Integrator, ParamError, StepError};
+use thiserror::Error;
+
+use super::metrics::{metrics, Metrics};
+use super::sim::{run_closed_loop, ReferencePoint, SimConfig, State, Trace};
+
+/// Why an experiment cannot run.
+#[derive(Debug, Error)]
+pub enum ExperimentError {
+    /// A plant parameter is invalid (after a perturbation, too).
+    #[error("experiment plant ({case}): {source}")]
+    Params {
+        /// The case.
+        case: String,
+        /// The parameter problem.
+        source: ParamError,
+    },
+    /// The integrator settings are invalid.
+    #[error("experiment integrator: {0}")]
+    Integrator(StepError),
+    /// A controller configuration was refused.
+    #[error("controller {controller}: {source}")]
+    Controller {
+        /// Which.
+        controller: &'static str,
+        /// Why.
+        source: neurocan_firmware::control::ConfigError,
+    },
+}
+
+/// The plant of the experiments.
+#[derive(Clone, Copy, Debug)]
+pub struct Plant {
+    /// The pendulum model.
+    pub pendulum: FurutaPendulum,
+    /// RK4 at its internal step, one control period per call.
+    pub integrator: Integrator,
+}
+
+impl Plant {
+    /// A torque-driven plant sampled at `period` with `substeps` RK4 steps per period.
+    pub fn new(
+        params: FurutaParams,
+        period: f64,
+        substeps: u32,
+        case: &str,
+    ) -> Result<Self, ExperimentError> {
+        Ok(Self {
+            pendulum: FurutaPendulum::new(params).map_err(|source| ExperimentError::Params {
+                case: case.to_owned(),
+                source,
+            })?,
+            integrator: Integrator::new(period, substeps).map_err(ExperimentError::Integrator)?,
+        })
+    }
+
+    /// Advance one period under a held torque.
+    pub fn advance(&self, x: &State, torque: f64) -> State {
+        self.integrator.step(&self.pendulum, x, torque)
+    }
+}
+
+/// Settings of the experiments (every number the tables depend on).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ExperimentSettings {
+    /// Control period (s): the thesis' 10 ms.
+    pub period: f64,
+    /// RK4 steps per control period.
+    pub substeps: u32,
+    /// Torque saturation of every controller (N·m).
+    pub torque_limit: f64,
+    /// Initial pendulum angle of both experiments (deg).
+    pub start_deg: f64,
+    /// Setpoint run length (s).
+    pub setpoint_duration: f64,
+    /// Servo amplitude (deg).
+    pub servo_amplitude_deg: f64,
+    /// Servo frequency (Hz).
+    pub servo_frequency: f64,
+    /// Servo run length (s).
+    pub servo_duration: f64,
+    /// Sensor noise standard deviation `[α, β, α̇, β̇]` for the noise case.
+    pub noise_std: State,
+    /// Relative perturbation of mass and friction (0.2 = ±20 %).
+    pub perturbation: f64,
+}
+
+impl Default for ExperimentSettings {
+    fn default() -> Self {
+        Self {
+            period: 0.01,
+            substeps: 10,
+            // The identification's largest torque amplitude (thesis Table 2: T0 up to
+            // 10 N·m), so the identified model has seen every torque a controller applies;
+            // 5 N·m is not enough to catch the thesis-lab pendulum from 30° without the arm
+            // reaching speeds whose friction eats the rest of the torque.
+            torque_limit: 10.0,
+            start_deg: 30.0,
+            setpoint_duration: 5.0,
+            servo_amplitude_deg: 20.0,
+            servo_frequency: 0.5,
+            servo_duration: 10.0,
+            // An encoder of 4096 counts/rev has a 1.5 mrad step; rates from differences at
+            // 10 ms are an order noisier.
+            noise_std: [0.002, 0.002, 0.05, 0.05],
+            perturbation: 0.2,
+        }
+    }
+}
+
+/// The two experiments.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Scenario {
+    /// From 30° to 0° (Fig. 9).
+    Setpoint,
+    /// Track a sine (Fig. 10).
+    Servo,
+}
+
+impl Scenario {
+    /// Both.
+    pub const ALL: [Scenario; 2] = [Scenario::Setpoint, Scenario::Servo];
+
+    /// Name for tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Setpoint => "setpoint",
+            Self::Servo => "servo",
+        }
+    }
+
+    /// Initial state.
+    pub fn initial_state(self, s: &ExperimentSettings) -> State {
+        [0.0, s.start_deg.to_radians(), 0.0, 0.0]
+    }
+
+    /// Run length (s).
+    pub fn duration(self, s: &ExperimentSettings) -> f64 {
+        match self {
+            Self::Setpoint => s.setpoint_duration,
+            Self::Servo => s.servo_duration,
+        }
+    }
+
+    /// The reference at `t`.
+    pub fn reference(self, s: &ExperimentSettings, t: f64) -> ReferencePoint {
+        match self {
+            Self::Setpoint => ReferencePoint::default(),
+            Self::Servo => {
+                let a = s.servo_amplitude_deg.to_radians();
+                let w = std::f64::consts::TAU * s.servo_frequency;
+                ReferencePoint {
+                    beta: a * (w * t).sin(),
+                    beta_rate: a * w * (w * t).cos(),
+                    beta_accel: -a * w * w * (w * t).sin(),
+                }
+            }
+        }
+    }
+}
+
+/// The controllers compared.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ControllerId {
+    /// PD on the pendulum angle (thesis baseline).
+    Pd,
+    /// NCTC (thesis).
+    Nctc,
+    /// NCTC with integral action (thesis).
+    NctcIntegral,
+    /// Four-state LQR.
+    Lqr,
+    /// NCTC with LQR-designed arm-state feedback.
+    NctcArm,
+}
+
+impl ControllerId {
+    /// Every controller, in table order.
+    pub const ALL: [ControllerId; 5] = [
+        ControllerId::Pd,
+        ControllerId::Nctc,
+        ControllerId::NctcIntegral,
+        ControllerId::Lqr,
+        ControllerId::NctcArm,
+    ];
+
+    /// Name for tables and files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Pd => "PD",
+            Self::Nctc => "NCTC",
+            Self::NctcIntegral => "NCTC+I",
+            Self::Lqr => "LQR",
+            Self::NctcArm => "NCTC+LQR-arm",
+        }
+    }
+}
+
+/// Every designed controller and the two inverse nets, ready to be built.
+#[derive(Clone, Debug)]
+pub struct ControllerSet {
+    /// PD.
+    pub pd: PdConfig,
+    /// LQR.
+    pub lqr: LqrConfig,
+    /// NCTC.
+    pub nctc: NctcConfig,
+    /// NCTC with integral action.
+    pub nctc_integral: NctcConfig,
+    /// NCTC with arm-state feedback.
+    pub nctc_arm: NctcConfig,
+    /// Computed-reference net.
+    pub n_cr: InverseNet,
+    /// Inverse-dynamics net.
+    pub n_u: InverseNet,
+}
+
+/// A perturbation of the plant or the measurement.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Case {
+    /// Name for tables.
+    pub name: String,
+    /// Factor on the pendulum mass (and its inertia).
+    pub mass_factor: f64,
+    /// Factor on both viscous frictions.
+    pub friction_factor: f64,
+    /// Add sensor noise.
+    pub noise: bool,
+    /// One sample of measurement delay.
+    pub delay: bool,
+}
+
+impl Case {
+    /// The nominal case.
+    pub fn nominal() -> Self {
+        Self {
+            name: "nominal".into(),
+            mass_factor: 1.0,
+            friction_factor: 1.0,
+            noise: false,
+            delay: false,
+        }
+    }
+
+    /// The robustness cases (nominal excluded).
+    pub fn robustness(settings: &ExperimentSettings) -> Vec<Self> {
+        let p = settings.perturbation;
+        let pct = (100.0 * p).round();
+        let n = Self::nominal();
+        vec![
+            Self {
+                name: format!("mass +{pct}%"),
+                mass_factor: 1.0 + p,
+                ..n.clone()
+            },
+            Self {
+                name: format!("mass -{pct}%"),
+                mass_factor: 1.0 - p,
+                ..n.clone()
+            },
+            Self {
+                name: format!("friction +{pct}%"),
+                friction_factor: 1.0 + p,
+                ..n.clone()
+            },
+            Self {
+                name: format!("friction -{pct}%"),
+                friction_factor: 1.0 - p,
+                ..n.clone()
+            },
+            Self {
+                name: "sensor noise".into(),
+                noise: true,
+                ..n.clone()
+            },
+            Self {
+                name: "1-sample delay".into(),
+                delay: true,
+                ..n
+            },
+        ]
+    }
+
+    /// The perturbed parameters.
+    pub fn params(&self, nominal: &FurutaParams) -> FurutaParams {
+        FurutaParams {
+            pendulum_mass: nominal.pendulum_mass * self.mass_factor,
+            pendulum_inertia: nominal.pendulum_inertia * self.mass_factor,
+            arm_damping: nominal.arm_damping * self.friction_factor,
+            pendulum_damping: nominal.pendulum_damping * self.friction_factor,
+            ..*nominal
+        }
+    }
+}
+
+fn built<T>(
+    controller: &'static str,
+    r: Result<T, neurocan_firmware::control::ConfigError>,
+) -> Result<T, ExperimentError> {
+    r.map_err(|source| ExperimentError::Controller { controller, source })
+}
+
+impl ControllerSet {
+    /// The NCTC configuration of `id`, if it is an NCTC.
+    pub fn nctc_config(&self, id: ControllerId) -> Option<&NctcConfig> {
+        match id {
+            ControllerId::Nctc => Some(&self.nctc),
+            ControllerId::NctcIntegral => Some(&self.nctc_integral),
+            ControllerId::NctcArm => Some(&self.nctc_arm),
+            ControllerId::Pd | ControllerId::Lqr => None,
+        }
+    }
+
+    /// Run controller `id` on `plant` in `scenario` with the measurement options of `case`.
+    pub fn run(
+        &self,
+        id: ControllerId,
+        plant: &Plant,
+        scenario: Scenario,
+        case: &Case,
+        settings: &ExperimentSettings,
+    ) -> Result<Trace, ExperimentError> {
+        let config = SimConfig {
+            period: settings.period,
+            duration: scenario.duration(settings),
+            noise_std: if case.noise {
+                settings.noise_std
+            } else {
+                [0.0; 4]
+            },
+            delay: case.delay,
+            seed: 7,
+        };
+        let advance = |x: &State, u: f64, _dt: f64| plant.advance(x, u);
+        let x0 = scenario.initial_state(settings);
+        let reference = |t| scenario.reference(settings, t);
+        Ok(match id {
+            ControllerId::Pd => run_closed_loop(
+                &mut built(id.name(), Pd::new(self.pd))?,
+                advance,
+                x0,
+                reference,
+                &config,
+            ),
+            ControllerId::Lqr => run_closed_loop(
+                &mut built(id.name(), Lqr::new(self.lqr))?,
+                advance,
+                x0,
+                reference,
+                &config,
+            ),
+            ControllerId::Nctc | ControllerId::NctcIntegral | ControllerId::NctcArm => {
+                let cfg = self.nctc_config(id).copied().unwrap_or(self.nctc);
+                let mut c: Nctc = built(
+                    id.name(),
+                    Nctc::new(cfg, self.n_cr.clone(), self.n_u.clone()),
+                )?;
+                run_closed_loop(&mut c, advance, x0, reference, &config)
+            }
+        })
+    }
+}
+
+/// One line of a results table.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ResultRow {
+    /// Experiment.
+    pub scenario: Scenario,
+    /// Perturbation.
+    pub case: String,
+    /// Controller.
+    pub controller: ControllerId,
+    /// Its metrics.
+    pub metrics: Metrics,
+}
+
+/// Run every controller in `controllers` on both scenarios for every case.
+pub fn run_experiments(
+    set: &ControllerSet,
+    controllers: &[ControllerId],
+    params: &FurutaParams,
+    cases: &[Case],
+    settings: &ExperimentSettings,
+) -> Result<Vec<ResultRow>, ExperimentError> {
+    let mut rows = Vec::new();
+    for case in cases {
+        let plant = Plant::new(
+            case.params(params),
+            settings.period,
+            settings.substeps,
+            &case.name,
+        )?;
+        for scenario in Scenario::ALL {
+            for &id in controllers {
+                let trace = set.run(id, &plant, scenario, case, settings)?;
+                rows.push(ResultRow {
+                    scenario,
+                    case: case.name.clone(),
+                    controller: id,
+                    metrics: metrics(&trace),
+                });
+            }
+        }
+    }
+    Ok(rows)
+}
+
+/// The rows as a Markdown table.
+pub fn markdown_table(rows: &[ResultRow]) -> String {
+    let mut out = String::from(
+        "| experiment | case | controller | settling <1° (s) | overshoot (°) | RMS error (°) | peak torque (N·m) | arm drift (rad/s) | final |α| (rad) | inside envelope | stayed up |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let m = &r.metrics;
+        let settling = m
+            .settling_time
+            .map_or("never".to_owned(), |t| format!("{t:.2}"));
+        let envelope = if m.inside_envelope {
+            "yes".to_owned()
+        } else {
+            format!("no ({:.0}% fallback)", 100.0 * m.fallback_fraction)
+        };
+        out.push_str(&format!(
+            "| {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.3} | {:.2} | {} | {} |\n",
+            r.scenario.name(),
+            r.case,
+            r.controller.name(),
+            settling,
+            m.overshoot_deg,
+            m.rms_error_deg,
+            m.peak_torque,
+            m.arm_drift,
+            m.final_arm_angle,
+            envelope,
+            if m.stayed_up { "yes" } else { "no" },
+        ));
+    }
+    out
+}

@@ -1,0 +1,367 @@
+//! The controller stage of `cargo xtask train`: from the identified model to designed
+//! controllers, their model files and the experiments' tables.
+//!
+//! 1. Linearise the identified model about upright (the thesis' offset, `n(0, 0)`, is
+//!    reported); design the LQR at the control period.
+//! 2. Draw inverse-net samples from the identified model inside the control region (clipped
+//!    to the identification net's envelope when one is given) and train `n_u` and `n_CR` with
+//!    LM; export them as model files and build the firmware nets from those files.
+//! 3. Design PD, NCTC and NCTC+I for each natural frequency of a small grid and keep, per
+//!    controller, the one that settles fastest in the nominal setpoint run (a fair tuning
+//!    of every controller on the same budget); NCTC+LQR-arm from an LQR on the
+//!    feedback-linearised `n_CR`.
+//! 4. Run the setpoint and servo experiments, nominal and perturbed.
+
+use nalgebra::{SMatrix, SVector};
+use neurocan_firmware::control::{LqrConfig, NctcConfig, PdConfig, SafeLaw};
+use neurocan_shared::model::ModelFile;
+use neurocan_shared::plant::FurutaParams;
+use thiserror::Error;
+
+use super::design::{
+    feedback_linearised, linearise, lqr_gains, nctc_arm_gains, nctc_gains, nctc_integral_gains,
+    pd_gains, AccelerationModel, ErrorPoles, NctcLimits,
+};
+use super::experiment::{
+    run_experiments, Case, ControllerId, ControllerSet, ExperimentError, ExperimentSettings, Plant,
+    ResultRow, Scenario,
+};
+use super::inverse::{
+    inverse_samples, symmetric_limit, to_firmware, train_inverse, InverseError, SampleBox,
+    TrainedInverse,
+};
+use super::lqr::{LinearModel, LqrDesign, LqrError};
+use super::metrics::{metrics, Metrics};
+use super::sim::Trace;
+use crate::train::TrainOptions;
+
+/// Why the stage failed.
+#[derive(Debug, Error)]
+pub enum StageError {
+    /// LQR design failed.
+    #[error("{what}: {source}")]
+    Lqr {
+        /// Which design.
+        what: &'static str,
+        /// Why.
+        source: LqrError,
+    },
+    /// Inverse nets.
+    #[error(transparent)]
+    Inverse(#[from] InverseError),
+    /// Experiments.
+    #[error(transparent)]
+    Experiment(#[from] ExperimentError),
+}
+
+/// Everything the stage is told.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StageSettings {
+    /// The experiments.
+    pub experiment: ExperimentSettings,
+    /// Control region the inverse nets are trained on: `[u, α, β, α̇, β̇]` ranges (the
+    /// torque range is taken as ±torque limit).
+    pub region: SampleBox,
+    /// Training samples per inverse net.
+    pub samples: usize,
+    /// Trainer options for both nets.
+    pub training: TrainOptions,
+    /// Seed of the samples.
+    pub seed: u64,
+    /// Natural frequencies tried for PD, NCTC and NCTC+I (rad/s).
+    pub omega_grid: Vec<f64>,
+    /// Damping ratio of the pendulum error poles.
+    pub zeta: f64,
+    /// LQR state weights `[α, β, α̇, β̇]` and input weight.
+    pub lqr_weights: ([f64; 4], f64),
+    /// Weights of the arm-feedback LQR on the feedback-linearised model, input `a`.
+    pub arm_weights: ([f64; 4], f64),
+    /// Which law the NCTCs fall back on.
+    pub fallback_to_lqr: bool,
+}
+
+impl Default for StageSettings {
+    fn default() -> Self {
+        let deg = std::f64::consts::PI / 180.0;
+        Self {
+            experiment: ExperimentSettings::default(),
+            region: [
+                (-5.0, 5.0),
+                // A little more than one turn, so the wrapped arm angle the NCTC feeds the
+                // nets (see `neurocan_firmware::control::nctc`) is always inside.
+                (-std::f64::consts::PI - 0.2, std::f64::consts::PI + 0.2),
+                (-50.0 * deg, 50.0 * deg),
+                (-12.0, 12.0),
+                (-10.0, 10.0),
+            ],
+            samples: 1500,
+            training: TrainOptions {
+                max_epochs: 150,
+                restarts: 1,
+                seed: 11,
+                ..TrainOptions::default()
+            },
+            seed: 5,
+            omega_grid: vec![4.0, 6.0, 8.0, 10.0, 12.0, 15.0],
+            zeta: 0.9,
+            lqr_weights: ([5.0, 50.0, 0.5, 1.0], 1.0),
+            arm_weights: ([1.0, 50.0, 0.5, 1.0], 0.05),
+            fallback_to_lqr: true,
+        }
+    }
+}
+
+/// A tuning choice, for the report.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tuning {
+    /// Controller.
+    pub controller: ControllerId,
+    /// Chosen natural frequency (rad/s), `None` for the LQR-designed ones.
+    pub omega: Option<f64>,
+    /// Nominal setpoint metrics of the choice.
+    pub metrics: Metrics,
+}
+
+/// What the stage produced.
+#[derive(Clone, Debug)]
+pub struct ControlStage {
+    /// The designed controllers and nets.
+    pub set: ControllerSet,
+    /// Model file of `n_u`.
+    pub n_u_file: ModelFile,
+    /// Model file of `n_CR`.
+    pub n_cr_file: ModelFile,
+    /// Training records.
+    pub n_u_training: TrainedInverse,
+    /// Training records.
+    pub n_cr_training: TrainedInverse,
+    /// Identified model linearised about upright.
+    pub linear: LinearModel<4>,
+    /// `[α̈, β̈]` of the identified model at `x = 0, u = 0`.
+    pub offset: [f64; 2],
+    /// Four-state LQR design.
+    pub lqr: LqrDesign<4>,
+    /// Arm-feedback LQR design on the feedback-linearised model.
+    pub arm_lqr: LqrDesign<4>,
+    /// The tuning choices.
+    pub tuning: Vec<Tuning>,
+    /// Nominal and robustness rows.
+    pub rows: Vec<ResultRow>,
+    /// Nominal traces per scenario and controller, for the plots.
+    pub traces: Vec<(Scenario, ControllerId, Trace)>,
+    /// The sample box actually used.
+    pub sample_box: SampleBox,
+}
+
+fn diag(w: [f64; 4]) -> SMatrix<f64, 4, 4> {
+    SMatrix::from_diagonal(&SVector::from(w))
+}
+
+/// Run the stage. `identified` is the identification model, `envelope` its training
+/// envelope on `[u, α, β, α̇, β̇]` if known; `params` is the plant the experiments run on.
+pub fn run_stage(
+    identified: &impl AccelerationModel,
+    envelope: Option<&SampleBox>,
+    params: &FurutaParams,
+    settings: &StageSettings,
+) -> Result<ControlStage, StageError> {
+    let ex = &settings.experiment;
+    let (period, limit) = (ex.period, ex.torque_limit);
+    // 1. Linearisation and LQR.
+    let (linear, offset) = linearise(identified, 1e-3);
+    let (lqr_config, lqr) = lqr_gains(
+        &linear,
+        &diag(settings.lqr_weights.0),
+        settings.lqr_weights.1,
+        period,
+        limit,
+    )
+    .map_err(|source| StageError::Lqr {
+        what: "four-state LQR",
+        source,
+    })?;
+    // 2. Inverse nets.
+    let mut sample_box = settings.region;
+    sample_box[0] = (-limit, limit);
+    if let Some(env) = envelope {
+        for (b, e) in sample_box.iter_mut().zip(env) {
+            *b = (b.0.max(e.0), b.1.min(e.1));
+        }
+    }
+    let samples = inverse_samples(identified, &sample_box, settings.samples, settings.seed)?;
+    let n_u_training = train_inverse(
+        "n_u",
+        &samples.n_u,
+        &samples.n_u_validation,
+        &settings.training,
+    )?;
+    let n_cr_training = train_inverse(
+        "n_CR",
+        &samples.n_cr,
+        &samples.n_cr_validation,
+        &settings.training,
+    )?;
+    let provenance = |what: &str| {
+        format!(
+            "{what}: 5-20-1 tanh, LM on {} samples drawn from the identified model in the control region",
+            settings.samples
+        )
+    };
+    let n_u_file = n_u_training.net.to_model_file(
+        "n_u",
+        &provenance("inverse dynamics u = n_u(alpha_acc, alpha, beta, alpha_rate, beta_rate)"),
+    );
+    let n_cr_file = n_cr_training.net.to_model_file(
+        "n_cr",
+        &provenance(
+            "computed reference alpha_acc = n_cr(beta_acc, alpha, beta, alpha_rate, beta_rate)",
+        ),
+    );
+    let n_u = to_firmware("n_u", &n_u_file)?;
+    let n_cr = to_firmware("n_CR", &n_cr_file)?;
+    let limits = NctcLimits {
+        pendulum_accel: symmetric_limit(n_cr_training.net.envelope[0]),
+        arm_accel: symmetric_limit(n_u_training.net.envelope[0]),
+        integral: 0.5,
+    };
+    let fallback = if settings.fallback_to_lqr {
+        SafeLaw::Lqr(lqr_config)
+    } else {
+        SafeLaw::ZeroTorque
+    };
+    // Feedback-linearised model from the firmware n_CR's Jacobian at (a = 0, x = 0).
+    let jac = n_cr.jacobian(&SVector::<f32, 5>::zeros()).map(f64::from);
+    let virtual_model = feedback_linearised(jac[0], [jac[1], jac[2], jac[3], jac[4]]);
+    let (nctc_arm, arm_lqr) = nctc_arm_gains(
+        &virtual_model,
+        &diag(settings.arm_weights.0),
+        settings.arm_weights.1,
+        limits,
+        period,
+        limit,
+        fallback,
+    )
+    .map_err(|source| StageError::Lqr {
+        what: "arm-feedback LQR on the feedback-linearised model",
+        source,
+    })?;
+    // 3. Tuning on the nominal setpoint.
+    let nominal = Case::nominal();
+    let plant = Plant::new(*params, period, ex.substeps, &nominal.name)?;
+    let poles = |omega| ErrorPoles {
+        omega,
+        zeta: settings.zeta,
+    };
+    let mut set = ControllerSet {
+        pd: pd_gains(&linear, poles(settings.omega_grid[0]), period, limit),
+        lqr: lqr_config,
+        nctc: nctc_gains(
+            poles(settings.omega_grid[0]),
+            limits,
+            period,
+            limit,
+            fallback,
+        ),
+        nctc_integral: nctc_integral_gains(
+            poles(settings.omega_grid[0]),
+            limits,
+            period,
+            limit,
+            fallback,
+        ),
+        nctc_arm,
+        n_cr,
+        n_u,
+    };
+    let mut tuning = Vec::new();
+    let score = |m: &Metrics| {
+        (
+            if m.inside_envelope && m.stayed_up {
+                0
+            } else {
+                1
+            },
+            m.settling_time.unwrap_or(f64::INFINITY),
+            m.rms_error_deg,
+        )
+    };
+    for id in [
+        ControllerId::Pd,
+        ControllerId::Nctc,
+        ControllerId::NctcIntegral,
+    ] {
+        let mut best: Option<(f64, Metrics, PdConfig, NctcConfig)> = None;
+        for &omega in &settings.omega_grid {
+            let mut trial = set.clone();
+            trial.pd = pd_gains(&linear, poles(omega), period, limit);
+            trial.nctc = nctc_gains(poles(omega), limits, period, limit, fallback);
+            trial.nctc_integral =
+                nctc_integral_gains(poles(omega), limits, period, limit, fallback);
+            let m = metrics(&trial.run(id, &plant, Scenario::Setpoint, &nominal, ex)?);
+            let is_better = best.as_ref().is_none_or(|(_, b, _, _)| {
+                score(&m).partial_cmp(&score(b)) == Some(std::cmp::Ordering::Less)
+            });
+            if is_better {
+                let nctc = if id == ControllerId::Nctc {
+                    trial.nctc
+                } else {
+                    trial.nctc_integral
+                };
+                best = Some((omega, m, trial.pd, nctc));
+            }
+        }
+        if let Some((omega, m, pd, nctc)) = best {
+            match id {
+                ControllerId::Pd => set.pd = pd,
+                ControllerId::Nctc => set.nctc = nctc,
+                _ => set.nctc_integral = nctc,
+            }
+            tuning.push(Tuning {
+                controller: id,
+                omega: Some(omega),
+                metrics: m,
+            });
+        }
+    }
+    for id in [ControllerId::Lqr, ControllerId::NctcArm] {
+        let m = metrics(&set.run(id, &plant, Scenario::Setpoint, &nominal, ex)?);
+        tuning.push(Tuning {
+            controller: id,
+            omega: None,
+            metrics: m,
+        });
+    }
+    // 4. Experiments.
+    let mut traces = Vec::new();
+    for scenario in Scenario::ALL {
+        for id in ControllerId::ALL {
+            traces.push((scenario, id, set.run(id, &plant, scenario, &nominal, ex)?));
+        }
+    }
+    let mut cases = vec![nominal];
+    cases.extend(Case::robustness(ex));
+    let rows = run_experiments(&set, &ControllerId::ALL, params, &cases, ex)?;
+    Ok(ControlStage {
+        set,
+        n_u_file,
+        n_cr_file,
+        n_u_training,
+        n_cr_training,
+        linear,
+        offset,
+        lqr,
+        arm_lqr,
+        tuning,
+        rows,
+        traces,
+        sample_box,
+    })
+}
+
+/// LQR gains as stored in the firmware config, for the report.
+pub fn lqr_gain_text(c: &LqrConfig) -> String {
+    format!(
+        "K = [{:.3}, {:.3}, {:.3}, {:.3}]",
+        c.gains[0], c.gains[1], c.gains[2], c.gains[3]
+    )
+}
