@@ -1,6 +1,7 @@
 //! The `neurocan` command line: one subcommand module per area, dispatched from [`run`].
 use clap::{Parser, Subcommand};
 
+pub mod can;
 pub mod model;
 
 /// NeuroCAN: identify a plant with a neural network, design a neural controller, run it on
@@ -17,6 +18,9 @@ enum Command {
     /// Inspect, export and import model files.
     #[command(subcommand)]
     Model(model::ModelCommand),
+    /// CAN tools: upload, commit, abort, mode, status, monitor, record, plant, nets, check-log, scenario.
+    #[command(flatten)]
+    Can(can::CanCommand),
 }
 
 /// Parse the command line and run the subcommand.
@@ -24,5 +28,6 @@ pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Model(cmd) => model::run(cmd),
+        Command::Can(cmd) => can::run(cmd),
     }
 }
