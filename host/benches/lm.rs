@@ -34,6 +34,12 @@ fn lm_epoch(c: &mut Criterion) {
         max_epochs: 1,
         ..TrainOptions::default()
     };
+    let mut probe = net.clone();
+    let r = train(&mut probe, &samples, None, &options).expect("valid options");
+    eprintln!(
+        "mu after one epoch: {:?}",
+        r.best().history.last().and_then(|h| h.mu)
+    );
     c.bench_function("lm_epoch_501x5-40-2", |b| {
         b.iter(|| {
             let mut n = net.clone();
@@ -42,6 +48,13 @@ fn lm_epoch(c: &mut Criterion) {
     });
     c.bench_function("normal_equations_501x5-40-2", |b| {
         b.iter(|| normal_equations(&net, &samples))
+    });
+    let ne = normal_equations(&net, &samples);
+    c.bench_function("cholesky_320", |b| {
+        b.iter(|| neurocan_host::train::solve::damped_cholesky_solve(&ne.jtj, 1e-3, &ne.jte))
+    });
+    c.bench_function("loss_501x5-40-2", |b| {
+        b.iter(|| neurocan_host::train::loss(&net, &samples))
     });
 }
 

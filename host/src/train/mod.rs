@@ -21,6 +21,7 @@
 
 pub mod init;
 pub mod jacobian;
+pub mod solve;
 
 use std::time::{Duration, Instant};
 
@@ -609,12 +610,7 @@ fn single_run(
             }
             let mut accepted = false;
             while *m <= settings.mu_max {
-                let mut a = ne.jtj.clone();
-                for d in 0..a.nrows() {
-                    a[(d, d)] += *m;
-                }
-                if let Some(chol) = a.cholesky() {
-                    let step = chol.solve(&ne.jte);
+                if let Some(step) = solve::damped_cholesky_solve(&ne.jtj, *m, &ne.jte) {
                     let trial = &weights + &step;
                     net.set_parameters(trial.as_slice());
                     let trial_loss = train_eval.loss(net);
