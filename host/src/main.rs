@@ -1,4 +1,15 @@
 //! `neurocan`: the NeuroCAN command line.
-fn main() -> anyhow::Result<()> {
-    neurocan_host::cli::run()
+//!
+//! An error is printed as one line on stderr (`neurocan: <what>: <why>: <cause>`, the
+//! anyhow chain joined with `: `) and the exit status is 1.
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    match neurocan_host::cli::run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("neurocan: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -325,3 +325,105 @@ impl ReferenceMlp {
         Ok(net)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn net() -> ReferenceMlp {
+        let mut net = ReferenceMlp::zeros(2, 3, 2, Activation::Tanh, false);
+        let p: Vec<f64> = (0..net.parameter_count())
+            .map(|i| 0.1 * i as f64 - 0.7)
+            .collect();
+        net.set_parameters(&p);
+        net.input_norm[0] = Scaling::to_unit_range(-2.0, 4.0);
+        net.output_denorm[1] = Scaling {
+            offset: 3.0,
+            scale: 0.5,
+        };
+        net.envelope = vec![(-2.0, 4.0), (-1.0, 1.0)];
+        net
+    }
+
+    #[test]
+    fn parameters_are_in_file_order_and_round_trip() {
+        let mut n = net();
+        let p = n.parameters();
+        assert_eq!(p.len(), 2 * 3 + 3 + 3 * 2);
+        // W1 row-major: row 0 is (w[0], w[1]).
+        assert_eq!(
+            (n.w1[(0, 0)], n.w1[(0, 1)], n.w1[(1, 0)]),
+            (p[0], p[1], p[2])
+        );
+        assert_eq!(n.b1[0], p[6]);
+        assert_eq!(n.w2[(0, 1)], p[10]);
+        n.set_parameters(&p);
+        assert_eq!(n.parameters(), p);
+    }
+
+    #[test]
+    fn predict_is_the_documented_formula() {
+        let n = net();
+        let x = [1.0, 0.5];
+        let xn = [(x[0] - 1.0) / 3.0, x[1]];
+        let h: Vec<f64> = (0..3)
+            .map(|j| (n.w1[(j, 0)] * xn[0] + n.w1[(j, 1)] * xn[1] + n.b1[j]).tanh())
+            .collect();
+        let y1: f64 = (0..3).map(|j| n.w2[(1, j)] * h[j]).sum::<f64>() * 0.5 + 3.0;
+        assert!((n.predict(&x)[1] - y1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn model_file_rounds_once_and_reads_back() {
+        let n = net();
+        let file = n.to_model_file("t", "unit test");
+        assert_eq!(file.weights.len(), n.parameter_count());
+        assert!(!file.layers[1].bias);
+        let bytes = file.to_bytes().unwrap();
+        let back = ReferenceMlp::from_model_file(&ModelFile::from_bytes(&bytes).unwrap()).unwrap();
+        for (a, b) in back.parameters().iter().zip(n.parameters()) {
+            assert_eq!(*a, f64::from(b as f32));
+        }
+        assert_eq!(back.envelope, n.envelope);
+        assert_eq!(back.input_norm[0].scale, f64::from((1.0f64 / 3.0) as f32));
+    }
+
+    #[test]
+    fn a_model_without_hidden_bias_reads_with_zero_biases() {
+        let mut file = net().to_model_file("t", "");
+        file.layers[0].bias = false;
+        file.weights.drain(6..9);
+        let back = ReferenceMlp::from_model_file(&file).unwrap();
+        assert!(back.b1.iter().all(|b| *b == 0.0));
+        assert_eq!(back.w2[(0, 0)], f64::from(file.weights[6]));
+    }
+
+    #[test]
+    fn other_models_are_refused() {
+        let mut file = net().to_model_file("t", "");
+        file.kind = NetworkKind::Som;
+        assert_eq!(
+            ReferenceMlp::from_model_file(&file)
+                .unwrap_err()
+                .to_string(),
+            "model kind is som, expected mlp"
+        );
+        let mut file = net().to_model_file("t", "");
+        file.layers[1].activation = Activation::Sigmoid;
+        assert_eq!(
+            ReferenceMlp::from_model_file(&file).unwrap_err(),
+            ReferenceError::Activation {
+                layer: 1,
+                found: Activation::Sigmoid
+            }
+        );
+        let mut file = net().to_model_file("t", "");
+        file.weights.pop();
+        assert_eq!(
+            ReferenceMlp::from_model_file(&file)
+                .unwrap_err()
+                .to_string(),
+            "weights: expected 15, found 14"
+        );
+    }
+}

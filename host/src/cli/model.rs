@@ -1,4 +1,7 @@
 //! `neurocan model …`: inspect, export to JSON and import from JSON.
+//!
+//! Every error names the file it is about and what is wrong with it, in one line (the
+//! decoder's and the JSON reader's messages name the field or check that failed).
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
@@ -17,8 +20,9 @@ pub enum ModelCommand {
     Export {
         /// The model file.
         file: PathBuf,
-        /// Export as JSON (the only format for now).
-        #[arg(long)]
+        /// Export as JSON (the only format for now; required so that a later format is a
+        /// new flag, not a silent change).
+        #[arg(long, required = true)]
         json: bool,
         /// Output path (default: standard output).
         #[arg(short, long)]
@@ -67,9 +71,14 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
             let bytes = model
                 .to_bytes()
                 .map_err(|e| anyhow::anyhow!("{}: {e}", json.display()))?;
+            // to_bytes validated the model; decoding again checks the bytes themselves.
+            let crc = decode(&bytes)
+                .map_err(|e| {
+                    anyhow::anyhow!("{}: written model does not decode: {e}", json.display())
+                })?
+                .crc;
             std::fs::write(&out, &bytes)
                 .with_context(|| format!("{}: cannot write", out.display()))?;
-            let crc = decode(&bytes).map(|v| v.crc).unwrap_or_default();
             println!("{}: {} bytes, CRC {crc:#010x}", out.display(), bytes.len());
             Ok(())
         }
@@ -94,6 +103,15 @@ pub fn describe(view: &neurocan_shared::model::ModelView<'_>, len: usize) -> Str
         view.weights.len()
     );
     let _ = writeln!(s, "crc:         {:#010x} (ok)", view.crc);
+    let (lo, hi) = view
+        .weights
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), w| {
+            (lo.min(w), hi.max(w))
+        });
+    if !view.weights.is_empty() {
+        let _ = writeln!(s, "weights:     min {lo:+.6e} max {hi:+.6e}");
+    }
     for (i, l) in h.layers.iter().enumerate() {
         let _ = writeln!(
             s,

@@ -64,7 +64,7 @@ pub enum ModelFileError {
     /// Decoding refused the bytes.
     Decode(DecodeError),
     /// The JSON does not fit the schema; `path` names the field (`weights[3]`,
-    /// `layers[0].activation`, or `.` for the whole document).
+    /// `layers[0].activation`, or `.` for the whole document, which the message omits).
     Json {
         /// Path of the offending field.
         path: String,
@@ -85,6 +85,7 @@ impl core::fmt::Display for ModelFileError {
             ),
             Self::Encode(e) => e.fmt(f),
             Self::Decode(e) => e.fmt(f),
+            Self::Json { path, message } if path == "." => write!(f, "{message}"),
             Self::Json { path, message } => write!(f, "field {path}: {message}"),
         }
     }
