@@ -26,12 +26,13 @@
 
 use core::fmt;
 
+use neurocan_shared::model::{self, DecodeError};
 use neurocan_shared::plant::{Dynamics, Integrator};
 
 use crate::control::lqr::LqrConfig;
-use crate::control::nctc::{NctcConfig, SafeLaw};
+use crate::control::nctc::{InverseNet, Nctc, NctcConfig, SafeLaw};
 use crate::control::pd::PdConfig;
-use crate::control::{Controller, PendulumState, Reference, StepFlags};
+use crate::control::{ConfigError, Controller, PendulumState, Reference, StepFlags};
 
 /// The activation kernel this build's controllers use (`fast` with the `fast-math` feature).
 pub const KERNEL: &str = if cfg!(feature = "fast-math") {
@@ -78,6 +79,41 @@ pub const NCTC: NctcConfig = NctcConfig {
     torque_limit: TORQUE_LIMIT,
     fallback: SafeLaw::Lqr(LQR),
 };
+
+/// Why the NCTC of a twin scenario cannot be built.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum SetupError {
+    /// A model file does not decode, or is not a 5-20-1 MLP.
+    Model(DecodeError),
+    /// The controller configuration is refused.
+    Config(ConfigError),
+}
+
+impl fmt::Display for SetupError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Model(e) => write!(f, "twin model file: {e}"),
+            Self::Config(e) => write!(f, "twin controller configuration: {e}"),
+        }
+    }
+}
+
+impl core::error::Error for SetupError {}
+
+/// The twin's NCTC ([`NCTC`] gains) with the nets `n_CR` and `n_u` from model files.
+///
+/// The twin scenario uses the golden 5-20-1 net (`tests/golden/mlp_5_20_1.ncan`, trained-like
+/// random weights) for both: the trace then pins the NCTC arithmetic, both forward passes,
+/// the envelope checks and the LQR fallback bit for bit, not the control quality, which needs
+/// nets trained on the plant (`cargo xtask train`).
+pub fn nctc_from_models(n_cr: &[u8], n_u: &[u8]) -> Result<Nctc, SetupError> {
+    let net = |bytes: &[u8]| -> Result<InverseNet, SetupError> {
+        let view = model::decode(bytes).map_err(SetupError::Model)?;
+        InverseNet::from_model(&view).map_err(|e| SetupError::Model(e.into()))
+    };
+    Nctc::new(NCTC, net(n_cr)?, net(n_u)?).map_err(SetupError::Config)
+}
 
 /// One closed-loop run: where it starts, what it tracks and for how long.
 #[derive(Clone, Copy, Debug, PartialEq)]

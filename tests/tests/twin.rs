@@ -60,6 +60,24 @@ fn pd_trace_is_bit_identical_to_the_cortex_m4() {
 }
 
 #[test]
+fn nctc_trace_is_bit_identical_to_the_cortex_m4() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("golden/mlp_5_20_1.ncan");
+    let model = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut nctc = twin::nctc_from_models(&model, &model).unwrap();
+    let host = host_trace(&mut nctc, &twin::tilt("nctc"));
+    // Both laws must appear, or the trace would not pin the nets' arithmetic.
+    assert!(
+        host.lines().skip(1).any(|row| row.ends_with("----")),
+        "no nominal NCTC step"
+    );
+    assert!(
+        host.lines().skip(1).any(|row| row.ends_with("-ef-")),
+        "no fallback step"
+    );
+    assert_same_as_target("nctc", &host);
+}
+
+#[test]
 fn lqr_trace_is_bit_identical_to_the_cortex_m4() {
     let mut lqr = Lqr::new(twin::LQR).unwrap();
     let host = host_trace(&mut lqr, &twin::tilt("lqr"));

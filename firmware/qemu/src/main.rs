@@ -3,9 +3,12 @@
 //! `cargo xtask qemu` builds and runs this image and splits what it prints into sections
 //! (`## golden NAME` are compared with `golden/NAME.txt`, `## report NAME` are measurements):
 //!
-//! - `twin-pd`, `twin-lqr`: the closed loop of `firmware::twin` on the target, one row per
-//!   control period in IEEE bit patterns; the host test `tests/tests/twin.rs` runs the same
-//!   code on x86-64 against the same golden files.
+//! - `vectors`: H1's golden vectors (`tests/golden/*.vectors`, embedded at build time) run
+//!   through the firmware `Mlp` on the target and compared bit for bit *on the target* with
+//!   the host's outputs; the section holds the pass/fail counts, and any mismatch fails the run.
+//! - `twin-pd`, `twin-lqr`, `twin-nctc`: the closed loop of `firmware::twin` on the target,
+//!   one row per control period in IEEE bit patterns; the host test `tests/tests/twin.rs`
+//!   runs the same code on x86-64 against the same golden files.
 //! - `instructions`: instructions per forward pass and per control step (see [`icount`]).
 //!
 //! The image exits with status 1 if any check on the target failed, if a line could not be
@@ -20,8 +23,12 @@ mod icount;
 use core::hint::black_box;
 
 use cortex_m_rt::entry;
-use neurocan_firmware::control::{Controller, Lqr, Pd, PendulumState, Reference};
+use nalgebra::SVector;
+use neurocan_firmware::control::{Controller, Lqr, Nctc, Pd, PendulumState, Reference};
+use neurocan_firmware::nn::{DefaultKernel, Exact, Kernel, Mlp};
 use neurocan_firmware::twin::{self, Header, Scenario};
+use neurocan_shared::golden::GoldenVectors;
+use neurocan_shared::model;
 use neurocan_shared::plant::furuta::THESIS_LAB;
 use neurocan_shared::plant::{FurutaPendulum, Integrator};
 
@@ -35,6 +42,101 @@ const COUNT_STATE: PendulumState = PendulumState {
     alpha_rate: -0.1,
     beta_rate: 0.05,
 };
+
+/// The identifier-sized golden net and its vectors (H1's files, embedded at build time).
+static MLP_5_40_2: &[u8] = include_bytes!("../../../tests/golden/mlp_5_40_2.ncan");
+static VECTORS_5_40_2: &[u8] = include_bytes!("../../../tests/golden/mlp_5_40_2.vectors");
+/// The controller-sized golden net and its vectors.
+static MLP_5_20_1: &[u8] = include_bytes!("../../../tests/golden/mlp_5_20_1.ncan");
+static VECTORS_5_20_1: &[u8] = include_bytes!("../../../tests/golden/mlp_5_20_1.vectors");
+
+/// Printed mismatches per net at most (the count covers all of them).
+const SHOWN_MISMATCHES: usize = 8;
+
+/// Build `Mlp<I, H, O>` from `model_bytes`, run every golden vector through it with the
+/// exact kernel (the one the vectors were made with) and compare the output bits on the
+/// target. Prints one summary line (and the first mismatches); returns the net if it built.
+fn check_vectors<const I: usize, const H: usize, const O: usize>(
+    console: &mut Console,
+    name: &str,
+    model_bytes: &[u8],
+    vector_bytes: &[u8],
+) -> Option<Mlp<I, H, O>> {
+    let mlp = match model::decode(model_bytes) {
+        Ok(view) => match Mlp::<I, H, O>::from_model(&view) {
+            Ok(mlp) => mlp,
+            Err(e) => {
+                outln!(console, "{name}: model refused: {e}");
+                console.fail();
+                return None;
+            }
+        },
+        Err(e) => {
+            outln!(console, "{name}: model does not decode: {e}");
+            console.fail();
+            return None;
+        }
+    };
+    let golden = match GoldenVectors::parse(vector_bytes) {
+        Ok(golden) => golden,
+        Err(e) => {
+            outln!(console, "{name}: vectors do not parse: {e}");
+            console.fail();
+            return Some(mlp);
+        }
+    };
+    if golden.model_crc() != mlp.model_crc() {
+        outln!(
+            console,
+            "{name}: vectors are for model CRC {:08x}, the model is {:08x}",
+            golden.model_crc(),
+            mlp.model_crc()
+        );
+        console.fail();
+        return Some(mlp);
+    }
+    let records = match golden.records::<I, O>() {
+        Ok(records) => records,
+        Err(e) => {
+            outln!(console, "{name}: {e}");
+            console.fail();
+            return Some(mlp);
+        }
+    };
+    let (mut vectors, mut outputs, mut identical, mut shown) = (0usize, 0usize, 0usize, 0usize);
+    for (index, record) in records.enumerate() {
+        let y: [f32; O] = mlp
+            .forward_with::<Exact>(&SVector::from(record.inputs))
+            .output
+            .into();
+        vectors += 1;
+        for (k, (got, want)) in y.iter().zip(record.output_bits.iter()).enumerate() {
+            outputs += 1;
+            if got.to_bits() == *want {
+                identical += 1;
+            } else if shown < SHOWN_MISMATCHES {
+                shown += 1;
+                outln!(
+                    console,
+                    "{name}: vector {index} output {k}: expected {want:08x}, got {:08x}",
+                    got.to_bits()
+                );
+            }
+        }
+    }
+    let differ = outputs - identical;
+    outln!(
+        console,
+        "{name}: model crc {:08x}, kernel {}, {vectors} vectors, {outputs} outputs: \
+         {identical} bit-identical, {differ} differ",
+        mlp.model_crc(),
+        golden.kernel().name()
+    );
+    if differ > 0 || vectors != golden.len() || vectors == 0 {
+        console.fail();
+    }
+    Some(mlp)
+}
 
 /// Print one closed-loop trace as a golden section.
 fn trace<C: Controller>(
@@ -69,6 +171,89 @@ fn count_step<C: Controller>(
     }
 }
 
+/// Print the instructions of one forward pass of `mlp` with kernel `K`, and return them.
+fn count_forward<K: Kernel, const I: usize, const H: usize, const O: usize>(
+    console: &mut Console,
+    counter: &mut InstructionCounter,
+    name: &str,
+    kernel: &str,
+    mlp: &Mlp<I, H, O>,
+    x: &SVector<f32, I>,
+    tanh: Option<icount::Instructions>,
+) {
+    match counter.measure(200, || mlp.forward_with::<K>(black_box(x)).output) {
+        Ok(n) => {
+            let macs = Mlp::<I, H, O>::MULTIPLY_ADDS as u64;
+            match tanh {
+                Some(t) => {
+                    let budget = macs * 100 + H as u64 * t.centi;
+                    outln!(
+                        console,
+                        "{name} forward ({kernel} kernel): {n} instructions; {macs} multiply-adds \
+                         + {H} x tanh ({t}) = {} -> ratio {}",
+                        icount::Instructions { centi: budget },
+                        Ratio(n.centi, budget)
+                    );
+                }
+                None => outln!(
+                    console,
+                    "{name} forward ({kernel} kernel): {n} instructions"
+                ),
+            }
+        }
+        Err(e) => {
+            outln!(console, "{name} forward ({kernel}): no count ({e})");
+            console.fail();
+        }
+    }
+}
+
+/// Instructions of one `tanh` of kernel `K`, averaged over inputs across a hidden layer's range.
+fn count_tanh<K: Kernel>(
+    console: &mut Console,
+    counter: &mut InstructionCounter,
+    kernel: &str,
+) -> Option<icount::Instructions> {
+    const INPUTS: [f32; 8] = [-2.5, -1.2, -0.6, -0.1, 0.05, 0.4, 0.9, 1.7];
+    match counter.measure(100, || {
+        let mut acc = 0.0f32;
+        for x in INPUTS {
+            acc += K::tanh(black_box(x));
+        }
+        acc
+    }) {
+        Ok(n) => {
+            // Subtract nothing for the loop and the sum: a hidden layer pays those too.
+            let per_call = icount::Instructions {
+                centi: n.centi / INPUTS.len() as u64,
+            };
+            outln!(
+                console,
+                "tanh ({kernel} kernel): {per_call} instructions per call"
+            );
+            Some(per_call)
+        }
+        Err(e) => {
+            outln!(console, "tanh ({kernel}): no count ({e})");
+            console.fail();
+            None
+        }
+    }
+}
+
+/// `a / b` with two decimals.
+struct Ratio(u64, u64);
+
+impl core::fmt::Display for Ratio {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        if self.1 == 0 {
+            return f.write_str("n/a");
+        }
+        let centi = self.0 * 100 / self.1;
+        write!(f, "{}.{:02}", centi / 100, centi % 100)
+    }
+}
+
 #[entry]
 fn main() -> ! {
     let mut console = Console::open();
@@ -94,8 +279,24 @@ fn main() -> ! {
         }
     };
 
+    outln!(console, "## golden vectors");
+    let identifier =
+        check_vectors::<5, 40, 2>(&mut console, "mlp_5_40_2", MLP_5_40_2, VECTORS_5_40_2);
+    let inverse = check_vectors::<5, 20, 1>(&mut console, "mlp_5_20_1", MLP_5_20_1, VECTORS_5_20_1);
+
     trace(&mut console, &plant, &mut pd, &twin::tilt("pd"));
     trace(&mut console, &plant, &mut lqr, &twin::tilt("lqr"));
+    let mut nctc: Option<Nctc> = match twin::nctc_from_models(MLP_5_20_1, MLP_5_20_1) {
+        Ok(nctc) => Some(nctc),
+        Err(e) => {
+            outln!(console, "## report error\n{e}");
+            console.fail();
+            None
+        }
+    };
+    if let Some(nctc) = &mut nctc {
+        trace(&mut console, &plant, nctc, &twin::tilt("nctc"));
+    }
 
     outln!(console, "## report instructions");
     outln!(
@@ -103,8 +304,60 @@ fn main() -> ! {
         "method: -icount shift=0, SysTick at 40 instructions per tick, loop overhead removed; \
          instructions, not cycles"
     );
+    let kernel = twin::KERNEL;
+    let tanh_exact = count_tanh::<Exact>(&mut console, &mut counter, "exact");
+    let tanh_default = count_tanh::<DefaultKernel>(&mut console, &mut counter, kernel);
+    let x = SVector::<f32, 5>::from([0.5, 0.05, 0.02, -0.1, 0.05]);
+    if let Some(mlp) = &identifier {
+        count_forward::<Exact, 5, 40, 2>(
+            &mut console,
+            &mut counter,
+            "Mlp<5,40,2>",
+            "exact",
+            mlp,
+            &x,
+            tanh_exact,
+        );
+        count_forward::<DefaultKernel, 5, 40, 2>(
+            &mut console,
+            &mut counter,
+            "Mlp<5,40,2>",
+            kernel,
+            mlp,
+            &x,
+            tanh_default,
+        );
+    }
+    if let Some(mlp) = &inverse {
+        count_forward::<Exact, 5, 20, 1>(
+            &mut console,
+            &mut counter,
+            "Mlp<5,20,1>",
+            "exact",
+            mlp,
+            &x,
+            tanh_exact,
+        );
+        count_forward::<DefaultKernel, 5, 20, 1>(
+            &mut console,
+            &mut counter,
+            "Mlp<5,20,1>",
+            kernel,
+            mlp,
+            &x,
+            tanh_default,
+        );
+    }
     count_step(&mut console, &mut counter, "pd", &mut pd);
     count_step(&mut console, &mut counter, "lqr", &mut lqr);
+    if let Some(nctc) = &mut nctc {
+        count_step(
+            &mut console,
+            &mut counter,
+            "nctc (two Mlp<5,20,1>, fast kernel)",
+            nctc,
+        );
+    }
     let x = twin::tilt("count").initial;
     match counter.measure(20, || {
         Integrator::DEFAULT.step(&plant, black_box(&x), black_box(0.5))
