@@ -10,6 +10,7 @@
 pub mod can;
 pub mod cli;
 pub mod control;
+pub mod data;
 pub mod reference;
 pub mod signals;
 pub mod train;

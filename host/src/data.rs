@@ -1,0 +1,734 @@
+//! Pendulum data sets: time, input, `q = [α, β]`, `q̇`, `q̈` per sample, made by simulating a
+//! plant or read from a rig's log, with contiguous train/validation/test splits, optional
+//! measurement noise and encoder quantisation, and CSV import/export.
+//!
+//! # CSV format
+//!
+//! Lines starting with `#` are comments. The first other line is the header; each header
+//! cell is `name[unit]`, in any order, and columns with other names are ignored:
+//!
+//! ```text
+//! time[s],u[N*m],alpha[rad],beta[rad],alpha_rate[rad/s],beta_rate[rad/s],alpha_accel[rad/s^2],beta_accel[rad/s^2]
+//! ```
+//!
+//! `time`, `u`, `alpha` and `beta` are required; `u` is `[N*m]` (torque) or `[V]` (motor
+//! voltage). Angles are radians with `beta = 0` upright (see `neurocan_shared::plant::furuta`).
+//! Rates and accelerations may be missing: then they are derived by central differences
+//! (one-sided at the ends), rates from angles and accelerations from rates. Time must be
+//! strictly increasing. Every error names the line (1-based, counting comments) and the
+//! column (1-based, with its header name).
+
+use std::fmt::Write as _;
+use std::io::{BufRead, Write};
+
+use nalgebra::DMatrix;
+use neurocan_shared::plant::{Dynamics, FurutaPendulum, Integrator};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::train::Samples;
+
+/// What the input column means.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InputUnit {
+    /// Torque on the arm (N·m).
+    Torque,
+    /// Motor voltage (V).
+    Voltage,
+}
+
+impl InputUnit {
+    /// The unit as written in the CSV header.
+    pub fn header_unit(self) -> &'static str {
+        match self {
+            Self::Torque => "N*m",
+            Self::Voltage => "V",
+        }
+    }
+}
+
+/// A sampled pendulum trajectory.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trajectory {
+    /// Sample times (s), strictly increasing.
+    pub time: Vec<f64>,
+    /// Input applied from this sample to the next (zero-order hold).
+    pub input: Vec<f64>,
+    /// What the input is.
+    pub input_unit: InputUnit,
+    /// `[α, β]` (rad).
+    pub q: Vec<[f64; 2]>,
+    /// `[α̇, β̇]` (rad/s).
+    pub qd: Vec<[f64; 2]>,
+    /// `[α̈, β̈]` (rad/s²).
+    pub qdd: Vec<[f64; 2]>,
+}
+
+/// The three contiguous blocks of a data set.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Split {
+    /// First block: training.
+    pub train: Trajectory,
+    /// Second block: validation (early stopping).
+    pub validation: Trajectory,
+    /// The rest: test.
+    pub test: Trajectory,
+}
+
+/// Why a split is impossible.
+#[derive(Debug, Error, PartialEq)]
+#[error("cannot split {available} samples into {train} training + {validation} validation + at least 1 test")]
+pub struct SplitError {
+    /// Samples in the set.
+    pub available: usize,
+    /// Training samples asked for.
+    pub train: usize,
+    /// Validation samples asked for.
+    pub validation: usize,
+}
+
+impl Trajectory {
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.time.len()
+    }
+
+    /// Whether there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.time.is_empty()
+    }
+
+    /// The state `[α, β, α̇, β̇]` of sample `k`.
+    pub fn state(&self, k: usize) -> [f64; 4] {
+        [self.q[k][0], self.q[k][1], self.qd[k][0], self.qd[k][1]]
+    }
+
+    /// Samples `start..start + len` (clamped).
+    pub fn slice(&self, start: usize, len: usize) -> Trajectory {
+        let start = start.min(self.len());
+        let end = (start + len).min(self.len());
+        Trajectory {
+            time: self.time[start..end].to_vec(),
+            input: self.input[start..end].to_vec(),
+            input_unit: self.input_unit,
+            q: self.q[start..end].to_vec(),
+            qd: self.qd[start..end].to_vec(),
+            qdd: self.qdd[start..end].to_vec(),
+        }
+    }
+
+    /// Contiguous blocks: the first `train` samples, the next `validation`, the rest as test.
+    pub fn split(&self, train: usize, validation: usize) -> Result<Split, SplitError> {
+        if train == 0 || train + validation >= self.len() {
+            return Err(SplitError {
+                available: self.len(),
+                train,
+                validation,
+            });
+        }
+        Ok(Split {
+            train: self.slice(0, train),
+            validation: self.slice(train, validation),
+            test: self.slice(train + validation, self.len()),
+        })
+    }
+
+    /// The identifier's samples: inputs `[u, α, β, α̇, β̇]`, targets `[α̈, β̈]`.
+    pub fn identifier_samples(&self) -> Samples {
+        let n = self.len();
+        let inputs = DMatrix::from_fn(n, 5, |k, c| match c {
+            0 => self.input[k],
+            1 | 2 => self.q[k][c - 1],
+            _ => self.qd[k][c - 3],
+        });
+        let targets = DMatrix::from_fn(n, 2, |k, c| self.qdd[k][c]);
+        Samples { inputs, targets }
+    }
+
+    /// Largest `|value|` per channel: `[u, α, β, α̇, β̇, α̈, β̈]`, for reports.
+    pub fn peaks(&self) -> [f64; 7] {
+        let mut p = [0.0f64; 7];
+        for k in 0..self.len() {
+            let row = [
+                self.input[k],
+                self.q[k][0],
+                self.q[k][1],
+                self.qd[k][0],
+                self.qd[k][1],
+                self.qdd[k][0],
+                self.qdd[k][1],
+            ];
+            for (m, v) in p.iter_mut().zip(row) {
+                *m = m.max(v.abs());
+            }
+        }
+        p
+    }
+}
+
+/// Simulate `dynamics` from `x0` under `inputs` (one per sample, zero-order hold):
+/// sample `k` holds the state at `t = k·dt` and the accelerations `f(x_k, u_k)`.
+pub fn simulate<D: Dynamics<4>>(
+    dynamics: &D,
+    integrator: &Integrator,
+    x0: [f64; 4],
+    inputs: &[f64],
+    input_unit: InputUnit,
+) -> Trajectory {
+    let n = inputs.len();
+    let dt = integrator.sample_period();
+    let mut t = Trajectory {
+        time: Vec::with_capacity(n),
+        input: inputs.to_vec(),
+        input_unit,
+        q: Vec::with_capacity(n),
+        qd: Vec::with_capacity(n),
+        qdd: Vec::with_capacity(n),
+    };
+    let mut x = x0;
+    for (k, &u) in inputs.iter().enumerate() {
+        let f = dynamics.derivative(&x, u);
+        t.time.push(k as f64 * dt);
+        t.q.push([x[0], x[1]]);
+        t.qd.push([x[2], x[3]]);
+        t.qdd.push([f[2], f[3]]);
+        x = integrator.step(dynamics, &x, u);
+    }
+    t
+}
+
+/// Simulate a Furuta pendulum (the input unit follows its actuation).
+pub fn simulate_plant(
+    plant: &FurutaPendulum,
+    integrator: &Integrator,
+    x0: [f64; 4],
+    inputs: &[f64],
+) -> Trajectory {
+    let unit = match plant.actuation() {
+        neurocan_shared::plant::furuta::Actuation::Torque => InputUnit::Torque,
+        neurocan_shared::plant::furuta::Actuation::Voltage => InputUnit::Voltage,
+    };
+    simulate(plant, integrator, x0, inputs, unit)
+}
+
+/// Measurement imperfections added to a clean trajectory.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Measurement {
+    /// Encoder resolution; angles are rounded to whole counts (none: no quantisation).
+    pub encoder_counts_per_rev: Option<u32>,
+    /// Standard deviation of Gaussian noise on the angles (rad), after quantisation.
+    pub angle_noise: f64,
+    /// Standard deviation of the noise on the rates (rad/s).
+    pub rate_noise: f64,
+    /// Standard deviation of the noise on the accelerations (rad/s²).
+    pub accel_noise: f64,
+    /// Seed of the noise.
+    pub seed: u64,
+}
+
+impl Default for Measurement {
+    fn default() -> Self {
+        Self {
+            encoder_counts_per_rev: None,
+            angle_noise: 0.0,
+            rate_noise: 0.0,
+            accel_noise: 0.0,
+            seed: 0,
+        }
+    }
+}
+
+fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
+    // Box–Muller; u1 in (0, 1] so the logarithm is finite.
+    let u1: f64 = 1.0 - rng.random::<f64>();
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+}
+
+impl Measurement {
+    /// Whether this adds nothing.
+    pub fn is_clean(&self) -> bool {
+        self.encoder_counts_per_rev.is_none()
+            && self.angle_noise == 0.0
+            && self.rate_noise == 0.0
+            && self.accel_noise == 0.0
+    }
+
+    /// Check the fields; the error names the bad one.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("angle_noise", self.angle_noise),
+            ("rate_noise", self.rate_noise),
+            ("accel_noise", self.accel_noise),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!(
+                    "measurement field `{name}` must be finite and >= 0"
+                ));
+            }
+        }
+        if self.encoder_counts_per_rev == Some(0) {
+            return Err("measurement field `encoder_counts_per_rev` must be at least 1".into());
+        }
+        Ok(())
+    }
+
+    /// The trajectory as this measurement chain would report it.
+    pub fn apply(&self, clean: &Trajectory) -> Trajectory {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+        let mut t = clean.clone();
+        let quantum = self
+            .encoder_counts_per_rev
+            .map(|c| 2.0 * std::f64::consts::PI / f64::from(c));
+        for k in 0..t.len() {
+            for c in 0..2 {
+                let mut a = t.q[k][c];
+                if let Some(step) = quantum {
+                    a = (a / step).round() * step;
+                }
+                t.q[k][c] = a + self.angle_noise * gaussian(&mut rng);
+                t.qd[k][c] += self.rate_noise * gaussian(&mut rng);
+                t.qdd[k][c] += self.accel_noise * gaussian(&mut rng);
+            }
+        }
+        t
+    }
+}
+
+/// Why a CSV cannot be read. Line and column numbers are 1-based.
+#[derive(Debug, Error, PartialEq)]
+pub enum CsvError {
+    /// No header line.
+    #[error("no header line (expected {})", HEADER)]
+    NoHeader,
+    /// A required column is absent.
+    #[error("line {line}: header has no `{name}` column (expected {})", HEADER)]
+    MissingColumn {
+        /// The header's line.
+        line: usize,
+        /// The missing column.
+        name: &'static str,
+    },
+    /// A header cell is not `name[unit]`, or has the wrong unit.
+    #[error("line {line} column {column}: `{cell}` has unit [{found}], expected [{expected}]")]
+    WrongUnit {
+        /// The header's line.
+        line: usize,
+        /// Column number.
+        column: usize,
+        /// The cell.
+        cell: String,
+        /// Unit found.
+        found: String,
+        /// Unit(s) accepted.
+        expected: &'static str,
+    },
+    /// A column appears twice.
+    #[error("line {line} column {column}: `{name}` appears twice")]
+    DuplicateColumn {
+        /// The header's line.
+        line: usize,
+        /// Column number of the second one.
+        column: usize,
+        /// Its name.
+        name: String,
+    },
+    /// A data row has the wrong number of cells.
+    #[error("line {line}: {found} cells, the header has {expected}")]
+    RowLength {
+        /// Line number.
+        line: usize,
+        /// Header cells.
+        expected: usize,
+        /// Cells found.
+        found: usize,
+    },
+    /// A cell is not a number.
+    #[error("line {line} column {column} ({name}): `{text}` is not a number")]
+    BadNumber {
+        /// Line number.
+        line: usize,
+        /// Column number.
+        column: usize,
+        /// Column name.
+        name: String,
+        /// The cell.
+        text: String,
+    },
+    /// A cell is NaN or infinite.
+    #[error("line {line} column {column} ({name}): value is not finite")]
+    NonFinite {
+        /// Line number.
+        line: usize,
+        /// Column number.
+        column: usize,
+        /// Column name.
+        name: String,
+    },
+    /// Time does not increase.
+    #[error("line {line} column {column} (time): {found} s does not follow {previous} s (time must increase)")]
+    NonMonotonicTime {
+        /// Line number.
+        line: usize,
+        /// Column number of `time`.
+        column: usize,
+        /// Previous time.
+        previous: f64,
+        /// This time.
+        found: f64,
+    },
+    /// Too few rows to differentiate.
+    #[error("{found} data rows; at least 3 are needed")]
+    TooShort {
+        /// Rows found.
+        found: usize,
+    },
+    /// Reading failed.
+    #[error("line {line}: {message}")]
+    Io {
+        /// Line number.
+        line: usize,
+        /// The I/O error.
+        message: String,
+    },
+}
+
+/// The documented header, as written by [`write_csv`] for a torque input.
+pub const HEADER: &str = "time[s],u[N*m],alpha[rad],beta[rad],alpha_rate[rad/s],beta_rate[rad/s],alpha_accel[rad/s^2],beta_accel[rad/s^2]";
+
+const COLUMNS: [(&str, &str); 8] = [
+    ("time", "s"),
+    ("u", "N*m or V"),
+    ("alpha", "rad"),
+    ("beta", "rad"),
+    ("alpha_rate", "rad/s"),
+    ("beta_rate", "rad/s"),
+    ("alpha_accel", "rad/s^2"),
+    ("beta_accel", "rad/s^2"),
+];
+
+/// Write a trajectory in the documented format.
+pub fn write_csv(t: &Trajectory, mut out: impl Write) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "# NeuroCAN pendulum trajectory: angles in rad with beta = 0 upright, input held from each sample to the next"
+    )?;
+    let header = HEADER.replace("N*m", t.input_unit.header_unit());
+    writeln!(out, "{header}")?;
+    let mut line = String::new();
+    for k in 0..t.len() {
+        line.clear();
+        let cells = [
+            t.time[k],
+            t.input[k],
+            t.q[k][0],
+            t.q[k][1],
+            t.qd[k][0],
+            t.qd[k][1],
+            t.qdd[k][0],
+            t.qdd[k][1],
+        ];
+        for (i, v) in cells.iter().enumerate() {
+            if i > 0 {
+                line.push(',');
+            }
+            // `{}` prints the shortest text that reads back to the same f64.
+            let _ = write!(line, "{v}");
+        }
+        writeln!(out, "{line}")?;
+    }
+    Ok(())
+}
+
+fn central_difference(time: &[f64], values: &[f64]) -> Vec<f64> {
+    let n = values.len();
+    (0..n)
+        .map(|k| {
+            let (a, b) = match k {
+                0 => (0, 1),
+                _ if k == n - 1 => (n - 2, n - 1),
+                _ => (k - 1, k + 1),
+            };
+            (values[b] - values[a]) / (time[b] - time[a])
+        })
+        .collect()
+}
+
+/// Read a trajectory in the documented format (see the module doc).
+pub fn read_csv(input: impl BufRead) -> Result<Trajectory, CsvError> {
+    let mut header: Option<(usize, Vec<String>)> = None;
+    let mut index = [None::<usize>; 8];
+    let mut unit = InputUnit::Torque;
+    let mut rows: Vec<[Option<f64>; 8]> = Vec::new();
+    let mut previous_time: Option<f64> = None;
+    for (number, line) in input.lines().enumerate() {
+        let line_no = number + 1;
+        let line = line.map_err(|e| CsvError::Io {
+            line: line_no,
+            message: e.to_string(),
+        })?;
+        let trimmed = line.trim();
+        if trimmed.is_empty() || trimmed.starts_with('#') {
+            continue;
+        }
+        let cells: Vec<&str> = trimmed.split(',').map(str::trim).collect();
+        let Some((_, names)) = &header else {
+            let mut names = Vec::with_capacity(cells.len());
+            for (c, cell) in cells.iter().enumerate() {
+                let (name, cell_unit) = match cell.split_once('[') {
+                    Some((n, rest)) => (n.trim(), rest.trim_end_matches(']').trim()),
+                    None => (cell.trim(), ""),
+                };
+                if let Some(slot) = COLUMNS.iter().position(|(n, _)| *n == name) {
+                    let expected = COLUMNS[slot].1;
+                    let ok = if slot == 1 {
+                        match cell_unit {
+                            "N*m" => {
+                                unit = InputUnit::Torque;
+                                true
+                            }
+                            "V" => {
+                                unit = InputUnit::Voltage;
+                                true
+                            }
+                            _ => false,
+                        }
+                    } else {
+                        cell_unit == expected
+                    };
+                    if !ok {
+                        return Err(CsvError::WrongUnit {
+                            line: line_no,
+                            column: c + 1,
+                            cell: (*cell).to_owned(),
+                            found: cell_unit.to_owned(),
+                            expected,
+                        });
+                    }
+                    if index[slot].is_some() {
+                        return Err(CsvError::DuplicateColumn {
+                            line: line_no,
+                            column: c + 1,
+                            name: name.to_owned(),
+                        });
+                    }
+                    index[slot] = Some(c);
+                }
+                names.push(name.to_owned());
+            }
+            for slot in 0..4 {
+                if index[slot].is_none() {
+                    return Err(CsvError::MissingColumn {
+                        line: line_no,
+                        name: COLUMNS[slot].0,
+                    });
+                }
+            }
+            header = Some((line_no, names));
+            continue;
+        };
+        if cells.len() != names.len() {
+            return Err(CsvError::RowLength {
+                line: line_no,
+                expected: names.len(),
+                found: cells.len(),
+            });
+        }
+        let mut row = [None; 8];
+        for (slot, col) in index.iter().enumerate() {
+            let Some(c) = *col else { continue };
+            let text = cells[c];
+            let value: f64 = text.parse().map_err(|_| CsvError::BadNumber {
+                line: line_no,
+                column: c + 1,
+                name: names[c].clone(),
+                text: text.to_owned(),
+            })?;
+            if !value.is_finite() {
+                return Err(CsvError::NonFinite {
+                    line: line_no,
+                    column: c + 1,
+                    name: names[c].clone(),
+                });
+            }
+            row[slot] = Some(value);
+        }
+        let time = row[0].unwrap_or_default();
+        if let Some(prev) = previous_time {
+            if time <= prev {
+                return Err(CsvError::NonMonotonicTime {
+                    line: line_no,
+                    column: index[0].map_or(1, |c| c + 1),
+                    previous: prev,
+                    found: time,
+                });
+            }
+        }
+        previous_time = Some(time);
+        rows.push(row);
+    }
+    if header.is_none() {
+        return Err(CsvError::NoHeader);
+    }
+    if rows.len() < 3 {
+        return Err(CsvError::TooShort { found: rows.len() });
+    }
+    let column = |slot: usize| -> Option<Vec<f64>> {
+        index[slot].map(|_| rows.iter().map(|r| r[slot].unwrap_or_default()).collect())
+    };
+    let time = column(0).unwrap_or_default();
+    let input = column(1).unwrap_or_default();
+    let alpha = column(2).unwrap_or_default();
+    let beta = column(3).unwrap_or_default();
+    let alpha_rate = column(4).unwrap_or_else(|| central_difference(&time, &alpha));
+    let beta_rate = column(5).unwrap_or_else(|| central_difference(&time, &beta));
+    let alpha_accel = column(6).unwrap_or_else(|| central_difference(&time, &alpha_rate));
+    let beta_accel = column(7).unwrap_or_else(|| central_difference(&time, &beta_rate));
+    let pair = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| [*x, *y]).collect();
+    Ok(Trajectory {
+        q: pair(&alpha, &beta),
+        qd: pair(&alpha_rate, &beta_rate),
+        qdd: pair(&alpha_accel, &beta_accel),
+        time,
+        input,
+        input_unit: unit,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use neurocan_shared::plant::furuta::THESIS_LAB;
+
+    fn sample_trajectory() -> Trajectory {
+        let plant = FurutaPendulum::new(THESIS_LAB).unwrap();
+        let inputs: Vec<f64> = (0..200).map(|k| (k as f64 * 0.05).sin()).collect();
+        simulate_plant(
+            &plant,
+            &Integrator::DEFAULT,
+            [0.0, std::f64::consts::PI, 0.0, 0.0],
+            &inputs,
+        )
+    }
+
+    fn read(text: &str) -> Result<Trajectory, CsvError> {
+        read_csv(text.as_bytes())
+    }
+
+    #[test]
+    fn csv_round_trips_exactly() {
+        let t = sample_trajectory();
+        let mut bytes = Vec::new();
+        write_csv(&t, &mut bytes).unwrap();
+        assert_eq!(read(std::str::from_utf8(&bytes).unwrap()).unwrap(), t);
+    }
+
+    #[test]
+    fn missing_rates_are_derived_from_angles() {
+        let t = sample_trajectory();
+        let mut text = String::from("time[s],u[N*m],alpha[rad],beta[rad]\n");
+        for k in 0..t.len() {
+            text += &format!("{},{},{},{}\n", t.time[k], t.input[k], t.q[k][0], t.q[k][1]);
+        }
+        let r = read(&text).unwrap();
+        for k in 1..t.len() - 1 {
+            assert!((r.qd[k][1] - t.qd[k][1]).abs() < 0.02 * (1.0 + t.qd[k][1].abs()));
+        }
+    }
+
+    #[test]
+    fn bad_csv_errors_name_line_and_column() {
+        let head = "time[s],u[N*m],alpha[rad],beta[rad]\n";
+        let e = read("time[s],u[N*m],alpha[rad]\n0,0,0\n").unwrap_err();
+        assert_eq!(
+            e,
+            CsvError::MissingColumn {
+                line: 1,
+                name: "beta"
+            }
+        );
+        let e = read("# c\ntime[s],u[N*m],alpha[deg],beta[rad]\n").unwrap_err();
+        assert!(
+            matches!(
+                e,
+                CsvError::WrongUnit {
+                    line: 2,
+                    column: 3,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("[deg]"));
+        let e = read(&format!("{head}0,0,0,0\n0.01,0,NaN,0\n")).unwrap_err();
+        assert_eq!(
+            e,
+            CsvError::NonFinite {
+                line: 3,
+                column: 3,
+                name: "alpha".into()
+            }
+        );
+        let e = read(&format!("{head}0,0,0,0\n0.01,0,0,0\n0.01,0,0,0\n")).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                CsvError::NonMonotonicTime {
+                    line: 4,
+                    column: 1,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let e = read(&format!("{head}0,0,x,0\n")).unwrap_err();
+        assert!(e.to_string().starts_with("line 2 column 3 (alpha)"), "{e}");
+        let e = read(&format!("{head}0,0,0\n")).unwrap_err();
+        assert_eq!(
+            e,
+            CsvError::RowLength {
+                line: 2,
+                expected: 4,
+                found: 3
+            }
+        );
+    }
+
+    #[test]
+    fn splits_are_contiguous_blocks() {
+        let t = sample_trajectory();
+        let s = t.split(120, 40).unwrap();
+        assert_eq!(s.train.len(), 120);
+        assert_eq!(s.validation.time[0], t.time[120]);
+        assert_eq!(s.test.time[0], t.time[160]);
+        assert_eq!(s.test.len(), 40);
+        assert!(t.split(150, 50).is_err());
+    }
+
+    #[test]
+    fn quantisation_rounds_to_counts_and_noise_is_seeded() {
+        let t = sample_trajectory();
+        let m = Measurement {
+            encoder_counts_per_rev: Some(2048),
+            ..Measurement::default()
+        };
+        let q = m.apply(&t);
+        let step = 2.0 * std::f64::consts::PI / 2048.0;
+        for k in 0..q.len() {
+            let counts = q.q[k][1] / step;
+            assert!((counts - counts.round()).abs() < 1e-9);
+            assert!((q.q[k][1] - t.q[k][1]).abs() <= 0.5 * step + 1e-12);
+        }
+        let noisy = Measurement {
+            rate_noise: 0.1,
+            seed: 4,
+            ..Measurement::default()
+        };
+        assert_eq!(noisy.apply(&t), noisy.apply(&t));
+        assert_ne!(noisy.apply(&t), t);
+    }
+}
