@@ -1,39 +1,50 @@
-//! The NeuroCAN firmware on a NUCLEO-F446RE (STM32F446RE, Cortex-M4F at 168 MHz, bxCAN).
+//! The NeuroCAN firmware node on a NUCLEO-F446RE (STM32F446RE, Cortex-M4F at 168 MHz, bxCAN).
 //!
 //! - Clocks: the ST-LINK's 8 MHz MCO as HSE (bypass), PLL to 168 MHz, APB1 at 42 MHz.
 //! - CAN1 on PB8 (RX) / PB9 (TX) at [`BITRATE`] through an external transceiver
-//!   (`README.md` has the wiring); `bxcan::Can` implements `embedded_can::nb::Can`.
-//! - TIM2 ticks the control period (`firmware::twin::PERIOD`, 100 Hz); each tick drains the
-//!   receive FIFO and runs one controller step.
-//! - Two model slots of `MAX_FILE_LEN` bytes each in RAM (`.bss`), for model files received
-//!   over CAN; none in flash yet (writing flash while the loop runs needs the sector-erase
-//!   timing worked out first).
+//!   (`README.md` has the wiring). bxcan's driver implements `embedded_can::nb::Can`;
+//!   [`BoardCan`] adds the node's [`CanFault`] to its error.
+//! - TIM5, a 32-bit hardware timer at 1 MHz, is the node's [`Clock`]: the control period,
+//!   the watchdog (5 periods without a sensor frame), telemetry and heartbeat all run on it.
+//! - `firmware::node::Node` (the same code as `fw-sim` and the host's in-process bus tests):
+//!   modes, watchdog, PD/LQR/NCTC and the model slots, which live in RAM inside the node
+//!   (two slots per NCTC net, decoded `Mlp<5, 20, 1>`, plus the ISO-TP receive buffer); the
+//!   node sits in a static (`.bss`), so the budget check in `cargo xtask flash` counts it.
+//!   Models are not stored in flash yet: erasing a 128 KiB sector stalls the flash for
+//!   seconds, which must not happen while the loop runs; that needs a design of its own.
+//! - The user LED LD2 (PA5) toggles once a second while the loop runs, and stays on when
+//!   the board could not be set up.
 //!
-//! No `unsafe` here: the HAL and `cortex_m::singleton!` own the register and static access.
+//! No `unsafe` here: the HAL, bxcan and `cortex_m::singleton!` own the register and static
+//! access. Bus-off is not reported to the node on this board: bxcan has no call for the
+//! error status register, and reading it directly would need `unsafe`.
 #![no_std]
 #![no_main]
 #![deny(unsafe_code)]
 
 use panic_halt as _;
 
+use core::cell::Cell;
+
 use bxcan::filter::Mask32;
-use bxcan::Fifo;
+use bxcan::{Fifo, OverrunError};
 use cortex_m_rt::entry;
-use neurocan_firmware::control::{Controller, Pd, PendulumState, Reference};
-use neurocan_firmware::twin;
-use neurocan_shared::model::MAX_FILE_LEN;
+use neurocan_firmware::node::{BusState, CanFault, Clock, Node, NodeConfig};
+use neurocan_shared::can::NodeId;
+use stm32f4xx_hal::gpio::{Output, PA5};
 use stm32f4xx_hal::rcc::Config;
-use stm32f4xx_hal::{pac, prelude::*};
+use stm32f4xx_hal::timer::CounterUs;
+use stm32f4xx_hal::{can::Can1, pac, prelude::*};
 
 /// CAN bit rate (bit/s).
 pub const BITRATE: u32 = 500_000;
+/// This board's node address on the bus.
+pub const NODE: u8 = 1;
 /// Time quanta per bit: 1 sync + 11 (BS1) + 2 (BS2), sample point at 12/14 = 85.7 %.
 const QUANTA: u32 = 14;
-/// Number of model slots.
-const SLOTS: usize = 2;
 
 /// The bxCAN `BTR` value for `bitrate` from the APB1 clock `pclk1`, if an integer prescaler
-/// gives it exactly with [`QUANTA`] quanta per bit.
+/// gives it exactly with [`QUANTA`] quanta per bit (42 MHz, 500 kbit/s: prescaler 6).
 const fn bit_timing(pclk1: u32, bitrate: u32) -> Option<u32> {
     let per_bit = bitrate * QUANTA;
     if per_bit == 0 || pclk1 % per_bit != 0 {
@@ -44,11 +55,74 @@ const fn bit_timing(pclk1: u32, bitrate: u32) -> Option<u32> {
         return None;
     }
     // SJW = 1, BS2 = 2, BS1 = 11 (each stored minus one), BRP stored minus one.
-    Some((2 - 1) << 20 | (11 - 1) << 16 | (prescaler - 1))
+    Some(((2 - 1) << 20) | ((11 - 1) << 16) | (prescaler - 1))
 }
 
-/// Stop here, visibly (the user LED LD2 on PA5 stays on), when the board cannot be set up.
-fn halt() -> ! {
+/// bxCAN's receive error (a FIFO overrun), with the bus state the node asks for.
+#[derive(Debug)]
+pub struct BoardCanError(OverrunError);
+
+impl embedded_can::Error for BoardCanError {
+    fn kind(&self) -> embedded_can::ErrorKind {
+        embedded_can::Error::kind(&self.0)
+    }
+}
+
+impl CanFault for BoardCanError {
+    fn bus_state(&self) -> Option<BusState> {
+        // An overrun says nothing about the error counters.
+        None
+    }
+}
+
+/// CAN1 through bxcan, as the node's driver.
+pub struct BoardCan(bxcan::Can<Can1>);
+
+impl embedded_can::nb::Can for BoardCan {
+    type Frame = bxcan::Frame;
+    type Error = BoardCanError;
+
+    fn transmit(&mut self, frame: &Self::Frame) -> nb::Result<Option<Self::Frame>, Self::Error> {
+        embedded_can::nb::Can::transmit(&mut self.0, frame).map_err(|e| e.map(BoardCanError))
+    }
+
+    fn receive(&mut self) -> nb::Result<Self::Frame, Self::Error> {
+        embedded_can::nb::Can::receive(&mut self.0).map_err(|e| e.map(BoardCanError))
+    }
+}
+
+/// TIM5 counting microseconds, extended to 64 bits (it wraps every 71.6 minutes; the main
+/// loop reads it far more often than that, which the extension relies on).
+pub struct BoardClock {
+    timer: CounterUs<pac::TIM5>,
+    last: Cell<u32>,
+    total: Cell<u64>,
+}
+
+impl BoardClock {
+    /// Counter period in ticks: `start` sets the auto-reload to `u32::MAX - 1`.
+    const PERIOD: u64 = u32::MAX as u64;
+}
+
+impl Clock for BoardClock {
+    fn now_us(&self) -> u64 {
+        let now = self.timer.now().ticks();
+        let last = self.last.get();
+        let elapsed = if now >= last {
+            u64::from(now - last)
+        } else {
+            Self::PERIOD - u64::from(last) + u64::from(now)
+        };
+        self.last.set(now);
+        let total = self.total.get().saturating_add(elapsed);
+        self.total.set(total);
+        total
+    }
+}
+
+/// Stop here with LD2 on: the board could not be set up.
+fn halt(led: &mut PA5<Output>) -> ! {
+    led.set_high();
     loop {
         cortex_m::asm::wfi();
     }
@@ -57,7 +131,9 @@ fn halt() -> ! {
 #[entry]
 fn main() -> ! {
     let Some(dp) = pac::Peripherals::take() else {
-        halt()
+        loop {
+            cortex_m::asm::wfi();
+        }
     };
     let mut rcc = dp.RCC.freeze(
         Config::hse(8.MHz())
@@ -70,8 +146,7 @@ fn main() -> ! {
     let gpiob = dp.GPIOB.split(&mut rcc);
 
     let Some(btr) = bit_timing(rcc.clocks.pclk1().raw(), BITRATE) else {
-        led.set_high();
-        halt()
+        halt(&mut led)
     };
     let mut can = bxcan::Can::builder(dp.CAN1.can((gpiob.pb9, gpiob.pb8), &mut rcc))
         .set_bit_timing(btr)
@@ -79,44 +154,33 @@ fn main() -> ! {
     can.modify_filters()
         .enable_bank(0, Fifo::Fifo0, Mask32::accept_all());
 
-    let Some(slots) =
-        cortex_m::singleton!(: [[u8; MAX_FILE_LEN]; SLOTS] = [[0; MAX_FILE_LEN]; SLOTS])
-    else {
-        led.set_high();
-        halt()
+    let mut timer = dp.TIM5.counter_us(&mut rcc);
+    if timer.start(u32::MAX.micros()).is_err() {
+        halt(&mut led)
+    }
+    let clock = BoardClock {
+        timer,
+        last: Cell::new(0),
+        total: Cell::new(0),
     };
-    let Ok(mut controller) = Pd::new(twin::PD) else {
-        led.set_high();
-        halt()
+    let Some(node_id) = NodeId::new(NODE) else {
+        halt(&mut led)
+    };
+    let Ok(node) = Node::<_, _>::new(BoardCan(can), clock, NodeConfig::new(node_id)) else {
+        halt(&mut led)
+    };
+    let Some(node) = cortex_m::singleton!(: Node<BoardCan, BoardClock> = node) else {
+        halt(&mut led)
     };
 
-    let mut period = dp.TIM2.counter_hz(&mut rcc);
-    if period.start(((1.0 / twin::PERIOD) as u32).Hz()).is_err() {
-        led.set_high();
-        halt()
+    let mut blink = dp.TIM2.counter_hz(&mut rcc);
+    if blink.start(2.Hz()).is_err() {
+        halt(&mut led)
     }
-    let mut frames: u32 = 0;
-    let mut ticks: u32 = 0;
-    let state = PendulumState::default();
     loop {
-        if nb::block!(period.wait()).is_err() {
-            continue;
-        }
-        ticks = ticks.wrapping_add(1);
-        while let Ok(frame) = can.receive() {
-            frames = frames.wrapping_add(1);
-            // Keep the last payload in slot 0's header until the node parses frames.
-            if let (Some(data), Some(slot)) = (frame.data(), slots.first_mut()) {
-                for (dst, src) in slot.iter_mut().zip(data.iter()) {
-                    *dst = *src;
-                }
-            }
-        }
-        let out = controller.step(&state, &Reference::default());
-        // Heartbeat: LD2 toggles every second while the loop keeps its period.
-        if ticks % 100 == 0 {
+        node.poll();
+        if blink.wait().is_ok() {
             led.toggle();
         }
-        core::hint::black_box((out, frames));
     }
 }
