@@ -12,5 +12,6 @@ pub mod cli;
 pub mod control;
 pub mod data;
 pub mod reference;
+pub mod report;
 pub mod signals;
 pub mod train;
