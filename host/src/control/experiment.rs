@@ -111,7 +111,7 @@ impl Default for ExperimentSettings {
             torque_limit: 10.0,
             start_deg: 30.0,
             setpoint_duration: 5.0,
-            servo_amplitude_deg: 20.0,
+            servo_amplitude_deg: 10.0,
             servo_frequency: 0.5,
             servo_duration: 10.0,
             // An encoder of 4096 counts/rev has a 1.5 mrad step; rates from differences at
@@ -422,8 +422,8 @@ pub fn run_experiments(
 /// The rows as a Markdown table.
 pub fn markdown_table(rows: &[ResultRow]) -> String {
     let mut out = String::from(
-        "| experiment | case | controller | settling <1° (s) | overshoot (°) | RMS error (°) | peak torque (N·m) | arm drift (rad/s) | final |α| (rad) | inside envelope | stayed up |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| experiment | case | controller | settling <1° (s) | overshoot (°) | RMS error (°) | RMS 2nd half (°) | peak torque (N·m) | arm drift (rad/s) | final |α| (rad) | inside envelope | up for (s) |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let m = &r.metrics;
@@ -436,18 +436,23 @@ pub fn markdown_table(rows: &[ResultRow]) -> String {
             format!("no ({:.0}% fallback)", 100.0 * m.fallback_fraction)
         };
         out.push_str(&format!(
-            "| {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.3} | {:.2} | {} | {} |\n",
+            "| {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.3} | {:.2} | {} | {} |\n",
             r.scenario.name(),
             r.case,
             r.controller.name(),
             settling,
             m.overshoot_deg,
             m.rms_error_deg,
+            m.rms_late_deg,
             m.peak_torque,
             m.arm_drift,
             m.final_arm_angle,
             envelope,
-            if m.stayed_up { "yes" } else { "no" },
+            if m.stayed_up {
+                "whole run".to_owned()
+            } else {
+                format!("{:.2}", m.time_up)
+            },
         ));
     }
     out

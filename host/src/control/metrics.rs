@@ -4,7 +4,7 @@
 //! to the end of the run; overshoot is the largest error of the sign opposite to the
 //! initial error (degrees); RMS error over the whole run (degrees); peak `|u|`; arm drift is
 //! the mean `|α̇|` over the second half of the run; "inside envelope" is whether no step
-//! raised `envelope_violation`.
+//! raised `envelope_violation`; "up for" is the time until `|β|` first reached 90°.
 
 use super::sim::Trace;
 
@@ -20,6 +20,9 @@ pub struct Metrics {
     pub overshoot_deg: f64,
     /// RMS of `e` (deg).
     pub rms_error_deg: f64,
+    /// RMS of `e` over the second half of the run (deg): the tracking error once the
+    /// initial transient is over.
+    pub rms_late_deg: f64,
     /// Peak `|u|` (N·m).
     pub peak_torque: f64,
     /// Mean `|α̇|` over the second half (rad/s).
@@ -32,6 +35,8 @@ pub struct Metrics {
     pub fallback_fraction: f64,
     /// The pendulum stayed up (`|β| < 90°`) and the run stayed finite.
     pub stayed_up: bool,
+    /// Time until the pendulum first fell past 90° (s); the run length if it never did.
+    pub time_up: f64,
 }
 
 /// Compute the metrics of `trace`.
@@ -58,6 +63,15 @@ pub fn metrics(trace: &Trace) -> Metrics {
     } else {
         None
     };
+    let time_up = trace
+        .state
+        .iter()
+        .zip(&trace.time)
+        .find(|(x, _)| !(x[1].abs() < std::f64::consts::FRAC_PI_2))
+        .map_or_else(
+            || trace.time.last().map_or(0.0, |t| t + trace.period()),
+            |(_, t)| *t,
+        );
     let initial_sign = errors.first().map_or(0.0, |e| e.signum());
     let overshoot = errors
         .iter()
@@ -71,6 +85,14 @@ pub fn metrics(trace: &Trace) -> Metrics {
     } else {
         f64::NAN
     };
+    let late = &errors[n / 2..];
+    let rms_late = if late.is_empty() {
+        f64::NAN
+    } else {
+        (late.iter().map(|e| e * e).sum::<f64>() / late.len() as f64)
+            .sqrt()
+            .to_degrees()
+    };
     let second_half = &trace.state[n / 2..];
     let arm_drift = if second_half.is_empty() {
         f64::NAN
@@ -82,6 +104,7 @@ pub fn metrics(trace: &Trace) -> Metrics {
         settling_time,
         overshoot_deg: overshoot,
         rms_error_deg: rms,
+        rms_late_deg: rms_late,
         peak_torque: trace.torque.iter().map(|u| u.abs()).fold(0.0, f64::max),
         arm_drift,
         final_arm_angle: trace.state.last().map_or(f64::NAN, |x| x[0].abs()),
@@ -92,6 +115,7 @@ pub fn metrics(trace: &Trace) -> Metrics {
             0.0
         },
         stayed_up,
+        time_up,
     }
 }
 
@@ -120,5 +144,6 @@ mod tests {
         assert_eq!(m.peak_torque, 0.3);
         assert_eq!(m.arm_drift, 1.0);
         assert!(m.inside_envelope && m.stayed_up);
+        assert!((m.time_up - 0.6).abs() < 1e-12);
     }
 }

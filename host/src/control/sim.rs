@@ -59,6 +59,16 @@ pub struct Trace {
     pub finite: bool,
 }
 
+impl Trace {
+    /// The sample spacing (s), zero for fewer than two samples.
+    pub fn period(&self) -> f64 {
+        match self.time.as_slice() {
+            [a, b, ..] => b - a,
+            _ => 0.0,
+        }
+    }
+}
+
 fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
     // Box–Muller.
     let u1: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);

@@ -72,10 +72,11 @@ pub struct StageSettings {
     pub omega_grid: Vec<f64>,
     /// Damping ratio of the pendulum error poles.
     pub zeta: f64,
-    /// LQR state weights `[α, β, α̇, β̇]` and input weight.
-    pub lqr_weights: ([f64; 4], f64),
-    /// Weights of the arm-feedback LQR on the feedback-linearised model, input `a`.
-    pub arm_weights: ([f64; 4], f64),
+    /// Candidate LQR weights: state `[α, β, α̇, β̇]` and input; the tuning keeps one.
+    pub lqr_grid: Vec<([f64; 4], f64)>,
+    /// Candidate weights of the arm-feedback LQR on the feedback-linearised model (input
+    /// `a`); the tuning keeps one.
+    pub arm_grid: Vec<([f64; 4], f64)>,
     /// Which law the NCTCs fall back on.
     pub fallback_to_lqr: bool,
 }
@@ -90,9 +91,9 @@ impl Default for StageSettings {
                 // A little more than one turn, so the wrapped arm angle the NCTC feeds the
                 // nets (see `neurocan_firmware::control::nctc`) is always inside.
                 (-std::f64::consts::PI - 0.2, std::f64::consts::PI + 0.2),
-                (-50.0 * deg, 50.0 * deg),
+                (-60.0 * deg, 60.0 * deg),
+                (-25.0, 25.0),
                 (-12.0, 12.0),
-                (-10.0, 10.0),
             ],
             samples: 1500,
             training: TrainOptions {
@@ -102,10 +103,28 @@ impl Default for StageSettings {
                 ..TrainOptions::default()
             },
             seed: 5,
-            omega_grid: vec![4.0, 6.0, 8.0, 10.0, 12.0, 15.0],
+            omega_grid: vec![4.0, 6.0, 8.0, 10.0, 15.0, 20.0, 30.0],
             zeta: 0.9,
-            lqr_weights: ([5.0, 50.0, 0.5, 1.0], 1.0),
-            arm_weights: ([1.0, 50.0, 0.5, 1.0], 0.05),
+            lqr_grid: [0.1, 1.0, 10.0]
+                .iter()
+                .flat_map(|&qa| {
+                    [10.0, 100.0].iter().flat_map(move |&qb| {
+                        [0.1, 1.0]
+                            .iter()
+                            .map(move |&r| ([qa, qb, 0.1 * qa, 1.0], r))
+                    })
+                })
+                .collect(),
+            arm_grid: [0.01, 0.1, 1.0]
+                .iter()
+                .flat_map(|&qa| {
+                    [0.1, 1.0, 10.0].iter().flat_map(move |&qad| {
+                        [0.001, 0.01]
+                            .iter()
+                            .map(move |&r| ([qa, 100.0, qad, 1.0], r))
+                    })
+                })
+                .collect(),
             fallback_to_lqr: true,
         }
     }
@@ -169,17 +188,17 @@ pub fn run_stage(
     let (period, limit) = (ex.period, ex.torque_limit);
     // 1. Linearisation and LQR.
     let (linear, offset) = linearise(identified, 1e-3);
-    let (lqr_config, lqr) = lqr_gains(
-        &linear,
-        &diag(settings.lqr_weights.0),
-        settings.lqr_weights.1,
-        period,
-        limit,
-    )
-    .map_err(|source| StageError::Lqr {
+    let lqr_err = |source| StageError::Lqr {
         what: "four-state LQR",
         source,
-    })?;
+    };
+    let (first_q, first_r) = settings
+        .lqr_grid
+        .first()
+        .copied()
+        .unwrap_or(([1.0, 10.0, 0.1, 1.0], 1.0));
+    let (mut lqr_config, mut lqr) =
+        lqr_gains(&linear, &diag(first_q), first_r, period, limit).map_err(lqr_err)?;
     // 2. Inverse nets.
     let mut sample_box = settings.region;
     sample_box[0] = (-limit, limit);
@@ -224,34 +243,67 @@ pub fn run_stage(
         arm_accel: symmetric_limit(n_u_training.net.envelope[0]),
         integral: 0.5,
     };
-    let fallback = if settings.fallback_to_lqr {
-        SafeLaw::Lqr(lqr_config)
-    } else {
-        SafeLaw::ZeroTorque
+    // 3. Tuning on the nominal setpoint, every controller by the same score.
+    let nominal = Case::nominal();
+    let plant = Plant::new(*params, period, ex.substeps, &nominal.name)?;
+    let score = |m: &Metrics| {
+        (
+            if m.inside_envelope && m.stayed_up {
+                0
+            } else {
+                1
+            },
+            -m.time_up,
+            m.settling_time.unwrap_or(f64::INFINITY),
+            m.rms_error_deg,
+        )
+    };
+    let better = |m: &Metrics, incumbent: Option<&Metrics>| {
+        incumbent.is_none_or(|b| score(m).partial_cmp(&score(b)) == Some(std::cmp::Ordering::Less))
+    };
+    let setpoint = |set: &ControllerSet, id| -> Result<Metrics, StageError> {
+        Ok(metrics(&set.run(
+            id,
+            &plant,
+            Scenario::Setpoint,
+            &nominal,
+            ex,
+        )?))
     };
     // Feedback-linearised model from the firmware n_CR's Jacobian at (a = 0, x = 0).
     let jac = n_cr.jacobian(&SVector::<f32, 5>::zeros()).map(f64::from);
     let virtual_model = feedback_linearised(jac[0], [jac[1], jac[2], jac[3], jac[4]]);
-    let (nctc_arm, arm_lqr) = nctc_arm_gains(
+    let arm_err = |source| StageError::Lqr {
+        what: "arm-feedback LQR on the feedback-linearised model",
+        source,
+    };
+    let (first_q, first_r) = settings
+        .arm_grid
+        .first()
+        .copied()
+        .unwrap_or(([0.01, 100.0, 1.0, 1.0], 0.01));
+    let fallback_of = |lqr: &LqrConfig| {
+        if settings.fallback_to_lqr {
+            SafeLaw::Lqr(*lqr)
+        } else {
+            SafeLaw::ZeroTorque
+        }
+    };
+    let (nctc_arm, mut arm_lqr) = nctc_arm_gains(
         &virtual_model,
-        &diag(settings.arm_weights.0),
-        settings.arm_weights.1,
+        &diag(first_q),
+        first_r,
         limits,
         period,
         limit,
-        fallback,
+        fallback_of(&lqr_config),
     )
-    .map_err(|source| StageError::Lqr {
-        what: "arm-feedback LQR on the feedback-linearised model",
-        source,
-    })?;
-    // 3. Tuning on the nominal setpoint.
-    let nominal = Case::nominal();
-    let plant = Plant::new(*params, period, ex.substeps, &nominal.name)?;
+    .map_err(arm_err)?;
     let poles = |omega| ErrorPoles {
         omega,
         zeta: settings.zeta,
     };
+    let fallback = fallback_of(&lqr_config);
     let mut set = ControllerSet {
         pd: pd_gains(&linear, poles(settings.omega_grid[0]), period, limit),
         lqr: lqr_config,
@@ -274,17 +326,61 @@ pub fn run_stage(
         n_u,
     };
     let mut tuning = Vec::new();
-    let score = |m: &Metrics| {
-        (
-            if m.inside_envelope && m.stayed_up {
-                0
-            } else {
-                1
-            },
-            m.settling_time.unwrap_or(f64::INFINITY),
-            m.rms_error_deg,
-        )
-    };
+    // LQR weights first: the NCTCs fall back on the chosen LQR.
+    let mut best_lqr: Option<Metrics> = None;
+    for (q, r) in &settings.lqr_grid {
+        let Ok((config, design)) = lqr_gains(&linear, &diag(*q), *r, period, limit) else {
+            continue;
+        };
+        let mut trial = set.clone();
+        trial.lqr = config;
+        let m = setpoint(&trial, ControllerId::Lqr)?;
+        if better(&m, best_lqr.as_ref()) {
+            best_lqr = Some(m);
+            (lqr_config, lqr) = (config, design);
+        }
+    }
+    set.lqr = lqr_config;
+    let fallback = fallback_of(&lqr_config);
+    for c in [&mut set.nctc, &mut set.nctc_integral, &mut set.nctc_arm] {
+        c.fallback = fallback;
+    }
+    if let Some(m) = best_lqr {
+        tuning.push(Tuning {
+            controller: ControllerId::Lqr,
+            omega: None,
+            metrics: m,
+        });
+    }
+    let mut best_arm: Option<Metrics> = None;
+    for (q, r) in &settings.arm_grid {
+        let Ok((config, design)) = nctc_arm_gains(
+            &virtual_model,
+            &diag(*q),
+            *r,
+            limits,
+            period,
+            limit,
+            fallback,
+        ) else {
+            continue;
+        };
+        let mut trial = set.clone();
+        trial.nctc_arm = config;
+        let m = setpoint(&trial, ControllerId::NctcArm)?;
+        if better(&m, best_arm.as_ref()) {
+            best_arm = Some(m);
+            set.nctc_arm = config;
+            arm_lqr = design;
+        }
+    }
+    if let Some(m) = best_arm {
+        tuning.push(Tuning {
+            controller: ControllerId::NctcArm,
+            omega: None,
+            metrics: m,
+        });
+    }
     for id in [
         ControllerId::Pd,
         ControllerId::Nctc,
@@ -297,11 +393,8 @@ pub fn run_stage(
             trial.nctc = nctc_gains(poles(omega), limits, period, limit, fallback);
             trial.nctc_integral =
                 nctc_integral_gains(poles(omega), limits, period, limit, fallback);
-            let m = metrics(&trial.run(id, &plant, Scenario::Setpoint, &nominal, ex)?);
-            let is_better = best.as_ref().is_none_or(|(_, b, _, _)| {
-                score(&m).partial_cmp(&score(b)) == Some(std::cmp::Ordering::Less)
-            });
-            if is_better {
+            let m = setpoint(&trial, id)?;
+            if better(&m, best.as_ref().map(|(_, b, _, _)| b)) {
                 let nctc = if id == ControllerId::Nctc {
                     trial.nctc
                 } else {
@@ -322,14 +415,6 @@ pub fn run_stage(
                 metrics: m,
             });
         }
-    }
-    for id in [ControllerId::Lqr, ControllerId::NctcArm] {
-        let m = metrics(&set.run(id, &plant, Scenario::Setpoint, &nominal, ex)?);
-        tuning.push(Tuning {
-            controller: id,
-            omega: None,
-            metrics: m,
-        });
     }
     // 4. Experiments.
     let mut traces = Vec::new();
