@@ -367,6 +367,8 @@ fn watchdog_zeroes_the_torque_within_its_bound() {
     let node = spawn_node(bus.endpoint(), cfg).unwrap();
     let mut host = bus.endpoint();
     tools::mode(&mut host, node_id(), ModeCommand::Arm).unwrap();
+    // Armed, the node waits for its plant as long as it takes: no sensor yet, no trip.
+    std::thread::sleep(Duration::from_micros(3 * cfg.watchdog_us()));
     tools::mode(&mut host, node_id(), ModeCommand::Run(ControllerId::Pd)).unwrap();
     tools::run_plant(
         &mut host,

@@ -1,10 +1,569 @@
-//! `cargo xtask hil`: vcan hardware-in-the-loop (filled in by the CAN work).
-use anyhow::{bail, Result};
+//! `cargo xtask hil`: vcan hardware-in-the-loop scenarios in a QEMU Linux guest.
+//!
+//! This machine's kernel has no CAN, so the tier boots Debian's own kernel (downloaded with
+//! `apt-get download`, unpacked with `dpkg -x`, never installed; cached in `target/hil/`)
+//! under `qemu-system-x86_64 -accel tcg` with an initramfs holding busybox, the CAN modules
+//! (`can`, `can-dev`, `can-raw`, `vcan`, in that order), `fw-sim`, `neurocan`, `candump` and
+//! their shared libraries. `xtask/guest/init` runs the scenarios on `vcan0` and reports on
+//! the serial console; this module judges them:
+//!
+//! - **closed-loop**: both NCTC nets uploaded over ISO-TP and committed, NCTC run in lockstep
+//!   for 300 periods from a 0.1 rad tilt; its metrics must equal the in-process run of the
+//!   same scenario (`neurocan scenario`), and the `candump -L` capture must agree with the DBC.
+//! - **corrupt-upload**: a corrupted file is refused with the CRC error code, commit finds
+//!   nothing staged, the active n_u keeps its CRC and NCTC keeps running.
+//! - **watchdog**: the plant (real time) stops; fw-sim must send zero torque with the
+//!   watchdog flag after its bound (5 periods) and within [`WATCHDOG_SLACK_MS`] of it.
+//!
+//! The tier fails if the guest does not boot, does not finish within the timeout, or any
+//! check fails. It prints the figures: upload frames and bus time at 500 kbit/s against the
+//! ISO-TP lower bound, lockstep steps per second in the guest, frames lost per scenario.
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+use anyhow::{bail, ensure, Context, Result};
 use clap::Args;
 
-#[derive(Debug, Args, Default)]
-pub struct HilArgs {}
+use crate::util::{cargo, display, exec, root};
 
-pub fn run(_args: HilArgs) -> Result<()> {
-    bail!("cargo xtask hil is not built yet")
+/// How late after its bound the watchdog frame may come (TCG guest, 1 ms poll).
+const WATCHDOG_SLACK_MS: f64 = 60.0;
+/// The watchdog bound of fw-sim's default configuration: 5 periods of 10 ms.
+const WATCHDOG_BOUND_MS: f64 = 50.0;
+/// Nominal bit rate for the bus-time figures.
+const BIT_RATE: f64 = 500_000.0;
+
+#[derive(Debug, Args)]
+pub struct HilArgs {
+    /// Seconds before the guest is killed.
+    #[arg(long, default_value_t = 170)]
+    timeout: u64,
+    /// Use the binaries already in target/release (do not run cargo build).
+    #[arg(long)]
+    no_build: bool,
+}
+
+impl Default for HilArgs {
+    fn default() -> Self {
+        Self {
+            timeout: 170,
+            no_build: false,
+        }
+    }
+}
+
+fn output(cmd: &mut Command) -> Result<String> {
+    eprintln!("$ {}", display(cmd));
+    let out = cmd
+        .output()
+        .with_context(|| format!("cannot start {}", display(cmd)))?;
+    if !out.status.success() {
+        bail!(
+            "{} failed ({}): {}",
+            display(cmd),
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// Download and unpack Debian's kernel once; returns (vmlinuz, modules directory).
+fn kernel(hil: &Path) -> Result<(PathBuf, PathBuf)> {
+    let unpacked = hil.join("kernel");
+    if !unpacked.join("boot").exists() {
+        let depends = output(Command::new("apt-cache").args(["depends", "linux-image-amd64"]))?;
+        let package = depends
+            .lines()
+            .find_map(|l| l.trim().strip_prefix("Depends: "))
+            .filter(|p| p.starts_with("linux-image-"))
+            .context("apt-cache depends linux-image-amd64 names no linux-image package")?
+            .to_owned();
+        let debs = hil.join("debs");
+        std::fs::create_dir_all(&debs)?;
+        exec(
+            Command::new("apt-get")
+                .args(["download", &package])
+                .current_dir(&debs),
+        )
+        .with_context(|| format!("apt-get download {package} (run `apt-get update` first?)"))?;
+        let deb = std::fs::read_dir(&debs)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .find(|p| {
+                p.file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with(&package))
+            })
+            .with_context(|| format!("{}: no {package} .deb after download", debs.display()))?;
+        let partial = hil.join("kernel.partial");
+        let _ = std::fs::remove_dir_all(&partial);
+        exec(Command::new("dpkg").arg("-x").arg(&deb).arg(&partial))?;
+        std::fs::rename(&partial, &unpacked)?;
+    }
+    let boot = unpacked.join("boot");
+    let vmlinuz = std::fs::read_dir(&boot)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("vmlinuz-"))
+        })
+        .with_context(|| format!("{}: no vmlinuz", boot.display()))?;
+    let modules_root = unpacked.join("lib/modules");
+    let modules = std::fs::read_dir(&modules_root)
+        .with_context(|| format!("{}: cannot read", modules_root.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .next()
+        .with_context(|| format!("{}: no kernel version", modules_root.display()))?;
+    Ok((vmlinuz, modules))
+}
+
+/// The shared libraries `ldd` lists for `binary` (absolute paths).
+fn libraries(binary: &Path) -> Result<Vec<PathBuf>> {
+    let listing = output(Command::new("ldd").arg(binary))?;
+    Ok(listing
+        .lines()
+        .filter_map(|l| {
+            let l = l.trim();
+            let path = match l.split_once("=>") {
+                Some((_, rest)) => rest.trim().split_whitespace().next()?,
+                None => l.split_whitespace().next()?,
+            };
+            path.starts_with('/').then(|| PathBuf::from(path))
+        })
+        .collect())
+}
+
+fn copy_into(stage: &Path, from: &Path, to: &str) -> Result<()> {
+    let dest = stage.join(to.trim_start_matches('/'));
+    if let Some(parent) = dest.parent() {
+        std::fs::create_dir_all(parent)?;
+    }
+    std::fs::copy(from, &dest)
+        .with_context(|| format!("copy {} to {}", from.display(), dest.display()))?;
+    Ok(())
+}
+
+fn initramfs(hil: &Path, modules: &Path, binaries: &[PathBuf], nets: &Path) -> Result<PathBuf> {
+    let stage = hil.join("initramfs");
+    let _ = std::fs::remove_dir_all(&stage);
+    std::fs::create_dir_all(&stage)?;
+    copy_into(&stage, Path::new("/bin/busybox"), "/bin/busybox")
+        .context("busybox-static is needed (`cargo xtask setup`)")?;
+    copy_into(&stage, &root().join("xtask/guest/init"), "/init")?;
+    for (name, path) in [
+        ("can", "kernel/net/can/can.ko"),
+        ("can-dev", "kernel/drivers/net/can/dev/can-dev.ko"),
+        ("can-raw", "kernel/net/can/can-raw.ko"),
+        ("vcan", "kernel/drivers/net/can/vcan.ko"),
+    ] {
+        copy_into(&stage, &modules.join(path), &format!("/modules/{name}.ko"))?;
+    }
+    let mut libs = Vec::new();
+    for binary in binaries {
+        let name = binary.file_name().context("binary without a name")?;
+        copy_into(
+            &stage,
+            binary,
+            &format!("/usr/bin/{}", name.to_string_lossy()),
+        )?;
+        libs.extend(libraries(binary)?);
+    }
+    libs.sort();
+    libs.dedup();
+    for lib in &libs {
+        copy_into(&stage, lib, &lib.to_string_lossy())?;
+    }
+    for name in ["n_u.ncan", "n_cr.ncan"] {
+        copy_into(&stage, &nets.join(name), &format!("/nets/{name}"))?;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(stage.join("init"), std::fs::Permissions::from_mode(0o755))?;
+    }
+    let image = hil.join("initrd.cpio.gz");
+    exec(Command::new("sh").arg("-c").arg(format!(
+        "cd '{}' && find . | cpio -o -H newc --quiet | gzip -1 > '{}'",
+        stage.display(),
+        image.display()
+    )))?;
+    Ok(image)
+}
+
+fn boot(vmlinuz: &Path, initrd: &Path, timeout: u64) -> Result<String> {
+    let mut cmd = Command::new("timeout");
+    cmd.arg(timeout.to_string())
+        .arg("qemu-system-x86_64")
+        .args(["-accel", "tcg", "-m", "512", "-nographic", "-no-reboot"])
+        .arg("-kernel")
+        .arg(vmlinuz)
+        .arg("-initrd")
+        .arg(initrd)
+        .args(["-append", "console=ttyS0 quiet panic=-1"])
+        .stdin(Stdio::null());
+    eprintln!("$ {}", display(&cmd));
+    let out = cmd.output().context("cannot start qemu-system-x86_64")?;
+    let console = String::from_utf8_lossy(&out.stdout).replace('\r', "");
+    if out.status.code() == Some(124) {
+        eprintln!("guest killed after {timeout} s");
+    }
+    Ok(console)
+}
+
+/// `key=value` pairs of the first line of `console` starting with `prefix`.
+fn fields(console: &str, prefix: &str) -> Option<HashMap<String, String>> {
+    let line = console.lines().find(|l| l.starts_with(prefix))?;
+    Some(
+        line.split_whitespace()
+            .filter_map(|kv| kv.split_once('='))
+            .map(|(k, v)| (k.to_owned(), v.to_owned()))
+            .collect(),
+    )
+}
+
+fn number(map: &HashMap<String, String>, key: &str) -> Result<f64> {
+    map.get(key)
+        .and_then(|v| v.parse().ok())
+        .with_context(|| format!("no number {key} in {map:?}"))
+}
+
+/// One logged frame: time, id, data.
+struct Logged {
+    time: f64,
+    id: u16,
+    data: Vec<u8>,
+}
+
+fn parse_log(text: &str) -> Vec<Logged> {
+    text.lines()
+        .filter_map(|l| {
+            let mut parts = l.split_whitespace();
+            let time = parts
+                .next()?
+                .trim_matches(|c| c == '(' || c == ')')
+                .parse()
+                .ok()?;
+            let (id, data) = parts.nth(1)?.split_once('#')?;
+            let id = u16::from_str_radix(id, 16).ok()?;
+            let data = (0..data.len() / 2)
+                .map(|i| u8::from_str_radix(data.get(2 * i..2 * i + 2)?, 16).ok())
+                .collect::<Option<Vec<u8>>>()?;
+            Some(Logged { time, id, data })
+        })
+        .collect()
+}
+
+/// Bits of a classic CAN data frame with an 11-bit id and `bytes` data bytes: without stuff
+/// bits, and with the worst case of one stuff bit per four bits of the stuffed region.
+fn frame_bits(bytes: usize) -> (f64, f64) {
+    let plain = 47 + 8 * bytes;
+    let stuffed = 34 + 8 * bytes;
+    (plain as f64, (plain + (stuffed - 1) / 4) as f64)
+}
+
+/// ISO-TP frames for `len` bytes: data frames of the 12-bit format.
+fn isotp_data_frames(len: usize) -> usize {
+    if len <= 7 {
+        1
+    } else {
+        1 + (len - 6).div_ceil(7)
+    }
+}
+
+struct Report {
+    lines: Vec<String>,
+    failures: Vec<String>,
+}
+
+impl Report {
+    fn check(&mut self, ok: bool, what: String) {
+        if ok {
+            self.lines.push(format!("  ok   {what}"));
+        } else {
+            self.lines.push(format!("  FAIL {what}"));
+            self.failures.push(what);
+        }
+    }
+}
+
+fn judge(console: &str, hil: &Path, neurocan: &Path, nets: &Path) -> Result<Report> {
+    let mut r = Report {
+        lines: Vec::new(),
+        failures: Vec::new(),
+    };
+    let tail: String = console
+        .lines()
+        .rev()
+        .take(30)
+        .collect::<Vec<_>>()
+        .into_iter()
+        .rev()
+        .collect::<Vec<_>>()
+        .join("\n");
+    ensure!(
+        console.contains("HIL-BOOT ok"),
+        "the guest did not boot to vcan0; console tail:\n{tail}"
+    );
+    if let Some(l) = console.lines().find(|l| l.starts_with("HIL-FAIL")) {
+        bail!("guest setup failed: {l}");
+    }
+    ensure!(
+        console.contains("HIL-DONE"),
+        "the guest did not finish its scenarios (timeout?); console tail:\n{tail}"
+    );
+    // Every tool's exit status.
+    let must_fail = ["corrupt", "commit-nothing"];
+    for line in console.lines().filter(|l| l.starts_with("HIL-STEP ")) {
+        let mut parts = line.split_whitespace().skip(1);
+        let (Some(name), Some(rc)) = (parts.next(), parts.next()) else {
+            continue;
+        };
+        let ok = rc == "rc=0";
+        let expect_fail = must_fail.contains(&name);
+        r.check(
+            ok != expect_fail,
+            format!(
+                "step {name}: {rc}{}",
+                if expect_fail { " (must fail)" } else { "" }
+            ),
+        );
+    }
+    // Logs: out of the console, into files, checked against the DBC.
+    let mut logs = HashMap::new();
+    for name in ["closed-loop", "corrupt-upload", "watchdog"] {
+        let begin = format!("HIL-LOG-BEGIN {name}\n");
+        let text = console
+            .split_once(&begin)
+            .and_then(|(_, rest)| rest.split_once(&format!("HIL-LOG-END {name}")))
+            .map(|(log, _)| log.to_owned())
+            .with_context(|| format!("no {name} capture on the console"))?;
+        let path = hil.join(format!("{name}.log"));
+        std::fs::write(&path, &text)?;
+        let checked = Command::new(neurocan)
+            .arg("check-log")
+            .arg(&path)
+            .output()
+            .context("cannot run neurocan check-log")?;
+        r.check(
+            checked.status.success(),
+            format!(
+                "{name}: candump -L log ({} frames) agrees with the DBC{}",
+                text.lines().count(),
+                if checked.status.success() {
+                    String::new()
+                } else {
+                    format!(": {}", String::from_utf8_lossy(&checked.stderr).trim())
+                }
+            ),
+        );
+        logs.insert(name, parse_log(&text));
+    }
+    // Closed loop against the in-process run of the same scenario.
+    let guest = fields(console, "[plant] METRICS").context("no closed-loop METRICS line")?;
+    let local = output(
+        Command::new(neurocan)
+            .args([
+                "scenario",
+                "--controller",
+                "nctc",
+                "--steps",
+                "300",
+                "--nets",
+            ])
+            .arg(nets.join("n_u.ncan"))
+            .arg(nets.join("n_cr.ncan")),
+    )?;
+    let local = fields(&local, "METRICS").context("no in-process METRICS line")?;
+    for key in [
+        "max_abs_beta",
+        "final_abs_beta",
+        "rms_beta",
+        "rms_torque",
+        "steps",
+    ] {
+        let (g, l) = (number(&guest, key)?, number(&local, key)?);
+        r.check(
+            (g - l).abs() <= 2e-6,
+            format!("closed-loop {key}: vcan {g} vs in-process {l}"),
+        );
+    }
+    let final_beta = number(&guest, "final_abs_beta")?;
+    r.check(
+        final_beta < 0.02,
+        format!("closed-loop: NCTC brings β from 0.1 to {final_beta} rad"),
+    );
+    // Corrupted upload.
+    let corrupt_said = console
+        .lines()
+        .filter(|l| l.starts_with("[corrupt]"))
+        .collect::<Vec<_>>()
+        .join(" ");
+    r.check(
+        corrupt_said.contains("(code 8)"),
+        format!("corrupt-upload: refused with the CRC code 8: {corrupt_said}"),
+    );
+    let uploaded = fields(console, "[upload-n_u] UPLOAD").context("no n_u UPLOAD line")?;
+    let crc = uploaded.get("crc").cloned().unwrap_or_default();
+    let active = console
+        .lines()
+        .find(|l| l.starts_with("[status-after] MODEL role=n_u"))
+        .unwrap_or("");
+    r.check(
+        active.contains(&format!("active_crc={crc}")),
+        format!("corrupt-upload: n_u still {crc}: {active}"),
+    );
+    let during = &logs["corrupt-upload"];
+    let actuator: Vec<&Logged> = during
+        .iter()
+        .filter(|f| f.id == 0x031 && f.data.len() == 5)
+        .collect();
+    let running_nctc = actuator
+        .iter()
+        .filter(|f| f.data[4] & 0x0F == 1 && f.data[4] >> 4 == 2)
+        .count();
+    r.check(
+        running_nctc >= 50,
+        format!("corrupt-upload: {running_nctc} actuator frames from NCTC with the old nets after the refusal"),
+    );
+    // Watchdog bound.
+    let wd = &logs["watchdog"];
+    let last_sensor = wd
+        .iter()
+        .filter(|f| f.id == 0x021)
+        .map(|f| f.time)
+        .fold(f64::NAN, f64::max);
+    let tripped = wd.iter().find(|f| {
+        f.id == 0x031 && f.time > last_sensor && f.data.get(3).is_some_and(|b| b & 0x10 != 0)
+    });
+    match tripped {
+        Some(f) => {
+            let gap_ms = (f.time - last_sensor) * 1000.0;
+            let zero = f.data.first() == Some(&0) && f.data.get(1) == Some(&0);
+            r.check(
+                zero && gap_ms > WATCHDOG_BOUND_MS && gap_ms <= WATCHDOG_BOUND_MS + WATCHDOG_SLACK_MS,
+                format!(
+                    "watchdog: zero torque {gap_ms:.1} ms after the last sensor frame (bound {WATCHDOG_BOUND_MS} ms, slack {WATCHDOG_SLACK_MS} ms)"
+                ),
+            );
+        }
+        None => r.check(
+            false,
+            "watchdog: no zero-torque watchdog frame after the plant stopped".into(),
+        ),
+    }
+    // Figures.
+    let mut f = String::new();
+    let (plain, worst) = frame_bits(8);
+    let _ = writeln!(f, "figures (classic CAN, 8-byte frames: {plain} bits without stuffing, {worst} worst case; 500 kbit/s):");
+    for role in ["n_u", "n_cr"] {
+        let u = fields(console, &format!("[upload-{role}] UPLOAD"))
+            .with_context(|| format!("no {role} UPLOAD line"))?;
+        let bytes = number(&u, "bytes")? as usize;
+        let data = number(&u, "data_frames")?;
+        let flow = number(&u, "flow_frames")?;
+        // begin + its status + the end status, all 8 bytes.
+        let total = data + flow + 3.0;
+        let bound = isotp_data_frames(bytes) as f64 + 1.0;
+        let _ = writeln!(
+            f,
+            "  upload {role}: {bytes} B, {data} data + {flow} flow + 3 control = {total} frames: {:.2}-{:.2} ms at 500 kbit/s; ISO-TP lower bound {bound} frames = {:.2}-{:.2} ms; measured in the guest {:.1} ms",
+            total * plain / BIT_RATE * 1e3,
+            total * worst / BIT_RATE * 1e3,
+            bound * plain / BIT_RATE * 1e3,
+            bound * worst / BIT_RATE * 1e3,
+            number(&u, "seconds")? * 1e3,
+        );
+    }
+    let _ = writeln!(
+        f,
+        "  lockstep closed loop over vcan in the guest: {} steps/s (in-process bus on the host: {} steps/s)",
+        number(&guest, "steps_per_s")?,
+        number(&local, "steps_per_s")?
+    );
+    let _ = writeln!(
+        f,
+        "  closed-loop: {} sensor frames resent, {} stale answers",
+        number(&guest, "lost")?,
+        number(&guest, "stale")?
+    );
+    if let Some(p2) = fields(console, "[plant2] METRICS") {
+        let _ = writeln!(
+            f,
+            "  corrupt-upload: 1 upload refused (code 8), {} sensor frames resent in the following run",
+            number(&p2, "lost")?
+        );
+    }
+    if let Some(rt) = fields(console, "[plant-rt] METRICS") {
+        let _ = writeln!(
+            f,
+            "  watchdog (real time, 100 periods): {} periods without a fresh answer, {} stale answers",
+            number(&rt, "lost")?,
+            number(&rt, "stale")?
+        );
+    }
+    r.lines.push(f);
+    Ok(r)
+}
+
+pub fn run(args: HilArgs) -> Result<()> {
+    let start = Instant::now();
+    let root = root();
+    let hil = root.join("target/hil");
+    std::fs::create_dir_all(&hil)?;
+    if !args.no_build {
+        exec(cargo().args([
+            "build",
+            "--release",
+            "--package",
+            "fw-sim",
+            "--package",
+            "neurocan-host",
+            "--bin",
+            "fw-sim",
+            "--bin",
+            "neurocan",
+        ]))?;
+    }
+    let release = root.join("target/release");
+    let neurocan = release.join("neurocan");
+    let binaries = [
+        release.join("fw-sim"),
+        neurocan.clone(),
+        PathBuf::from("/usr/bin/candump"),
+    ];
+    for b in &binaries {
+        ensure!(
+            b.exists(),
+            "{}: missing (build it, or install can-utils)",
+            b.display()
+        );
+    }
+    let (vmlinuz, modules) = kernel(&hil)?;
+    let nets = hil.join("nets");
+    exec(Command::new(&neurocan).arg("nets").arg("--out").arg(&nets))?;
+    let initrd = initramfs(&hil, &modules, &binaries, &nets)?;
+    let booted = Instant::now();
+    let console = boot(&vmlinuz, &initrd, args.timeout)?;
+    let guest_secs = booted.elapsed().as_secs_f64();
+    std::fs::write(hil.join("console.log"), &console)?;
+    let report = judge(&console, &hil, &neurocan, &nets)
+        .with_context(|| format!("console saved in {}", hil.join("console.log").display()))?;
+    for line in &report.lines {
+        println!("{line}");
+    }
+    println!(
+        "hil: guest {guest_secs:.1} s, tier {:.1} s; console and logs in {}",
+        start.elapsed().as_secs_f64(),
+        hil.display()
+    );
+    if !report.failures.is_empty() {
+        bail!(
+            "{} hil check(s) failed: {}",
+            report.failures.len(),
+            report.failures.join("; ")
+        );
+    }
+    Ok(())
 }

@@ -13,9 +13,11 @@
 //! - **Modes.** `Idle` and `Armed` send zero torque; `Running` runs the selected controller;
 //!   `Stopped` (stop command) and `Fault` (watchdog, bus-off) send zero torque and stay until
 //!   an arm command. Every mode command is acknowledged by an immediate status frame.
-//! - **Watchdog.** Armed or running, a gap of more than `watchdog_periods` control periods
-//!   without a sensor frame trips it: mode `Fault`, fault flag set, and a zero-torque
-//!   actuator frame with the watchdog flag is sent at once.
+//! - **Watchdog.** Armed or running, once the first sensor frame after the arm command has
+//!   arrived, a gap of more than `watchdog_periods` control periods without a sensor frame
+//!   trips it: mode `Fault`, fault flag set, and a zero-torque actuator frame with the
+//!   watchdog flag is sent at once. (Before the plant's first frame there is nothing to
+//!   watch: an armed node may wait for its plant as long as it takes.)
 //! - **Models.** Two slots per NCTC net ([`ModelRole`]). An upload (begin, ISO-TP data)
 //!   goes to the inactive slot of its role and is checked completely (length, file CRC,
 //!   model decode, kind and shape `Mlp<5, 20, 1>`); commit makes every staged net active in
@@ -238,6 +240,7 @@ where
     status: Status,
     counters: Counters,
     last_sensor_us: u64,
+    watchdog_live: bool,
     next_telemetry_us: u64,
     next_heartbeat_us: u64,
     heartbeat_counter: u8,
@@ -278,6 +281,7 @@ where
             status: Status::default(),
             counters: Counters::default(),
             last_sensor_us: now,
+            watchdog_live: false,
             next_telemetry_us: now,
             next_heartbeat_us: now,
             heartbeat_counter: 0,
@@ -480,6 +484,7 @@ where
                 self.mode = NodeMode::Armed;
                 self.faults = FaultFlags::default();
                 self.last_sensor_us = now;
+                self.watchdog_live = false;
                 self.reset_controllers();
             }
             ModeCommand::Run(controller) => {
@@ -522,6 +527,7 @@ where
     fn on_sensor(&mut self, sensor: SensorState) {
         let started = self.clock.now_us();
         self.last_sensor_us = started;
+        self.watchdog_live = matches!(self.mode, NodeMode::Armed | NodeMode::Running);
         let state = PendulumState {
             alpha: sensor.alpha,
             beta: sensor.beta,
@@ -725,10 +731,12 @@ where
 
     fn run_timers(&mut self) {
         let now = self.clock.now_us();
-        if matches!(self.mode, NodeMode::Armed | NodeMode::Running)
+        if self.watchdog_live
+            && matches!(self.mode, NodeMode::Armed | NodeMode::Running)
             && now.saturating_sub(self.last_sensor_us) > self.config.watchdog_us()
         {
             self.mode = NodeMode::Fault;
+            self.watchdog_live = false;
             self.faults.0 |= FaultFlags::WATCHDOG;
             self.status.watchdog_trips = self.status.watchdog_trips.saturating_add(1);
             self.send_zero_torque(self.status.seq, true);
