@@ -163,7 +163,12 @@ fn count_step<C: Controller>(
     match counter.measure(1000, || {
         controller.step(black_box(&COUNT_STATE), black_box(&reference))
     }) {
-        Ok(n) => outln!(console, "{name} control step: {n} instructions"),
+        Ok(n) => outln!(
+            console,
+            "{name} control step: {n} instructions (at 168 MHz and one cycle per instruction, \
+             {} us; the issue's target is 20 us)",
+            Ratio(n.centi, 168 * 100)
+        ),
         Err(e) => {
             outln!(console, "{name} control step: no count ({e})");
             console.fail();
@@ -171,7 +176,26 @@ fn count_step<C: Controller>(
     }
 }
 
-/// Print the instructions of one forward pass of `mlp` with kernel `K`, and return them.
+/// No activation: a forward pass with it costs what is not the activations (multiply-adds,
+/// loads, normalisation), so `forward(K) - forward(Identity)` is the activations' cost in
+/// place.
+struct Identity;
+
+impl Kernel for Identity {
+    fn tanh(x: f32) -> f32 {
+        x
+    }
+    fn sigmoid(x: f32) -> f32 {
+        x
+    }
+    fn exp(x: f32) -> f32 {
+        x
+    }
+}
+
+/// Print the instructions of one forward pass of `mlp` with kernel `K`, split into the
+/// linear part and the activations, against the issue's target of 1.5 x (multiply-adds +
+/// activation cost), i.e. one instruction per multiply-add plus what the activations cost.
 fn count_forward<K: Kernel, const I: usize, const H: usize, const O: usize>(
     console: &mut Console,
     counter: &mut InstructionCounter,
@@ -179,41 +203,39 @@ fn count_forward<K: Kernel, const I: usize, const H: usize, const O: usize>(
     kernel: &str,
     mlp: &Mlp<I, H, O>,
     x: &SVector<f32, I>,
-    tanh: Option<icount::Instructions>,
 ) {
-    match counter.measure(200, || mlp.forward_with::<K>(black_box(x)).output) {
-        Ok(n) => {
-            let macs = Mlp::<I, H, O>::MULTIPLY_ADDS as u64;
-            match tanh {
-                Some(t) => {
-                    let budget = macs * 100 + H as u64 * t.centi;
-                    outln!(
-                        console,
-                        "{name} forward ({kernel} kernel): {n} instructions; {macs} multiply-adds \
-                         + {H} x tanh ({t}) = {} -> ratio {}",
-                        icount::Instructions { centi: budget },
-                        Ratio(n.centi, budget)
-                    );
-                }
-                None => outln!(
-                    console,
-                    "{name} forward ({kernel} kernel): {n} instructions"
-                ),
-            }
-        }
-        Err(e) => {
+    const REPEATS: u32 = 200;
+    let full = counter.measure(REPEATS, || mlp.forward_with::<K>(black_box(x)).output);
+    let linear = counter.measure(REPEATS, || {
+        mlp.forward_with::<Identity>(black_box(x)).output
+    });
+    let (full, linear) = match (full, linear) {
+        (Ok(full), Ok(linear)) => (full, linear),
+        (Err(e), _) | (_, Err(e)) => {
             outln!(console, "{name} forward ({kernel}): no count ({e})");
             console.fail();
+            return;
         }
-    }
+    };
+    let macs = Mlp::<I, H, O>::MULTIPLY_ADDS as u64;
+    let activations = full.centi.saturating_sub(linear.centi);
+    let ideal = macs * 100 + activations;
+    outln!(
+        console,
+        "{name} forward ({kernel} kernel): {full} instructions = linear part {linear} \
+         ({macs} multiply-adds, {} per multiply-add) + {H} activations {} ({} each); \
+         ratio to multiply-adds + activations: {}",
+        Ratio(linear.centi, macs * 100),
+        icount::Instructions { centi: activations },
+        icount::Instructions {
+            centi: activations / H as u64
+        },
+        Ratio(full.centi, ideal)
+    );
 }
 
 /// Instructions of one `tanh` of kernel `K`, averaged over inputs across a hidden layer's range.
-fn count_tanh<K: Kernel>(
-    console: &mut Console,
-    counter: &mut InstructionCounter,
-    kernel: &str,
-) -> Option<icount::Instructions> {
+fn count_tanh<K: Kernel>(console: &mut Console, counter: &mut InstructionCounter, kernel: &str) {
     const INPUTS: [f32; 8] = [-2.5, -1.2, -0.6, -0.1, 0.05, 0.4, 0.9, 1.7];
     match counter.measure(100, || {
         let mut acc = 0.0f32;
@@ -229,14 +251,12 @@ fn count_tanh<K: Kernel>(
             };
             outln!(
                 console,
-                "tanh ({kernel} kernel): {per_call} instructions per call"
+                "tanh ({kernel} kernel, alone): {per_call} instructions per call"
             );
-            Some(per_call)
         }
         Err(e) => {
             outln!(console, "tanh ({kernel}): no count ({e})");
             console.fail();
-            None
         }
     }
 }
@@ -305,8 +325,8 @@ fn main() -> ! {
          instructions, not cycles"
     );
     let kernel = twin::KERNEL;
-    let tanh_exact = count_tanh::<Exact>(&mut console, &mut counter, "exact");
-    let tanh_default = count_tanh::<DefaultKernel>(&mut console, &mut counter, kernel);
+    count_tanh::<Exact>(&mut console, &mut counter, "exact");
+    count_tanh::<DefaultKernel>(&mut console, &mut counter, kernel);
     let x = SVector::<f32, 5>::from([0.5, 0.05, 0.02, -0.1, 0.05]);
     if let Some(mlp) = &identifier {
         count_forward::<Exact, 5, 40, 2>(
@@ -316,7 +336,6 @@ fn main() -> ! {
             "exact",
             mlp,
             &x,
-            tanh_exact,
         );
         count_forward::<DefaultKernel, 5, 40, 2>(
             &mut console,
@@ -325,7 +344,6 @@ fn main() -> ! {
             kernel,
             mlp,
             &x,
-            tanh_default,
         );
     }
     if let Some(mlp) = &inverse {
@@ -336,7 +354,6 @@ fn main() -> ! {
             "exact",
             mlp,
             &x,
-            tanh_exact,
         );
         count_forward::<DefaultKernel, 5, 20, 1>(
             &mut console,
@@ -345,7 +362,6 @@ fn main() -> ! {
             kernel,
             mlp,
             &x,
-            tanh_default,
         );
     }
     count_step(&mut console, &mut counter, "pd", &mut pd);
