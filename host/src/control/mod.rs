@@ -8,6 +8,7 @@
 //! - [`experiment`]: setpoint and servo runs, robustness cases, the results table.
 //! - [`inverse`]: samples from the identified model, LM training of `n_u` and `n_CR`.
 //! - [`lqr`]: zero-order-hold discretisation and discrete LQR with a stability check.
+//! - [`report`]: model files, gains, tables and plots for the pipeline's report.
 //! - [`sim`]: closed-loop harness (plant + firmware controller, noise, one sample of delay).
 //! - [`stage`]: the controller stage of `cargo xtask train` (design, nets, experiments).
 //! - [`metrics`]: settling time, overshoot, RMS error, peak torque, arm drift, envelope.
@@ -16,5 +17,6 @@ pub mod experiment;
 pub mod inverse;
 pub mod lqr;
 pub mod metrics;
+pub mod report;
 pub mod sim;
 pub mod stage;

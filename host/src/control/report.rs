@@ -1,0 +1,292 @@
+//! The controller stage's part of the report: model files, gains, tables and response plots
+//! written into the pipeline's output folder.
+//!
+//! Files written: `n_u.ncan` and `n_cr.ncan` (the inverse nets, the names the CAN tools
+//! upload), `controllers.json` (every designed gain, for the node and the twin), and
+//! `control_setpoint.png` / `control_servo.png` (pendulum angle, arm rate and torque of every
+//! controller in the nominal runs).
+
+use std::path::Path;
+
+use neurocan_firmware::control::{NctcConfig, SafeLaw};
+use thiserror::Error;
+
+use super::experiment::{markdown_table, ControllerId, ResultRow, Scenario};
+use super::stage::ControlStage;
+use crate::report::plot::{draw, Panel, PlotError, Series};
+use crate::report::{num, Section};
+
+/// Why the control outputs could not be written.
+#[derive(Debug, Error)]
+pub enum ControlReportError {
+    /// A file could not be written.
+    #[error("{path}: cannot write: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A model file did not encode.
+    #[error("{path}: cannot encode the model: {message}")]
+    Model {
+        /// The file.
+        path: String,
+        /// Why.
+        message: String,
+    },
+    /// A plot failed.
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+}
+
+fn write(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), ControlReportError> {
+    let path = dir.join(name);
+    std::fs::write(&path, bytes).map_err(|source| ControlReportError::Io {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+fn nctc_json(c: &NctcConfig) -> serde_json::Value {
+    serde_json::json!({
+        "l0": c.l0, "l1": c.l1, "ki": c.ki, "integral_limit": c.integral_limit,
+        "arm_gains": c.arm_gains, "pendulum_accel_limit": c.pendulum_accel_limit,
+        "arm_accel_limit": c.arm_accel_limit, "period": c.period, "torque_limit": c.torque_limit,
+        "fallback": match c.fallback {
+            SafeLaw::ZeroTorque => serde_json::json!("zero-torque"),
+            SafeLaw::Lqr(l) => serde_json::json!({ "lqr": l.gains }),
+        },
+    })
+}
+
+/// Every designed gain as JSON (field names as in the firmware's config structs).
+pub fn controllers_json(stage: &ControlStage) -> serde_json::Value {
+    let s = &stage.set;
+    serde_json::json!({
+        "pd": { "kp": s.pd.kp, "kd": s.pd.kd, "period": s.pd.period, "torque_limit": s.pd.torque_limit },
+        "lqr": { "gains": s.lqr.gains, "period": s.lqr.period, "torque_limit": s.lqr.torque_limit },
+        "nctc": nctc_json(&s.nctc),
+        "nctc_integral": nctc_json(&s.nctc_integral),
+        "nctc_arm": nctc_json(&s.nctc_arm),
+        "n_u_crc": format!("{:08x}", s.n_u.model_crc()),
+        "n_cr_crc": format!("{:08x}", s.n_cr.model_crc()),
+    })
+}
+
+fn plot_scenario(
+    stage: &ControlStage,
+    scenario: Scenario,
+    path: &Path,
+) -> Result<(), ControlReportError> {
+    let runs: Vec<_> = stage
+        .traces
+        .iter()
+        .filter(|(s, _, _)| *s == scenario)
+        .collect();
+    let Some((_, _, first)) = runs.first() else {
+        return Ok(());
+    };
+    let reference: Vec<f64> = first
+        .reference
+        .iter()
+        .map(|r| r.beta.to_degrees())
+        .collect();
+    let columns: Vec<(String, &[f64], Vec<f64>, Vec<f64>, Vec<f64>)> = runs
+        .iter()
+        .map(|(_, id, t)| {
+            (
+                id.name().to_owned(),
+                t.time.as_slice(),
+                t.state.iter().map(|x| x[1].to_degrees()).collect(),
+                t.state.iter().map(|x| x[2]).collect(),
+                t.torque.clone(),
+            )
+        })
+        .collect();
+    // The reference goes last so every controller has the same colour in all three panels.
+    let mut beta = Vec::new();
+    let mut rate = Vec::new();
+    let mut torque = Vec::new();
+    for (name, time, b, r, u) in &columns {
+        beta.push(Series::solid(name.clone(), time, b));
+        rate.push(Series::solid(name.clone(), time, r));
+        torque.push(Series::solid(name.clone(), time, u));
+    }
+    beta.push(Series::dashed("reference", &first.time, &reference));
+    let title = match scenario {
+        Scenario::Setpoint => "Setpoint: pendulum from 30° to 0°",
+        Scenario::Servo => "Servo: pendulum angle tracks a sine",
+    };
+    let panels = [
+        Panel {
+            title: format!("{title}: pendulum angle β"),
+            x_label: "t (s)".into(),
+            y_label: "β (deg)".into(),
+            log_y: false,
+            series: beta,
+        },
+        Panel {
+            title: "arm rate α̇ (drift)".into(),
+            x_label: "t (s)".into(),
+            y_label: "α̇ (rad/s)".into(),
+            log_y: false,
+            series: rate,
+        },
+        Panel {
+            title: "torque".into(),
+            x_label: "t (s)".into(),
+            y_label: "u (N·m)".into(),
+            log_y: false,
+            series: torque,
+        },
+    ];
+    draw(path, &panels, 1000, 330)?;
+    Ok(())
+}
+
+fn rows_of(rows: &[ResultRow], nominal: bool) -> Vec<ResultRow> {
+    rows.iter()
+        .filter(|r| (r.case == "nominal") == nominal)
+        .cloned()
+        .collect()
+}
+
+/// Write the model files, `controllers.json` and the plots into `dir`, and return the
+/// report section.
+pub fn write_control_outputs(
+    stage: &ControlStage,
+    dir: &Path,
+    elapsed_s: f64,
+) -> Result<Section, ControlReportError> {
+    for (name, file) in [
+        ("n_u.ncan", &stage.n_u_file),
+        ("n_cr.ncan", &stage.n_cr_file),
+    ] {
+        let bytes = file.to_bytes().map_err(|e| ControlReportError::Model {
+            path: dir.join(name).display().to_string(),
+            message: e.to_string(),
+        })?;
+        write(dir, name, &bytes)?;
+    }
+    let json = serde_json::to_string_pretty(&controllers_json(stage)).unwrap_or_default();
+    write(dir, "controllers.json", json.as_bytes())?;
+    plot_scenario(stage, Scenario::Setpoint, &dir.join("control_setpoint.png"))?;
+    plot_scenario(stage, Scenario::Servo, &dir.join("control_servo.png"))?;
+
+    let mut s = Section::new("Control: NCTC against PD and LQR");
+    let a = &stage.linear.a;
+    let b = &stage.linear.b;
+    s.paragraph(format!(
+        "Linearisation of the identified model about upright (central differences): \
+         α̈ = {}·β + {}·α̇ + {}·β̇ + {}·u, β̈ = {}·β + {}·α̇ + {}·β̇ + {}·u; its offset at x = 0, u = 0 \
+         (the thesis' non-zero output for zero input) is [{}, {}] rad/s².",
+        num(a[(2, 1)]),
+        num(a[(2, 2)]),
+        num(a[(2, 3)]),
+        num(b[2]),
+        num(a[(3, 1)]),
+        num(a[(3, 2)]),
+        num(a[(3, 3)]),
+        num(b[3]),
+        num(stage.offset[0]),
+        num(stage.offset[1]),
+    ));
+    let k = stage.set.lqr.gains;
+    s.paragraph(format!(
+        "LQR (zero-order hold at {} s, discrete Riccati iterated to a relative change below 1e-10 in {} \
+         iterations): K = [{}, {}, {}, {}] on [α, β, α̇, β̇]; closed-loop spectral radius {:.4} (< 1 asserted). \
+         NCTC+LQR-arm: LQR on the feedback-linearised n_CR (input: wanted pendulum acceleration), \
+         L0 = {}, L1 = {}, arm gains [{}, {}], spectral radius {:.4}.",
+        stage.set.lqr.period, stage.lqr.iterations, num(k[0].into()), num(k[1].into()),
+        num(k[2].into()), num(k[3].into()), stage.lqr.spectral_radius,
+        num(stage.set.nctc_arm.l0.into()), num(stage.set.nctc_arm.l1.into()),
+        num(stage.set.nctc_arm.arm_gains[0].into()), num(stage.set.nctc_arm.arm_gains[1].into()),
+        stage.arm_lqr.spectral_radius,
+    ));
+    let net_row = |name: &str, t: &super::inverse::TrainedInverse| {
+        let best = t.report.best();
+        vec![
+            name.to_owned(),
+            format!("{}", t.report.total_epochs()),
+            num(best.best_train_loss),
+            best.best_validation_loss.map_or("-".into(), num),
+            best.stop.to_string(),
+            format!(
+                "[{}, {}]",
+                num(t.net.envelope[0].0),
+                num(t.net.envelope[0].1)
+            ),
+        ]
+    };
+    s.paragraph(format!(
+        "Inverse nets: 5-20-1 tanh, Levenberg–Marquardt, trained on samples drawn from the identified \
+         model inside u ∈ [{}, {}] N·m, α ∈ [{}, {}] rad, β ∈ [{}, {}] rad, α̇ ∈ [{}, {}] rad/s, \
+         β̇ ∈ [{}, {}] rad/s. Losses are mean squared errors in normalised output units.",
+        num(stage.sample_box[0].0), num(stage.sample_box[0].1), num(stage.sample_box[1].0),
+        num(stage.sample_box[1].1), num(stage.sample_box[2].0), num(stage.sample_box[2].1),
+        num(stage.sample_box[3].0), num(stage.sample_box[3].1), num(stage.sample_box[4].0),
+        num(stage.sample_box[4].1),
+    ));
+    s.table(
+        &[
+            "net",
+            "epochs",
+            "train loss",
+            "validation loss",
+            "stopped",
+            "acceleration input range",
+        ],
+        &[
+            net_row("n_u (u from α̈)", &stage.n_u_training),
+            net_row("n_CR (α̈ from β̈)", &stage.n_cr_training),
+        ],
+    );
+    let tuning_rows: Vec<Vec<String>> = ControllerId::ALL
+        .iter()
+        .filter_map(|id| stage.tuning.iter().find(|t| t.controller == *id))
+        .map(|t| {
+            vec![
+                t.controller.name().to_owned(),
+                t.omega
+                    .map_or("LQR weights grid".into(), |w| format!("ω_n = {w} rad/s")),
+                t.metrics
+                    .settling_time
+                    .map_or("never".into(), |v| format!("{v:.2}")),
+            ]
+        })
+        .collect();
+    s.paragraph(
+        "Tuning: each controller gets the same budget, a small grid (natural frequency of the \
+         pendulum-error poles with ζ = 0.9 for PD, NCTC and NCTC+I; Q/R weights for the two LQR \
+         designs), and keeps the candidate that stays up longest and then settles fastest in the \
+         nominal setpoint run.",
+    );
+    s.table(
+        &["controller", "chosen", "nominal setpoint settling (s)"],
+        &tuning_rows,
+    );
+    s.paragraph(format!(
+        "Nominal runs (plant: the true Furuta model, RK4; torque limit {} N·m; control period {} s):",
+        stage.set.pd.torque_limit, stage.set.pd.period
+    ));
+    s.paragraph(markdown_table(&rows_of(&stage.rows, true)));
+    s.paragraph(
+        "Robustness (pendulum mass with its inertia and both frictions ±20 %, Gaussian sensor \
+         noise, one sample of measurement delay; gains and nets unchanged):",
+    );
+    s.paragraph(markdown_table(&rows_of(&stage.rows, false)));
+    s.paragraph(format!(
+        "Files: n_u.ncan, n_cr.ncan (firmware model files), controllers.json (gains). \
+         Stage time {elapsed_s:.1} s."
+    ));
+    s.figure(
+        "control_setpoint.png",
+        "Setpoint from 30°: pendulum angle, arm rate and torque of every controller (nominal plant).",
+    );
+    s.figure(
+        "control_servo.png",
+        "Servo: pendulum angle against the sine reference, arm rate and torque (nominal plant).",
+    );
+    Ok(s)
+}
