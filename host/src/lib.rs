@@ -11,6 +11,7 @@ pub mod can;
 pub mod cli;
 pub mod control;
 pub mod data;
+pub mod identify;
 pub mod plant;
 pub mod reference;
 pub mod report;

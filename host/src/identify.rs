@@ -1,0 +1,259 @@
+//! The thesis' identifier `q̈ = n(u, q, q̇)`: a two-layer net with inputs `[u, α, β, α̇, β̇]`
+//! and outputs `[α̈, β̈]`, trained as a prediction (series-parallel) model on measured
+//! states, and evaluated two ways:
+//!
+//! - **one-step**: the net's accelerations against the measured ones, sample by sample;
+//! - **simulation (parallel) model**: from the plant's initial state, the net's
+//!   accelerations are integrated twice (the same RK4 and sample rate as the plant) over a
+//!   held-out input, feeding back its own `q, q̇`, and compared with the plant.
+//!
+//! The rule a caller relies on: evaluation goes through the **firmware's f32 `Mlp`** built
+//! from the model file bytes ([`FirmwareIdentifier`]), so what is validated is what runs.
+//! The exact (`libm`) kernel is used, independent of the `fast-math` feature.
+
+use nalgebra::SVector;
+use neurocan_firmware::nn::activation::Exact;
+use neurocan_firmware::nn::Mlp;
+use neurocan_shared::model::{decode, Activation};
+use neurocan_shared::plant::{Dynamics, Integrator};
+use thiserror::Error;
+
+use crate::data::{self, Trajectory};
+use crate::reference::ReferenceMlp;
+
+/// Inputs of the identifier: `u, α, β, α̇, β̇`.
+pub const INPUTS: usize = 5;
+/// Outputs of the identifier: `α̈, β̈`.
+pub const OUTPUTS: usize = 2;
+/// Input names in order, for reports.
+pub const INPUT_NAMES: [&str; INPUTS] = ["u", "alpha", "beta", "alpha_rate", "beta_rate"];
+
+/// A fresh (zero) identifier net with `hidden` tanh units.
+pub fn new_identifier(hidden: usize, output_bias: bool) -> ReferenceMlp {
+    ReferenceMlp::zeros(INPUTS, hidden, OUTPUTS, Activation::Tanh, output_bias)
+}
+
+/// Something that predicts the accelerations from the input and the state.
+pub trait AccelerationModel {
+    /// `[α̈, β̈]` for input `u` at state `x = [α, β, α̇, β̇]`.
+    fn accelerations(&self, u: f64, x: &[f64; 4]) -> [f64; 2];
+}
+
+impl AccelerationModel for ReferenceMlp {
+    fn accelerations(&self, u: f64, x: &[f64; 4]) -> [f64; 2] {
+        let y = self.predict(&[u, x[0], x[1], x[2], x[3]]);
+        [y[0], y[1]]
+    }
+}
+
+/// Hidden sizes the firmware identifier is built for.
+pub const FIRMWARE_HIDDEN_SIZES: [usize; 4] = [5, 20, 40, 100];
+
+#[derive(Clone, Debug)]
+enum FirmwareNet {
+    H5(Mlp<5, 5, 2>),
+    H20(Mlp<5, 20, 2>),
+    H40(Mlp<5, 40, 2>),
+    H100(Mlp<5, 100, 2>),
+}
+
+/// The identifier as the firmware runs it: model file bytes → `decode` → `Mlp::from_model`.
+#[derive(Clone, Debug)]
+pub struct FirmwareIdentifier {
+    net: FirmwareNet,
+    /// The model file's CRC-32.
+    pub crc: u32,
+}
+
+/// Why a model cannot be run as the firmware identifier.
+#[derive(Debug, Error)]
+pub enum FirmwareError {
+    /// The bytes do not decode.
+    #[error("model file does not decode: {0}")]
+    Decode(neurocan_shared::model::DecodeError),
+    /// The firmware refuses the model.
+    #[error("firmware Mlp refuses the model: {0}")]
+    Mlp(neurocan_firmware::nn::mlp::MlpError),
+    /// No firmware build for this hidden size.
+    #[error("no firmware identifier with {0} hidden units (built: 5, 20, 40, 100)")]
+    Size(usize),
+    /// The model file could not be encoded.
+    #[error("model file cannot be encoded: {0}")]
+    Encode(String),
+}
+
+impl FirmwareIdentifier {
+    /// Build from model file bytes.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, FirmwareError> {
+        let view = decode(bytes).map_err(FirmwareError::Decode)?;
+        let hidden = view.header.layers.first().map_or(0, |l| l.outputs as usize);
+        let net = match hidden {
+            5 => FirmwareNet::H5(Mlp::from_model(&view).map_err(FirmwareError::Mlp)?),
+            20 => FirmwareNet::H20(Mlp::from_model(&view).map_err(FirmwareError::Mlp)?),
+            40 => FirmwareNet::H40(Mlp::from_model(&view).map_err(FirmwareError::Mlp)?),
+            100 => FirmwareNet::H100(Mlp::from_model(&view).map_err(FirmwareError::Mlp)?),
+            other => return Err(FirmwareError::Size(other)),
+        };
+        Ok(Self { net, crc: view.crc })
+    }
+
+    /// Export `net` to a model file and build the firmware net from those bytes.
+    pub fn from_reference(
+        net: &ReferenceMlp,
+        name: &str,
+        provenance: &str,
+    ) -> Result<(Self, Vec<u8>), FirmwareError> {
+        let bytes = net
+            .to_model_file(name, provenance)
+            .to_bytes()
+            .map_err(|e| FirmwareError::Encode(e.to_string()))?;
+        Ok((Self::from_bytes(&bytes)?, bytes))
+    }
+}
+
+impl AccelerationModel for FirmwareIdentifier {
+    fn accelerations(&self, u: f64, x: &[f64; 4]) -> [f64; 2] {
+        let input =
+            SVector::<f32, 5>::from([u as f32, x[0] as f32, x[1] as f32, x[2] as f32, x[3] as f32]);
+        let y = match &self.net {
+            FirmwareNet::H5(n) => n.forward_with::<Exact>(&input).output,
+            FirmwareNet::H20(n) => n.forward_with::<Exact>(&input).output,
+            FirmwareNet::H40(n) => n.forward_with::<Exact>(&input).output,
+            FirmwareNet::H100(n) => n.forward_with::<Exact>(&input).output,
+        };
+        [f64::from(y[0]), f64::from(y[1])]
+    }
+}
+
+/// The simulation model: `ẋ = [α̇, β̇, n(u, x)]`.
+pub struct SimulationModel<'a, M: AccelerationModel + ?Sized>(pub &'a M);
+
+impl<M: AccelerationModel + ?Sized> Dynamics<4> for SimulationModel<'_, M> {
+    fn derivative(&self, x: &[f64; 4], u: f64) -> [f64; 4] {
+        let [a, b] = self.0.accelerations(u, x);
+        [x[2], x[3], a, b]
+    }
+}
+
+/// Root-mean-square error and fit per output.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Fit {
+    /// RMS error per coordinate (units of the signal).
+    pub rms: [f64; 2],
+    /// `100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖)` per coordinate (MATLAB's `compare` fit, %; 100 is
+    /// perfect, 0 is as good as the mean, negative is worse).
+    pub fit_percent: [f64; 2],
+}
+
+fn fit(reference: &[[f64; 2]], estimate: &[[f64; 2]]) -> Fit {
+    let n = reference.len().min(estimate.len()).max(1) as f64;
+    let mut rms = [0.0; 2];
+    let mut fit_percent = [0.0; 2];
+    for c in 0..2 {
+        let mean = reference.iter().map(|r| r[c]).sum::<f64>() / n;
+        let (mut err, mut spread) = (0.0, 0.0);
+        for (r, e) in reference.iter().zip(estimate) {
+            err += (r[c] - e[c]) * (r[c] - e[c]);
+            spread += (r[c] - mean) * (r[c] - mean);
+        }
+        rms[c] = (err / n).sqrt();
+        fit_percent[c] = if spread > 0.0 {
+            100.0 * (1.0 - (err / spread).sqrt())
+        } else {
+            f64::NAN
+        };
+    }
+    Fit { rms, fit_percent }
+}
+
+/// One-step (prediction) accuracy of the accelerations on `data`.
+pub fn one_step<M: AccelerationModel + ?Sized>(model: &M, data: &Trajectory) -> Fit {
+    let predicted: Vec<[f64; 2]> = (0..data.len())
+        .map(|k| model.accelerations(data.input[k], &data.state(k)))
+        .collect();
+    fit(&data.qdd, &predicted)
+}
+
+/// The outcome of running the simulation model against the plant.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimulationTest {
+    /// The net's trajectory (cut at divergence).
+    pub net: Trajectory,
+    /// Fit of `α, β` over the samples before divergence.
+    pub angles: Fit,
+    /// First sample at which the net's state left `±1e6` or became non-finite.
+    pub diverged_at: Option<usize>,
+}
+
+/// Run the simulation model from the plant's first state over the plant's input.
+pub fn simulation_test<M: AccelerationModel + ?Sized>(
+    model: &M,
+    plant: &Trajectory,
+    integrator: &Integrator,
+) -> SimulationTest {
+    let mut net = data::simulate(
+        &SimulationModel(model),
+        integrator,
+        plant.state(0),
+        &plant.input,
+        plant.input_unit,
+    );
+    let diverged_at = (0..net.len()).find(|&k| {
+        let s = net.state(k);
+        !s.iter().all(|v| v.is_finite() && v.abs() < 1e6)
+    });
+    if let Some(k) = diverged_at {
+        net = net.slice(0, k);
+    }
+    let angles = fit(&plant.q[..net.len()], &net.q);
+    SimulationTest {
+        net,
+        angles,
+        diverged_at,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::train::{initialise, Init};
+    use neurocan_shared::plant::furuta::THESIS_LAB;
+    use neurocan_shared::plant::FurutaPendulum;
+
+    #[test]
+    fn firmware_identifier_matches_the_reference_to_f32_precision() {
+        let plant = FurutaPendulum::new(THESIS_LAB).unwrap();
+        let inputs: Vec<f64> = (0..300).map(|k| 3.0 * (k as f64 * 0.03).sin()).collect();
+        let t = data::simulate_plant(&plant, &Integrator::DEFAULT, [0.0, 3.0, 0.0, 0.0], &inputs);
+        let mut net = new_identifier(40, false);
+        initialise(&mut net, &t.identifier_samples(), Init::NguyenWidrow, 2);
+        let (fw, bytes) = FirmwareIdentifier::from_reference(&net, "id", "test").unwrap();
+        assert_eq!(fw.crc, decode(&bytes).unwrap().crc);
+        for k in (0..t.len()).step_by(7) {
+            let a = net.accelerations(t.input[k], &t.state(k));
+            let b = fw.accelerations(t.input[k], &t.state(k));
+            for c in 0..2 {
+                let scale = net.output_denorm[c].scale.abs().max(1.0);
+                assert!((a[c] - b[c]).abs() < 1e-4 * scale, "{a:?} vs {b:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_plant_itself_fits_perfectly() {
+        struct Exactly(FurutaPendulum);
+        impl AccelerationModel for Exactly {
+            fn accelerations(&self, u: f64, x: &[f64; 4]) -> [f64; 2] {
+                self.0.accelerations(x, u)
+            }
+        }
+        let plant = FurutaPendulum::new(THESIS_LAB).unwrap();
+        let inputs: Vec<f64> = (0..200).map(|k| (k as f64 * 0.05).sin()).collect();
+        let t = data::simulate_plant(&plant, &Integrator::DEFAULT, [0.0, 3.0, 0.0, 0.0], &inputs);
+        let one = one_step(&Exactly(plant), &t);
+        assert!(one.fit_percent.iter().all(|f| (*f - 100.0).abs() < 1e-9));
+        let sim = simulation_test(&Exactly(plant), &t, &Integrator::DEFAULT);
+        assert_eq!(sim.diverged_at, None);
+        assert_eq!(sim.net, t);
+    }
+}
