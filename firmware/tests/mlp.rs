@@ -315,6 +315,27 @@ proptest! {
         );
     }
 
+    /// Whatever a (CRC-correct) file says, building a net from it never panics: it either
+    /// fits this net exactly or is refused.
+    #[test]
+    fn building_from_mutated_files_never_panics(
+        edits in proptest::collection::vec((10usize..120, any::<u8>()), 1..6),
+    ) {
+        let mut bytes = small(Activation::Tanh, true, true).to_bytes().unwrap();
+        for (at, value) in edits {
+            let at = at.min(bytes.len() - 5);
+            bytes[at] = value;
+        }
+        let crc_at = bytes.len() - 4;
+        let crc = neurocan_shared::model::FILE_CRC.checksum(&bytes[..crc_at]);
+        bytes[crc_at..].copy_from_slice(&crc.to_le_bytes());
+        if let Ok(view) = decode(&bytes) {
+            if let Ok(net) = Mlp::<2, 3, 1>::from_model(&view) {
+                let _ = exact(&net, &SVector::from([0.5, -0.5]));
+            }
+        }
+    }
+
     /// No input, however wild, makes inference panic; finite inputs give finite outputs.
     #[test]
     fn inference_never_panics(

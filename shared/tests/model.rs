@@ -251,6 +251,9 @@ mod properties {
     }
 
     proptest! {
+        // The decoder is the product's outside boundary: more cases than the default 256.
+        #![proptest_config(ProptestConfig::with_cases(2048))]
+
         #[test]
         fn encode_then_decode_is_the_identity(model in any_mlp()) {
             let bytes = model.to_bytes().unwrap();
