@@ -5,6 +5,17 @@
 //! Sizes are const generics: `Mlp<5, 40, 2>` is the pendulum identifier. [`Mlp::from_model`]
 //! is the only way in, and refuses a file of another kind or size, naming both; after that,
 //! no method can fail or panic.
+//!
+//! # Same bits on every target
+//!
+//! With a given kernel, `forward_with` gives bit-identical results on x86-64 and the
+//! Cortex-M4F (`tests/golden/` pins them). nalgebra's fixed-size `matrix * vector` is
+//! `gemm` -> `gemv` -> `axcpy`: for each column `j` in order, `y += a_j * x_j` with a plain
+//! `*` and `+` (no `mul_add`; `matrixmultiply` is only used for dynamically sized matrices,
+//! and only with nalgebra's `std` feature). Rust never contracts `a * b + c` into a fused
+//! multiply-add, so LLVM emits separate or chained (`vmla`, rounded in between) operations,
+//! never `vfma`; `libm` and `micromath` are plain Rust. The summation order is therefore
+//! fixed by this code, not by the target.
 
 use core::fmt;
 
