@@ -548,6 +548,9 @@ fn f32_firmware_matches_the_f64_reference() {
                 against_trained.normalised[k]
             );
             assert!(arithmetic_only.normalised[k] <= bound);
+            // Where |y| is at least 1% of the magnitude scale, the plain relative error is
+            // at most 100 times the normalised one.
+            assert!(against_trained.relative[k] <= 100.0 * bound);
             // The bound itself is small: a few hundred roundings at most.
             assert!(bound < 500.0 * U, "{}: bound {bound}", net.stem);
         }
