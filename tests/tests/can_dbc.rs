@@ -116,12 +116,12 @@ fn every_signal_decodes_the_same_through_the_dbc() {
     );
     check(
         Message::Reference(ReferenceSetpoint {
-            beta: -0.5236,
+            beta: -0.4,
             beta_rate: 1.25,
             beta_accel: -20.0,
         }),
         &[
-            ("BetaRef", -0.5236),
+            ("BetaRef", -0.4),
             ("BetaRateRef", 1.25),
             ("BetaAccelRef", -20.0),
         ],

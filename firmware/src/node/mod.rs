@@ -777,3 +777,6 @@ where
         }
     }
 }
+
+#[cfg(test)]
+mod tests;

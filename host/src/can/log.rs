@@ -102,3 +102,33 @@ impl LogLine {
         RawFrame::new(embedded_can::StandardId::new(self.id)?, &self.data)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lines_round_trip_and_errors_name_the_line() {
+        let frame = RawFrame::new(
+            embedded_can::StandardId::new(0x021).unwrap(),
+            &[0xFA, 0, 0x0C],
+        )
+        .unwrap();
+        let line = format_line(Duration::from_micros(1_700_000_123_456), "vcan0", &frame);
+        assert_eq!(line, "(1700000.123456) vcan0 021#FA000C");
+        let parsed = parse(&format!("{line}\n\n(1.000001) vcan0 7FF#\n")).unwrap();
+        assert_eq!(parsed.len(), 2);
+        assert_eq!(parsed[0].frame(), Some(frame));
+        assert_eq!(parsed[1].data, Vec::<u8>::new());
+        let err = parse("(1.0) vcan0 021#FA\n(2.0) vcan0 021#F").unwrap_err();
+        assert_eq!((err.line, err.reason), (2, "bad data length"));
+        assert_eq!(
+            parse("(x) vcan0 021#").unwrap_err().reason,
+            "bad time stamp"
+        );
+        assert_eq!(
+            parse("(1.0) vcan0 12345678#00").unwrap_err().reason,
+            "not an 11-bit identifier"
+        );
+    }
+}

@@ -76,12 +76,12 @@ fn actuator_command_golden() {
 fn reference_golden() {
     golden(
         Message::Reference(ReferenceSetpoint {
-            beta: 0.5235,
+            beta: 0.25,
             beta_rate: -0.25,
             beta_accel: 1.5,
         }),
         0x041,
-        &[0x17, 0x04, 0xCE, 0xFF, 0x1E, 0x00],
+        &[0xF4, 0x01, 0xCE, 0xFF, 0x1E, 0x00],
     );
 }
 

@@ -1,0 +1,502 @@
+//! The node against a scripted driver and a hand-driven clock: exact timing, no threads.
+extern crate std;
+
+use std::cell::Cell;
+use std::collections::VecDeque;
+use std::rc::Rc;
+use std::vec::Vec;
+
+use embedded_can::{Frame, StandardId};
+use neurocan_shared::can::isotp::{self, Sender};
+use neurocan_shared::can::{RawFrame, TransferStatus};
+use neurocan_shared::model::ModelFile;
+use proptest::prelude::*;
+
+use super::*;
+
+#[derive(Debug)]
+struct MockError(Option<BusState>);
+
+impl embedded_can::Error for MockError {
+    fn kind(&self) -> embedded_can::ErrorKind {
+        embedded_can::ErrorKind::Other
+    }
+}
+
+impl CanFault for MockError {
+    fn bus_state(&self) -> Option<BusState> {
+        self.0
+    }
+}
+
+#[derive(Default)]
+struct MockCan {
+    rx: VecDeque<Result<RawFrame, MockError>>,
+    tx: Vec<RawFrame>,
+    tx_full: bool,
+}
+
+impl Can for MockCan {
+    type Frame = RawFrame;
+    type Error = MockError;
+
+    fn transmit(&mut self, frame: &RawFrame) -> nb::Result<Option<RawFrame>, MockError> {
+        if self.tx_full {
+            return Err(nb::Error::WouldBlock);
+        }
+        self.tx.push(*frame);
+        Ok(None)
+    }
+
+    fn receive(&mut self) -> nb::Result<RawFrame, MockError> {
+        match self.rx.pop_front() {
+            Some(Ok(f)) => Ok(f),
+            Some(Err(e)) => Err(nb::Error::Other(e)),
+            None => Err(nb::Error::WouldBlock),
+        }
+    }
+}
+
+/// A clock the test sets; every read also advances it by `tick` µs.
+#[derive(Clone, Default)]
+struct TestClock {
+    now: Rc<Cell<u64>>,
+    tick: Rc<Cell<u64>>,
+}
+
+impl Clock for TestClock {
+    fn now_us(&self) -> u64 {
+        let t = self.now.get();
+        self.now.set(t + self.tick.get());
+        t
+    }
+}
+
+const NODE: NodeId = match NodeId::new(1) {
+    Some(n) => n,
+    None => panic!("1 is a valid node id"),
+};
+
+type TestNode = Node<MockCan, TestClock, 2048>;
+
+fn node() -> (TestNode, TestClock) {
+    let clock = TestClock::default();
+    let mut config = NodeConfig::new(NODE);
+    // Long telemetry and heartbeat periods keep the transmit log about the frames under test.
+    config.telemetry_period_us = 1_000_000_000;
+    config.heartbeat_period_us = 1_000_000_000;
+    let mut node = Node::new(MockCan::default(), clock.clone(), config).unwrap();
+    node.poll();
+    node.can.tx.clear();
+    (node, clock)
+}
+
+fn deliver(node: &mut TestNode, message: Message) {
+    let frame: RawFrame = message.encode(NODE).unwrap();
+    node.can.rx.push_back(Ok(frame));
+    node.poll();
+}
+
+fn sent(node: &mut TestNode) -> Vec<Message> {
+    node.can
+        .tx
+        .drain(..)
+        .map(|f| Message::decode_frame(&f).unwrap().1)
+        .collect()
+}
+
+fn actuators(messages: &[Message]) -> Vec<ActuatorCommand> {
+    messages
+        .iter()
+        .filter_map(|m| match m {
+            Message::Actuator(a) => Some(*a),
+            _ => None,
+        })
+        .collect()
+}
+
+fn transfer_statuses(messages: &[Message]) -> Vec<TransferStatus> {
+    messages
+        .iter()
+        .filter_map(|m| match m {
+            Message::TransferStatus(s) => Some(*s),
+            _ => None,
+        })
+        .collect()
+}
+
+fn sensor(beta: f32, seq: u8) -> Message {
+    Message::Sensor(SensorState {
+        alpha: 0.0,
+        beta,
+        alpha_rate: 0.0,
+        beta_rate: 0.0,
+        seq,
+    })
+}
+
+fn run_pd(node: &mut TestNode) {
+    deliver(node, Message::Mode(ModeCommand::Arm));
+    deliver(node, Message::Mode(ModeCommand::Run(ControllerId::Pd)));
+    node.can.tx.clear();
+}
+
+#[test]
+fn a_sensor_frame_runs_one_pd_step() {
+    let (mut node, _) = node();
+    deliver(&mut node, sensor(0.1, 3));
+    let idle = actuators(&sent(&mut node));
+    assert_eq!(idle.len(), 1);
+    assert_eq!(
+        (idle[0].torque, idle[0].seq, idle[0].mode),
+        (0.0, 3, NodeMode::Idle)
+    );
+    run_pd(&mut node);
+    deliver(&mut node, sensor(0.1, 4));
+    let out = actuators(&sent(&mut node));
+    let mut pd = Pd::new(twin::PD).unwrap();
+    let state = PendulumState {
+        beta: 0.1,
+        ..Default::default()
+    };
+    let expected = pd.step(&state, &Reference::default()).torque;
+    assert_eq!(out.len(), 1);
+    assert_eq!(out[0].seq, 4);
+    assert!(
+        (out[0].torque - expected).abs() <= 0.0005,
+        "{} vs {expected}",
+        out[0].torque
+    );
+    assert_eq!(out[0].mode, NodeMode::Running);
+}
+
+#[test]
+fn watchdog_trips_exactly_after_its_bound() {
+    let (mut node, clock) = node();
+    run_pd(&mut node);
+    let bound = node.config().watchdog_us();
+    // Armed and running without a plant: nothing to watch yet.
+    clock.now.set(10 * bound);
+    node.poll();
+    assert_eq!(node.mode(), NodeMode::Running);
+    deliver(&mut node, sensor(0.0, 0));
+    sent(&mut node);
+    let last = 10 * bound;
+    clock.now.set(last + bound);
+    node.poll();
+    assert_eq!(
+        node.mode(),
+        NodeMode::Running,
+        "at the bound: still running"
+    );
+    clock.now.set(last + bound + 1);
+    node.poll();
+    assert_eq!(node.mode(), NodeMode::Fault);
+    let out = sent(&mut node);
+    let zero = actuators(&out);
+    assert_eq!(zero.len(), 1);
+    assert!(zero[0].flags.watchdog && zero[0].flags.fault && zero[0].torque == 0.0);
+    assert!(out
+        .iter()
+        .any(|m| matches!(m, Message::Status(s) if s.faults.has(FaultFlags::WATCHDOG))));
+    // Faulted: sensor frames get zero torque until re-armed.
+    deliver(&mut node, sensor(0.2, 1));
+    assert_eq!(actuators(&sent(&mut node))[0].torque, 0.0);
+    deliver(&mut node, Message::Mode(ModeCommand::Run(ControllerId::Pd)));
+    assert_eq!(
+        node.mode(),
+        NodeMode::Fault,
+        "run without re-arm is refused"
+    );
+    deliver(&mut node, Message::Mode(ModeCommand::Arm));
+    assert_eq!(node.mode(), NodeMode::Armed);
+    assert_eq!(node.status().watchdog_trips, 1);
+    assert_eq!(node.status().faults, FaultFlags::default());
+}
+
+fn net_file(name: &str, hidden: u16) -> std::vec::Vec<u8> {
+    let n = usize::from(hidden);
+    let weights = (0..n * 5 + n + n).map(|i| (i as f32) * 1e-3).collect();
+    ModelFile::mlp(
+        name,
+        5,
+        hidden,
+        1,
+        neurocan_shared::model::Activation::Tanh,
+        false,
+        weights,
+    )
+    .to_bytes()
+    .unwrap()
+}
+
+/// Begin and send `file` over ISO-TP, answering flow control; returns what the node sent.
+fn upload(
+    node: &mut TestNode,
+    clock: &TestClock,
+    role: ModelRole,
+    file: &[u8],
+    length: u16,
+    crc: u32,
+) -> Vec<Message> {
+    let mut out = Vec::new();
+    deliver(
+        node,
+        Message::TransferControl(TransferControl::Begin {
+            role,
+            length,
+            file_crc: crc,
+        }),
+    );
+    out.extend(sent(node));
+    let (mut tx, first) = Sender::new(file, isotp::Config::default(), clock.now.get()).unwrap();
+    deliver(
+        node,
+        Message::IsoTpData(IsoTpBytes {
+            len: 8,
+            data: first,
+        }),
+    );
+    for _ in 0..1000 {
+        for m in sent(node) {
+            if let Message::IsoTpFlow(fc) = m {
+                if tx.on_frame(fc.as_slice(), clock.now.get()).is_err() {
+                    out.push(m);
+                    return out;
+                }
+            }
+            out.push(m);
+        }
+        match tx.poll(clock.now.get()) {
+            Ok(Some(frame)) => deliver(
+                node,
+                Message::IsoTpData(IsoTpBytes {
+                    len: 8,
+                    data: frame,
+                }),
+            ),
+            _ => break,
+        }
+    }
+    out.extend(sent(node));
+    out
+}
+
+fn crc_of(file: &[u8]) -> u32 {
+    u32::from_le_bytes([
+        file[file.len() - 4],
+        file[file.len() - 3],
+        file[file.len() - 2],
+        file[file.len() - 1],
+    ])
+}
+
+#[test]
+fn upload_stages_commit_swaps_and_checks_refuse() {
+    let (mut node, clock) = node();
+    let n_u = net_file("n_u", 20);
+    let n_cr = net_file("n_cr", 20);
+    let out = upload(
+        &mut node,
+        &clock,
+        ModelRole::InverseDynamics,
+        &n_u,
+        n_u.len() as u16,
+        crc_of(&n_u),
+    );
+    let last = *transfer_statuses(&out).last().unwrap();
+    assert_eq!(
+        (last.op, last.result, last.staged_roles, last.active_roles),
+        (TransferOp::Data, TransferResult::Ok, 1, 0)
+    );
+    assert_eq!(
+        node.active_crc(ModelRole::InverseDynamics),
+        None,
+        "staged, not active"
+    );
+    // Wrong CRC announced, wrong length announced, wrong shape.
+    let out = upload(
+        &mut node,
+        &clock,
+        ModelRole::ComputedReference,
+        &n_cr,
+        n_cr.len() as u16,
+        7,
+    );
+    assert_eq!(
+        transfer_statuses(&out).last().unwrap().result,
+        TransferResult::CrcMismatch
+    );
+    let out = upload(
+        &mut node,
+        &clock,
+        ModelRole::ComputedReference,
+        &n_cr,
+        n_cr.len() as u16 + 1,
+        crc_of(&n_cr),
+    );
+    assert_eq!(
+        transfer_statuses(&out).last().unwrap().result,
+        TransferResult::LengthMismatch
+    );
+    let small = net_file("small", 8);
+    let out = upload(
+        &mut node,
+        &clock,
+        ModelRole::ComputedReference,
+        &small,
+        small.len() as u16,
+        crc_of(&small),
+    );
+    assert_eq!(
+        transfer_statuses(&out).last().unwrap().result,
+        TransferResult::WrongShape
+    );
+    // NCTC needs both nets.
+    deliver(&mut node, Message::TransferControl(TransferControl::Commit));
+    run_pd(&mut node);
+    deliver(
+        &mut node,
+        Message::Mode(ModeCommand::Run(ControllerId::Nctc)),
+    );
+    assert_eq!(node.controller(), ControllerId::Pd);
+    assert!(node.status().faults.has(FaultFlags::CONTROLLER_UNAVAILABLE));
+    let out = upload(
+        &mut node,
+        &clock,
+        ModelRole::ComputedReference,
+        &n_cr,
+        n_cr.len() as u16,
+        crc_of(&n_cr),
+    );
+    assert_eq!(
+        transfer_statuses(&out).last().unwrap().result,
+        TransferResult::Ok
+    );
+    deliver(&mut node, Message::TransferControl(TransferControl::Commit));
+    assert_eq!(
+        node.active_crc(ModelRole::InverseDynamics),
+        Some(crc_of(&n_u))
+    );
+    assert_eq!(
+        node.active_crc(ModelRole::ComputedReference),
+        Some(crc_of(&n_cr))
+    );
+    deliver(
+        &mut node,
+        Message::Mode(ModeCommand::Run(ControllerId::Nctc)),
+    );
+    assert_eq!(
+        (node.mode(), node.controller()),
+        (NodeMode::Running, ControllerId::Nctc)
+    );
+    // ISO-TP data without a begin is answered, not taken.
+    node.can.tx.clear();
+    deliver(
+        &mut node,
+        Message::IsoTpData(IsoTpBytes {
+            len: 8,
+            data: [0x21, 0, 0, 0, 0, 0, 0, 0],
+        }),
+    );
+    assert_eq!(
+        transfer_statuses(&sent(&mut node))[0].result,
+        TransferResult::NoTransfer
+    );
+}
+
+#[test]
+fn transfer_times_out_without_data() {
+    let (mut node, clock) = node();
+    let file = net_file("n_u", 20);
+    deliver(
+        &mut node,
+        Message::TransferControl(TransferControl::Begin {
+            role: ModelRole::InverseDynamics,
+            length: file.len() as u16,
+            file_crc: crc_of(&file),
+        }),
+    );
+    let (_, first) = Sender::new(&file, isotp::Config::default(), 0).unwrap();
+    deliver(
+        &mut node,
+        Message::IsoTpData(IsoTpBytes {
+            len: 8,
+            data: first,
+        }),
+    );
+    sent(&mut node);
+    clock
+        .now
+        .set(clock.now.get() + node.config().isotp.timeout_us + 1);
+    node.poll();
+    let status = transfer_statuses(&sent(&mut node));
+    assert_eq!(status.len(), 1);
+    assert_eq!(status[0].result, TransferResult::Timeout);
+}
+
+#[test]
+fn bus_errors_overruns_and_full_queues_are_reported() {
+    let (mut node, clock) = node();
+    run_pd(&mut node);
+    node.can
+        .rx
+        .push_back(Err(MockError(Some(BusState::ErrorPassive))));
+    node.can.rx.push_back(Err(MockError(None)));
+    node.poll();
+    assert_eq!(node.bus_state(), BusState::ErrorPassive);
+    assert_eq!(
+        node.mode(),
+        NodeMode::Running,
+        "error-passive is reported, not fatal"
+    );
+    node.can
+        .rx
+        .push_back(Err(MockError(Some(BusState::BusOff))));
+    node.poll();
+    assert_eq!(node.mode(), NodeMode::Fault);
+    assert!(node.status().faults.has(FaultFlags::BUS_OFF));
+    assert_eq!(node.counters().bus_errors, 3);
+    // A step that takes longer than the period is an overrun.
+    run_pd(&mut node);
+    clock.tick.set(20_000);
+    deliver(&mut node, sensor(0.0, 0));
+    clock.tick.set(0);
+    assert_eq!(node.status().overruns, 1);
+    assert!(node.status().faults.has(FaultFlags::OVERRUN));
+    node.can.tx_full = true;
+    deliver(&mut node, sensor(0.0, 1));
+    assert!(node.status().faults.has(FaultFlags::TX_FAILED));
+}
+
+#[test]
+fn stop_is_latched_and_sends_zero_torque_at_once() {
+    let (mut node, _) = node();
+    run_pd(&mut node);
+    deliver(&mut node, Message::Mode(ModeCommand::Stop));
+    let out = sent(&mut node);
+    let zero = actuators(&out);
+    assert_eq!(zero.len(), 1);
+    assert!(zero[0].torque == 0.0 && zero[0].flags.fault);
+    assert!(out
+        .iter()
+        .any(|m| matches!(m, Message::Status(s) if s.mode == NodeMode::Stopped)));
+    deliver(&mut node, Message::Mode(ModeCommand::Idle));
+    assert_eq!(node.mode(), NodeMode::Stopped, "idle does not clear a stop");
+}
+
+proptest! {
+    #[test]
+    fn no_frame_sequence_panics(frames in proptest::collection::vec((0u16..0x800, proptest::collection::vec(any::<u8>(), 0..9), 0u64..200_000), 0..60)) {
+        let (mut node, clock) = node();
+        for (id, data, dt) in frames {
+            let frame = RawFrame::new(StandardId::new(id).unwrap(), &data).unwrap();
+            node.can.rx.push_back(Ok(frame));
+            clock.now.set(clock.now.get() + dt);
+            node.poll();
+        }
+        for f in &node.can.tx {
+            prop_assert!(Message::decode_frame(f).is_ok(), "the node sent an invalid frame {f:?}");
+        }
+    }
+}
