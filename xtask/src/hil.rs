@@ -9,7 +9,8 @@
 //!
 //! - **closed-loop**: both NCTC nets uploaded over ISO-TP and committed, NCTC run in lockstep
 //!   for 300 periods from a 0.1 rad tilt; its metrics must equal the in-process run of the
-//!   same scenario (`neurocan scenario`), and the `candump -L` capture must agree with the DBC.
+//!   same scenario (`neurocan scenario`), the `candump -L` capture must agree with the DBC,
+//!   and `neurocan record` must have logged the very same frames as `candump -L`.
 //! - **corrupt-upload**: a corrupted file is refused with the CRC error code, commit finds
 //!   nothing staged, the active n_u keeps its CRC and NCTC keeps running.
 //! - **watchdog**: the plant (real time) stops; fw-sim must send zero torque with the
@@ -332,7 +333,7 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, nets: &Path) -> Result<Repo
     }
     // Logs: out of the console, into files, checked against the DBC.
     let mut logs = HashMap::new();
-    for name in ["closed-loop", "corrupt-upload", "watchdog"] {
+    for name in ["closed-loop", "record", "corrupt-upload", "watchdog"] {
         let begin = format!("HIL-LOG-BEGIN {name}\n");
         let text = console
             .split_once(&begin)
@@ -360,6 +361,19 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, nets: &Path) -> Result<Repo
         );
         logs.insert(name, parse_log(&text));
     }
+    // `neurocan record` logged exactly what candump logged.
+    let frames = |name: &str| -> Vec<(u16, Vec<u8>)> {
+        logs[name].iter().map(|f| (f.id, f.data.clone())).collect()
+    };
+    let (dumped, recorded) = (frames("closed-loop"), frames("record"));
+    r.check(
+        dumped == recorded,
+        format!(
+            "record: neurocan record logged the same {} frames as candump ({} recorded)",
+            dumped.len(),
+            recorded.len()
+        ),
+    );
     // Closed loop against the in-process run of the same scenario.
     let guest = fields(console, "[plant] METRICS").context("no closed-loop METRICS line")?;
     let local = output(
