@@ -12,6 +12,7 @@ pub mod cli;
 pub mod control;
 pub mod data;
 pub mod identify;
+pub mod pipeline;
 pub mod plant;
 pub mod reference;
 pub mod report;

@@ -1,0 +1,1144 @@
+//! The default experiment, end to end: `neurocan train --config FILE` and `cargo xtask
+//! train` run [`run`], which runs the [`STAGES`] in order on one [`Context`].
+//!
+//! **Adding a stage** (controllers, for example): write `fn my_stage(ctx: &mut Context) ->
+//! Result<(), PipelineError>`, read what earlier stages left (`ctx.identification`: the
+//! identified net, its model file and the data), append a report [`Section`] with
+//! `ctx.report.push(…)`, write files under `ctx.out_dir`, and add one line to [`STAGES`].
+//! A stage's own settings go in the config's `[control]` table (kept raw as
+//! [`ExperimentConfig::control`], for the stage to parse).
+//!
+//! The identification stage does what the thesis' Sections I–II describe: for each training
+//! cycle it excites the plant with the thesis torque at that cycle's amplitude `T0`, splits
+//! the record into contiguous train/validation/test blocks, trains the 5-H-2 identifier as
+//! a prediction model with Levenberg–Marquardt (cycle 1 from input-scaled weights with
+//! seeded restarts, later cycles warm-started from the previous one), and tests it one-step
+//! and as a simulation model on a held-out input, through the firmware's f32 net. Every
+//! cycle's model file is kept; the identified net is the last cycle's.
+//!
+//! Deterministic for a seed: every random choice derives from [`ExperimentConfig::seed`].
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use neurocan_shared::plant::{FurutaPendulum, Integrator};
+use serde::Deserialize;
+use thiserror::Error;
+
+use crate::data::{self, Measurement, Split, Trajectory};
+use crate::identify::{self, FirmwareIdentifier, Fit, SimulationTest};
+use crate::plant::{self, PlantError};
+use crate::reference::ReferenceMlp;
+use crate::report::plot::{self, Panel, Series};
+use crate::report::{num, Report, Section};
+use crate::signals::Signal;
+use crate::train::{self, Init, Optimizer, TrainOptions, TrainReport};
+
+/// The checked-in default configuration (`host/configs/default.toml`).
+pub const DEFAULT_CONFIG: &str = include_str!("../configs/default.toml");
+
+/// Why the pipeline stopped.
+#[derive(Debug, Error)]
+pub enum PipelineError {
+    /// The configuration is invalid.
+    #[error("{origin}: {message}")]
+    Config {
+        /// The config file (or `default config`).
+        origin: String,
+        /// What is wrong, naming the field.
+        message: String,
+    },
+    /// The plant cannot be built.
+    #[error(transparent)]
+    Plant(#[from] PlantError),
+    /// A file cannot be written or read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Training cannot start.
+    #[error("cycle {cycle}: {source}")]
+    Train {
+        /// Training cycle (1-based).
+        cycle: usize,
+        /// Why.
+        source: train::TrainError,
+    },
+    /// Training diverged; the best weights so far were saved.
+    #[error("cycle {cycle}: {reason}; model saved to {model}")]
+    Diverged {
+        /// Training cycle (1-based).
+        cycle: usize,
+        /// The trainer's message.
+        reason: train::StopReason,
+        /// Where the best weights are.
+        model: PathBuf,
+    },
+    /// The firmware cannot run the model.
+    #[error(transparent)]
+    Firmware(#[from] identify::FirmwareError),
+    /// A plot failed.
+    #[error(transparent)]
+    Plot(#[from] plot::PlotError),
+    /// A later stage failed.
+    #[error("stage {stage}: {message}")]
+    Stage {
+        /// The stage's name.
+        stage: &'static str,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> PipelineError + '_ {
+    move |source| PipelineError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+/// Which plant.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantConfig {
+    /// A built-in Furuta set.
+    pub name: String,
+    /// A parameter file over it (relative to the config file).
+    pub params: Option<PathBuf>,
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        Self {
+            name: neurocan_shared::plant::DEFAULT_PLANT.to_owned(),
+            params: None,
+        }
+    }
+}
+
+/// How data are generated and split.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DataConfig {
+    /// Seconds per sample (thesis: 0.01).
+    pub sample_period: f64,
+    /// RK4 steps per sample.
+    pub substeps: u32,
+    /// Initial state `[α, β, α̇, β̇]` of every record (β = π hangs down).
+    pub x0: [f64; 4],
+    /// Training block per cycle (thesis: 501).
+    pub train_samples: usize,
+    /// Validation block per cycle (early stopping).
+    pub validation_samples: usize,
+    /// Test block per cycle (one-step test).
+    pub test_samples: usize,
+    /// Noise and quantisation added to every record.
+    pub measurement: Measurement,
+}
+
+impl Default for DataConfig {
+    fn default() -> Self {
+        Self {
+            sample_period: 0.01,
+            substeps: 10,
+            x0: [0.0, std::f64::consts::PI, 0.0, 0.0],
+            train_samples: 501,
+            validation_samples: 150,
+            test_samples: 150,
+            measurement: Measurement::default(),
+        }
+    }
+}
+
+/// The excitation of the training cycles.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExcitationConfig {
+    /// The signal; its amplitude is replaced by each cycle's `T0` and its seed by
+    /// `seed + cycle`.
+    pub signal: Signal,
+    /// `T0` per training cycle (thesis, Table 2).
+    pub amplitudes: Vec<f64>,
+}
+
+impl Default for ExcitationConfig {
+    fn default() -> Self {
+        Self {
+            signal: Signal::thesis(1.0, 0),
+            amplitudes: vec![2.0, 4.0, 6.0, 8.0, 10.0],
+        }
+    }
+}
+
+/// The held-out input for the simulation-model test.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TestConfig {
+    /// The signal (thesis: amplitude 6 N·m).
+    pub signal: Signal,
+    /// Its length in samples.
+    pub samples: usize,
+}
+
+impl Default for TestConfig {
+    fn default() -> Self {
+        Self {
+            signal: Signal::thesis(6.0, 99),
+            samples: 501,
+        }
+    }
+}
+
+/// The identifier's shape.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetworkConfig {
+    /// Hidden tanh units (firmware builds: 5, 20, 40, 100).
+    pub hidden: usize,
+    /// Output bias (thesis: none).
+    pub output_bias: bool,
+}
+
+impl Default for NetworkConfig {
+    fn default() -> Self {
+        Self {
+            hidden: 40,
+            output_bias: false,
+        }
+    }
+}
+
+/// Training settings.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainingConfig {
+    /// The optimiser (`{ method = "levenberg-marquardt" }`, …).
+    pub optimizer: Optimizer,
+    /// Initial weights of cycle 1.
+    pub init: Init,
+    /// Epoch limit per run.
+    pub max_epochs: usize,
+    /// Seeded runs of cycle 1.
+    pub restarts: usize,
+    /// Early-stopping patience.
+    pub max_validation_fails: usize,
+    /// Loss goal.
+    pub goal: f64,
+    /// Divergence threshold (multiple of the initial loss).
+    pub divergence_factor: f64,
+}
+
+impl Default for TrainingConfig {
+    fn default() -> Self {
+        let t = TrainOptions::default();
+        Self {
+            optimizer: t.optimizer,
+            init: t.init,
+            max_epochs: 200,
+            restarts: 3,
+            max_validation_fails: t.max_validation_fails,
+            goal: t.goal,
+            divergence_factor: t.divergence_factor,
+        }
+    }
+}
+
+/// The whole experiment (the TOML file of `neurocan train --config`).
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExperimentConfig {
+    /// Seed of everything random.
+    pub seed: u64,
+    /// Output folder (relative to the working directory).
+    pub output_dir: PathBuf,
+    /// The plant.
+    pub plant: PlantConfig,
+    /// Data generation.
+    pub data: DataConfig,
+    /// Training-cycle excitation.
+    pub excitation: ExcitationConfig,
+    /// Held-out test input.
+    pub test: TestConfig,
+    /// The identifier.
+    pub network: NetworkConfig,
+    /// Training.
+    pub training: TrainingConfig,
+    /// Settings of the control stage, kept raw for it to parse.
+    pub control: toml::Table,
+    /// Directory relative paths in the file are resolved against.
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+    /// Where the config came from (for messages).
+    #[serde(skip)]
+    pub origin: String,
+}
+
+impl Default for ExperimentConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            output_dir: PathBuf::from("out"),
+            plant: PlantConfig::default(),
+            data: DataConfig::default(),
+            excitation: ExcitationConfig::default(),
+            test: TestConfig::default(),
+            network: NetworkConfig::default(),
+            training: TrainingConfig::default(),
+            control: toml::Table::new(),
+            base_dir: PathBuf::from("."),
+            origin: "default config".into(),
+        }
+    }
+}
+
+impl ExperimentConfig {
+    /// Parse TOML text (`origin` names it in errors) and check every field.
+    pub fn parse(text: &str, origin: &str, base_dir: &Path) -> Result<Self, PipelineError> {
+        let mut config: Self = toml::from_str(text).map_err(|e| PipelineError::Config {
+            origin: origin.to_owned(),
+            message: e.to_string(),
+        })?;
+        config.base_dir = base_dir.to_owned();
+        config.origin = origin.to_owned();
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Read and check a config file.
+    pub fn from_file(path: &Path) -> Result<Self, PipelineError> {
+        let text = std::fs::read_to_string(path).map_err(io(path))?;
+        let base = path.parent().unwrap_or(Path::new(".")).to_owned();
+        Self::parse(&text, &path.display().to_string(), &base)
+    }
+
+    /// The checked-in default experiment.
+    pub fn default_file() -> Self {
+        // The embedded file is tested to parse; fall back to the code defaults regardless.
+        Self::parse(
+            DEFAULT_CONFIG,
+            "host/configs/default.toml",
+            Path::new("host/configs"),
+        )
+        .unwrap_or_default()
+    }
+
+    fn bad(&self, field: &str, problem: impl std::fmt::Display) -> PipelineError {
+        PipelineError::Config {
+            origin: self.origin.clone(),
+            message: format!("field `{field}` {problem}"),
+        }
+    }
+
+    /// Semantic checks; every error names the field.
+    pub fn validate(&self) -> Result<(), PipelineError> {
+        if neurocan_shared::plant::furuta_set(&self.plant.name).is_none() {
+            return Err(self.bad(
+                "plant.name",
+                format!(
+                    "`{}` is not a pendulum parameter set (known: {})",
+                    self.plant.name,
+                    plant::plant_names()
+                        .into_iter()
+                        .filter(|n| *n != plant::FIRST_ORDER)
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            ));
+        }
+        let d = &self.data;
+        Integrator::new(d.sample_period, d.substeps).map_err(|e| match e {
+            neurocan_shared::plant::StepError::SamplePeriod => {
+                self.bad("data.sample_period", "must be positive and finite")
+            }
+            _ => self.bad("data.substeps", "must be at least 1"),
+        })?;
+        if !d.x0.iter().all(|v| v.is_finite()) {
+            return Err(self.bad("data.x0", "must be finite"));
+        }
+        if d.train_samples < 2 {
+            return Err(self.bad("data.train_samples", "must be at least 2"));
+        }
+        if d.test_samples == 0 {
+            return Err(self.bad("data.test_samples", "must be at least 1"));
+        }
+        d.measurement
+            .validate()
+            .map_err(|m| self.bad("data.measurement", m))?;
+        if self.excitation.amplitudes.is_empty() {
+            return Err(self.bad("excitation.amplitudes", "needs at least one training cycle"));
+        }
+        if !self.excitation.amplitudes.iter().all(|a| a.is_finite()) {
+            return Err(self.bad("excitation.amplitudes", "must be finite"));
+        }
+        self.excitation
+            .signal
+            .validate()
+            .map_err(|e| self.bad("excitation.signal", e))?;
+        self.test
+            .signal
+            .validate()
+            .map_err(|e| self.bad("test.signal", e))?;
+        if self.test.samples < 2 {
+            return Err(self.bad("test.samples", "must be at least 2"));
+        }
+        if !identify::FIRMWARE_HIDDEN_SIZES.contains(&self.network.hidden) {
+            return Err(self.bad(
+                "network.hidden",
+                format!(
+                    "must be one the firmware is built for: {:?}",
+                    identify::FIRMWARE_HIDDEN_SIZES
+                ),
+            ));
+        }
+        if self.training.init == Init::Keep {
+            return Err(self.bad("training.init", "must be input-scaled or nguyen-widrow"));
+        }
+        if self.training.max_epochs == 0 {
+            return Err(self.bad("training.max_epochs", "must be at least 1"));
+        }
+        let options = self.train_options(Init::InputScaled, 0);
+        let probe = identify::new_identifier(1, false);
+        let samples = train::Samples::new(
+            nalgebra::DMatrix::zeros(1, 5),
+            nalgebra::DMatrix::zeros(1, 2),
+        )
+        .map_err(|e| self.bad("training", e))?;
+        // Option checks only (zero epochs are not run: max_epochs is validated above).
+        let mut net = probe;
+        train::train(
+            &mut net,
+            &samples,
+            None,
+            &TrainOptions {
+                max_epochs: 0,
+                ..options
+            },
+        )
+        .map_err(|e| self.bad("training", e))?;
+        Ok(())
+    }
+
+    /// The trainer options for a cycle.
+    pub fn train_options(&self, init: Init, cycle: usize) -> TrainOptions {
+        let t = &self.training;
+        TrainOptions {
+            optimizer: t.optimizer,
+            init,
+            max_epochs: t.max_epochs,
+            goal: t.goal,
+            max_validation_fails: t.max_validation_fails,
+            restarts: t.restarts,
+            seed: self.seed.wrapping_mul(1000).wrapping_add(cycle as u64),
+            divergence_factor: t.divergence_factor,
+            ..TrainOptions::default()
+        }
+    }
+
+    /// The integrator of the data.
+    pub fn integrator(&self) -> Integrator {
+        Integrator::new(self.data.sample_period, self.data.substeps).unwrap_or_default()
+    }
+}
+
+/// One training cycle's results.
+#[derive(Clone, Debug)]
+pub struct CycleResult {
+    /// Cycle number, 1-based.
+    pub cycle: usize,
+    /// Its `T0`.
+    pub amplitude: f64,
+    /// The record, split.
+    pub data: Split,
+    /// The trainer's report.
+    pub report: TrainReport,
+    /// The net after the cycle.
+    pub net: ReferenceMlp,
+    /// Its model file.
+    pub model_file: PathBuf,
+    /// CRC-32 of the model file.
+    pub model_crc: u32,
+    /// One-step accuracy of `α̈, β̈` on the cycle's test block (firmware net).
+    pub one_step_test: Fit,
+    /// Simulation-model test on the held-out input (firmware net).
+    pub simulation: SimulationTest,
+}
+
+/// What the identification stage leaves for later stages.
+#[derive(Clone, Debug)]
+pub struct Identification {
+    /// The identified net (last cycle), f64.
+    pub net: ReferenceMlp,
+    /// Its model file bytes.
+    pub model_bytes: Vec<u8>,
+    /// Where they were written (`identifier.ncan`).
+    pub model_path: PathBuf,
+    /// Every cycle.
+    pub cycles: Vec<CycleResult>,
+    /// The plant's response to the held-out test input.
+    pub test_plant: Trajectory,
+}
+
+/// Everything the stages share.
+pub struct Context {
+    /// The configuration.
+    pub config: ExperimentConfig,
+    /// The output folder.
+    pub out_dir: PathBuf,
+    /// The report being written.
+    pub report: Report,
+    /// The plant.
+    pub plant: FurutaPendulum,
+    /// Its description.
+    pub plant_description: String,
+    /// The integrator (data rate, internal step).
+    pub integrator: Integrator,
+    /// Set by the identification stage.
+    pub identification: Option<Identification>,
+    /// Show progress bars.
+    pub progress: bool,
+    /// When the run started.
+    pub started: Instant,
+}
+
+/// A pipeline stage.
+pub type Stage = fn(&mut Context) -> Result<(), PipelineError>;
+
+/// The stages `neurocan train` runs, in order. Add a stage here (see the module doc).
+pub const STAGES: &[(&str, Stage)] = &[("identify", identify_stage)];
+
+/// Run every stage and write the report; returns the context with everything computed.
+pub fn run(
+    config: ExperimentConfig,
+    out_dir: &Path,
+    progress: bool,
+) -> Result<Context, PipelineError> {
+    let mut ctx = Context::new(config, out_dir, progress)?;
+    for (_, stage) in STAGES {
+        let result = stage(&mut ctx);
+        if let Err(e) = result {
+            // Keep what was done: the report up to the failure, then the error.
+            let mut s = Section::new("Stopped");
+            s.paragraph(format!("The run stopped: {e}"));
+            ctx.report.push(s);
+            ctx.finish()?;
+            return Err(e);
+        }
+    }
+    ctx.finish()?;
+    Ok(ctx)
+}
+
+impl Context {
+    /// Build the plant and the output folder.
+    pub fn new(
+        config: ExperimentConfig,
+        out_dir: &Path,
+        progress: bool,
+    ) -> Result<Self, PipelineError> {
+        config.validate()?;
+        let params = config
+            .plant
+            .params
+            .as_ref()
+            .map(|p| config.base_dir.join(p));
+        let (plant, plant_description) =
+            plant::furuta(Some(&config.plant.name), params.as_deref())?;
+        std::fs::create_dir_all(out_dir).map_err(io(out_dir))?;
+        let mut report = Report::new("NeuroCAN experiment report");
+        report.preamble = format!(
+            "Produced by `neurocan train` ({} v{}) from {}, seed {}.",
+            env!("CARGO_PKG_NAME"),
+            env!("CARGO_PKG_VERSION"),
+            config.origin,
+            config.seed
+        );
+        Ok(Self {
+            integrator: config.integrator(),
+            config,
+            out_dir: out_dir.to_owned(),
+            report,
+            plant,
+            plant_description,
+            identification: None,
+            progress,
+            started: Instant::now(),
+        })
+    }
+
+    /// A progress bar for `len` steps (hidden without `progress`).
+    pub fn progress_bar(&self, len: u64) -> ProgressBar {
+        let bar = ProgressBar::new(len);
+        if !self.progress {
+            bar.set_draw_target(ProgressDrawTarget::hidden());
+        }
+        if let Ok(style) = ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {msg}")
+        {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar
+    }
+
+    fn finish(&mut self) -> Result<(), PipelineError> {
+        let mut s = Section::new("Run");
+        s.paragraph(format!(
+            "Wall time of the whole run: {:.1} s.",
+            self.started.elapsed().as_secs_f64()
+        ));
+        self.report.push(s);
+        self.report
+            .write(&self.out_dir)
+            .map_err(io(&self.out_dir.join("report.md")))?;
+        Ok(())
+    }
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> Result<(), PipelineError> {
+    std::fs::write(path, bytes).map_err(io(path))
+}
+
+fn write_trajectory(path: &Path, t: &Trajectory) -> Result<(), PipelineError> {
+    let mut bytes = Vec::new();
+    data::write_csv(t, &mut bytes).map_err(io(path))?;
+    write_file(path, &bytes)
+}
+
+/// The identification stage (see the module doc).
+pub fn identify_stage(ctx: &mut Context) -> Result<(), PipelineError> {
+    let identification = identify(ctx)?;
+    ctx.identification = Some(identification);
+    Ok(())
+}
+
+fn provenance(ctx: &Context, cycle: usize, amplitude: f64, report: &TrainReport) -> String {
+    let c = &ctx.config;
+    format!(
+        "neurocan {} identifier; plant {}; {} cycle {cycle} T0={amplitude}; {} samples at {} s; {}; seed {}; best epoch {}",
+        env!("CARGO_PKG_VERSION"),
+        ctx.plant_description,
+        c.excitation.signal.kind(),
+        c.data.train_samples,
+        c.data.sample_period,
+        report.optimizer,
+        c.seed,
+        report.best().best_epoch
+    )
+}
+
+/// Run the identification (every training cycle) and write its files and report section.
+pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
+    let config = ctx.config.clone();
+    let d = &config.data;
+    let total = d.train_samples + d.validation_samples + d.test_samples;
+    let data_dir = ctx.out_dir.join("data");
+    std::fs::create_dir_all(&data_dir).map_err(io(&data_dir))?;
+
+    // The held-out test: the plant's response to the test input, from x0.
+    let test_input = config
+        .test
+        .signal
+        .sample(config.test.samples, d.sample_period)
+        .map_err(|e| ctx_bad(&config, "test.signal", e))?;
+    let test_plant = data::simulate_plant(&ctx.plant, &ctx.integrator, d.x0, &test_input);
+    write_trajectory(&data_dir.join("test-input.csv"), &test_plant)?;
+
+    let mut net = identify::new_identifier(config.network.hidden, config.network.output_bias);
+    let mut cycles: Vec<CycleResult> = Vec::new();
+    for (index, &amplitude) in config.excitation.amplitudes.iter().enumerate() {
+        let cycle = index + 1;
+        let signal = config
+            .excitation
+            .signal
+            .with_amplitude(amplitude)
+            .with_seed(config.seed.wrapping_add(cycle as u64));
+        let input = signal
+            .sample(total, d.sample_period)
+            .map_err(|e| ctx_bad(&config, "excitation.signal", e))?;
+        let clean = data::simulate_plant(&ctx.plant, &ctx.integrator, d.x0, &input);
+        let measured = if d.measurement.is_clean() {
+            clean
+        } else {
+            Measurement {
+                seed: d.measurement.seed.wrapping_add(cycle as u64),
+                ..d.measurement
+            }
+            .apply(&clean)
+        };
+        write_trajectory(&data_dir.join(format!("cycle-{cycle}.csv")), &measured)?;
+        let split = if d.validation_samples + d.test_samples == 0 {
+            Split {
+                train: measured.clone(),
+                validation: measured.slice(0, 0),
+                test: measured.slice(0, 0),
+            }
+        } else {
+            measured
+                .split(d.train_samples, d.validation_samples)
+                .map_err(|e| ctx_bad(&config, "data", e))?
+        };
+        let train_set = split.train.identifier_samples();
+        let validation =
+            (split.validation.len() > 0).then(|| split.validation.identifier_samples());
+        let init = if index == 0 {
+            config.training.init
+        } else {
+            Init::Keep
+        };
+        let options = config.train_options(init, cycle);
+        let runs = if init == Init::Keep {
+            1
+        } else {
+            options.restarts
+        };
+        let bar = ctx.progress_bar((options.max_epochs * runs) as u64);
+        bar.set_prefix(format!(
+            "cycle {cycle}/{}",
+            config.excitation.amplitudes.len()
+        ));
+        let report = train::train_with_progress(
+            &mut net,
+            &train_set,
+            validation.as_ref(),
+            &options,
+            &mut |p| {
+                bar.set_position((p.run * p.max_epochs + p.record.epoch) as u64);
+                let val = p
+                    .record
+                    .validation_loss
+                    .map_or(String::new(), |v| format!(" val {v:.3e}"));
+                bar.set_message(format!(
+                    "T0 {amplitude} run {}/{} loss {:.3e}{val}",
+                    p.run + 1,
+                    p.runs,
+                    p.record.train_loss
+                ));
+            },
+        )
+        .map_err(|source| PipelineError::Train { cycle, source })?;
+        bar.finish_and_clear();
+        let model_file = ctx.out_dir.join(format!("identifier-cycle-{cycle}.ncan"));
+        let (firmware, bytes) = FirmwareIdentifier::from_reference(
+            &net,
+            &format!("furuta-identifier-cycle-{cycle}"),
+            &provenance(ctx, cycle, amplitude, &report),
+        )?;
+        write_file(&model_file, &bytes)?;
+        if let Some(reason) = report.diverged() {
+            let model = ctx.out_dir.join("identifier.ncan");
+            write_file(&model, &bytes)?;
+            return Err(PipelineError::Diverged {
+                cycle,
+                reason,
+                model,
+            });
+        }
+        let one_step_test = if split.test.len() > 0 {
+            identify::one_step(&firmware, &split.test)
+        } else {
+            identify::one_step(&firmware, &split.train)
+        };
+        let simulation = identify::simulation_test(&firmware, &test_plant, &ctx.integrator);
+        if ctx.progress {
+            eprintln!(
+                "cycle {cycle}: T0 {amplitude}, {} epochs ({}), val loss {}, simulation fit alpha {:.1}% beta {:.1}%",
+                report.total_epochs(),
+                report.best().stop,
+                report.best().best_validation_loss.map_or("-".into(), num),
+                simulation.angles.fit_percent[0],
+                simulation.angles.fit_percent[1],
+            );
+        }
+        cycles.push(CycleResult {
+            cycle,
+            amplitude,
+            data: split,
+            report,
+            net: net.clone(),
+            model_file,
+            model_crc: firmware.crc,
+            one_step_test,
+            simulation,
+        });
+    }
+    let last = cycles.last().map(|c| c.net.clone()).unwrap_or(net);
+    let (_, model_bytes) = FirmwareIdentifier::from_reference(
+        &last,
+        "furuta-identifier",
+        &cycles
+            .last()
+            .map(|c| provenance(ctx, c.cycle, c.amplitude, &c.report))
+            .unwrap_or_default(),
+    )?;
+    let model_path = ctx.out_dir.join("identifier.ncan");
+    write_file(&model_path, &model_bytes)?;
+    let identification = Identification {
+        net: last,
+        model_bytes,
+        model_path,
+        cycles,
+        test_plant,
+    };
+    let section = identification_section(ctx, &identification)?;
+    ctx.report.push(section);
+    Ok(identification)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn coordinate_panel<'a>(
+    title: &str,
+    y: &str,
+    time: &'a [f64],
+    plant: &'a [f64],
+    first: (&'a [f64], &'a [f64]),
+    last: (&'a [f64], &'a [f64]),
+    n_last: usize,
+) -> Panel<'a> {
+    let mut series = vec![Series::solid("plant", time, plant)];
+    series.push(Series::dashed("net after cycle 1", first.0, first.1));
+    if n_last > 1 {
+        series.push(Series::dashed(
+            format!("net after cycle {n_last}"),
+            last.0,
+            last.1,
+        ));
+    }
+    Panel {
+        title: title.to_owned(),
+        x_label: "t [s]".into(),
+        y_label: y.to_owned(),
+        log_y: false,
+        series,
+    }
+}
+
+/// Largest excursion of `α, β` from the first sample.
+fn swing(t: &Trajectory) -> [f64; 2] {
+    let mut out = [0.0f64; 2];
+    if let Some(q0) = t.q.first() {
+        for q in &t.q {
+            for c in 0..2 {
+                out[c] = out[c].max((q[c] - q0[c]).abs());
+            }
+        }
+    }
+    out
+}
+
+fn ctx_bad(config: &ExperimentConfig, field: &str, e: impl std::fmt::Display) -> PipelineError {
+    config.bad(field, e)
+}
+
+fn fmt_fit(f: &Fit) -> [String; 2] {
+    [num(f.fit_percent[0]), num(f.fit_percent[1])]
+}
+
+fn identification_section(ctx: &Context, id: &Identification) -> Result<Section, PipelineError> {
+    let c = &ctx.config;
+    let mut s = Section::new("Identification of the rotary pendulum");
+    s.paragraph(format!(
+        "Plant: {}. Angles in rad, β = 0 upright; records start at x0 = {:?}. RK4 with {} \
+         steps per {} s sample. Each training cycle excites the plant with the `{}` signal at \
+         amplitude T0 and splits the record into contiguous blocks of {} training, {} \
+         validation and {} test samples. Measurement: {}.",
+        ctx.plant_description,
+        c.data.x0,
+        c.data.substeps,
+        c.data.sample_period,
+        c.excitation.signal.kind(),
+        c.data.train_samples,
+        c.data.validation_samples,
+        c.data.test_samples,
+        if c.data.measurement.is_clean() {
+            "clean (no noise, no quantisation), as in the thesis".to_string()
+        } else {
+            format!("{:?}", c.data.measurement)
+        }
+    ));
+    s.paragraph(format!(
+        "Identifier: q̈ = n(u, α, β, α̇, β̇), {} tanh hidden units, {} output bias ({} weights), \
+         trained as a prediction model with {} (cycle 1: {:?} initial weights, best of {} \
+         seeded runs; later cycles warm-started), early stopping after {} validation failures, \
+         at most {} epochs per run. Evaluation uses the firmware's f32 `Mlp` built from each \
+         cycle's model file. The simulation model integrates the net's accelerations twice \
+         from x0 over a held-out `{}` input of {} samples.",
+        c.network.hidden,
+        if c.network.output_bias { "with" } else { "no" },
+        id.net.parameter_count(),
+        c.training.optimizer.name(),
+        c.training.init,
+        c.training.restarts,
+        c.training.max_validation_fails,
+        c.training.max_epochs,
+        c.test.signal.kind(),
+        c.test.samples,
+    ));
+    let rows: Vec<Vec<String>> = id
+        .cycles
+        .iter()
+        .map(|r| {
+            let best = r.report.best();
+            let [oa, ob] = fmt_fit(&r.one_step_test);
+            let [sa, sb] = fmt_fit(&r.simulation.angles);
+            let swing = swing(&r.data.train);
+            vec![
+                r.cycle.to_string(),
+                num(r.amplitude),
+                format!("{:.2} / {:.2}", swing[0], swing[1]),
+                r.report.total_epochs().to_string(),
+                best.stop.to_string(),
+                num(best.best_train_loss),
+                best.best_validation_loss.map_or("-".into(), num),
+                format!("{oa} / {ob}"),
+                format!("{sa} / {sb}"),
+                format!(
+                    "{} / {}",
+                    num(r.simulation.angles.rms[0]),
+                    num(r.simulation.angles.rms[1])
+                ),
+                r.simulation
+                    .diverged_at
+                    .map_or("no".into(), |k| format!("at sample {k}")),
+                format!("{:08x}", r.model_crc),
+            ]
+        })
+        .collect();
+    s.table(
+        &[
+            "cycle",
+            "T0",
+            "swing α / β (rad)",
+            "epochs",
+            "stop",
+            "train loss",
+            "val loss",
+            "one-step fit α̈ / β̈ (%)",
+            "simulation fit α / β (%)",
+            "simulation RMS α / β (rad)",
+            "diverged",
+            "model CRC",
+        ],
+        &rows,
+    );
+    s.paragraph(
+        "Swing: largest excursion of α and β from x0 in the training block. Losses are mean squared errors in normalised output units. Fit is \
+         100·(1 − ‖y − ŷ‖/‖y − ȳ‖): 100 % is perfect, 0 % is no better than the mean. \
+         One-step fits are on each cycle's test block; simulation fits on the held-out input.",
+    );
+    let env: Vec<Vec<String>> = identify::INPUT_NAMES
+        .iter()
+        .zip(&id.net.envelope)
+        .map(|(n, (lo, hi))| vec![(*n).to_string(), num(*lo), num(*hi)])
+        .collect();
+    s.paragraph(format!(
+        "The identified net is cycle {}'s (`identifier.ncan`, {} bytes; every cycle's is kept as \
+         `identifier-cycle-N.ncan`, the records as `data/cycle-N.csv` and the test as \
+         `data/test-input.csv`). Its training envelope, which the firmware checks at run time:",
+        id.cycles.len(),
+        id.model_bytes.len()
+    ));
+    s.table(&["input", "min", "max"], &env);
+
+    // Figures.
+    let curves: Vec<(String, Vec<f64>, Vec<f64>)> = id
+        .cycles
+        .iter()
+        .flat_map(|r| {
+            let best = r.report.best();
+            let x: Vec<f64> = best.history.iter().map(|h| h.epoch as f64).collect();
+            let train: Vec<f64> = best.history.iter().map(|h| h.train_loss).collect();
+            let val: Vec<f64> = best
+                .history
+                .iter()
+                .map(|h| h.validation_loss.unwrap_or(f64::NAN))
+                .collect();
+            [
+                (format!("cycle {} train", r.cycle), x.clone(), train),
+                (format!("cycle {} validation", r.cycle), x, val),
+            ]
+        })
+        .collect();
+    let train_series: Vec<Series<'_>> = curves
+        .iter()
+        .filter(|(l, _, _)| l.ends_with("train"))
+        .map(|(l, x, y)| Series::solid(l.clone(), x, y))
+        .collect();
+    let val_series: Vec<Series<'_>> = curves
+        .iter()
+        .filter(|(l, _, _)| l.ends_with("validation"))
+        .map(|(l, x, y)| Series::dashed(l.clone(), x, y))
+        .collect();
+    plot::draw(
+        &ctx.out_dir.join("training.png"),
+        &[
+            Panel {
+                title: "Training loss per cycle (chosen run)".into(),
+                x_label: "epoch".into(),
+                y_label: "MSE (normalised)".into(),
+                log_y: true,
+                series: train_series,
+            },
+            Panel {
+                title: "Validation loss per cycle".into(),
+                x_label: "epoch".into(),
+                y_label: "MSE (normalised)".into(),
+                log_y: true,
+                series: val_series,
+            },
+        ],
+        900,
+        380,
+    )?;
+    s.figure(
+        "training.png",
+        "Training and validation loss per training cycle (log scale).",
+    );
+
+    let t = &id.test_plant;
+    let first = id.cycles.first();
+    let last = id.cycles.last();
+    let coord = |k: usize| -> Vec<f64> { t.q.iter().map(|q| q[k]).collect() };
+    let net_coord = |r: Option<&CycleResult>, k: usize| -> (Vec<f64>, Vec<f64>) {
+        r.map_or((Vec::new(), Vec::new()), |r| {
+            (
+                r.simulation.net.time.clone(),
+                r.simulation.net.q.iter().map(|q| q[k]).collect(),
+            )
+        })
+    };
+    let (a_plant, b_plant) = (coord(0), coord(1));
+    let (a1t, a1) = net_coord(first, 0);
+    let (b1t, b1) = net_coord(first, 1);
+    let (alt, al) = net_coord(last, 0);
+    let (blt, bl) = net_coord(last, 1);
+    let n_last = last.map_or(0, |r| r.cycle);
+    let u_panel = Panel {
+        title: "Held-out test input".into(),
+        x_label: "t [s]".into(),
+        y_label: "u".into(),
+        log_y: false,
+        series: vec![Series::solid("u", &t.time, &t.input)],
+    };
+    plot::draw(
+        &ctx.out_dir.join("simulation.png"),
+        &[
+            u_panel,
+            coordinate_panel(
+                "Arm angle α: plant vs simulation model",
+                "α [rad]",
+                &t.time,
+                &a_plant,
+                (&a1t, &a1),
+                (&alt, &al),
+                n_last,
+            ),
+            coordinate_panel(
+                "Pendulum angle β (0 upright): plant vs simulation model",
+                "β [rad]",
+                &t.time,
+                &b_plant,
+                (&b1t, &b1),
+                (&blt, &bl),
+                n_last,
+            ),
+        ],
+        900,
+        320,
+    )?;
+    s.figure(
+        "simulation.png",
+        "Simulation (parallel) model on the held-out input: the net's accelerations integrated twice, against the plant, per coordinate.",
+    );
+
+    let train_plots: Vec<(String, Vec<f64>, Vec<f64>, Vec<f64>)> = id
+        .cycles
+        .iter()
+        .map(|r| {
+            let tr = &r.data.train;
+            (
+                format!("cycle {} (T0 {})", r.cycle, r.amplitude),
+                tr.time.clone(),
+                tr.input.clone(),
+                tr.q.iter().map(|q| q[1]).collect(),
+            )
+        })
+        .collect();
+    plot::draw(
+        &ctx.out_dir.join("data.png"),
+        &[
+            Panel {
+                title: "Training inputs".into(),
+                x_label: "t [s]".into(),
+                y_label: "u".into(),
+                log_y: false,
+                series: train_plots
+                    .iter()
+                    .map(|(l, x, u, _)| Series::solid(l.clone(), x, u))
+                    .collect(),
+            },
+            Panel {
+                title: "Pendulum angle β in the training blocks".into(),
+                x_label: "t [s]".into(),
+                y_label: "β [rad]".into(),
+                log_y: false,
+                series: train_plots
+                    .iter()
+                    .map(|(l, x, _, b)| Series::solid(l.clone(), x, b))
+                    .collect(),
+            },
+        ],
+        900,
+        320,
+    )?;
+    s.figure(
+        "data.png",
+        "Training data: the thesis input per cycle and the pendulum's response.",
+    );
+    Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_checked_in_default_config_parses_and_matches_the_code_defaults() {
+        let parsed =
+            ExperimentConfig::parse(DEFAULT_CONFIG, "default.toml", Path::new(".")).unwrap();
+        let code = ExperimentConfig {
+            origin: "default.toml".into(),
+            ..ExperimentConfig::default()
+        };
+        assert_eq!(parsed, code);
+    }
+
+    #[test]
+    fn config_errors_name_the_field() {
+        let e = |text: &str| {
+            ExperimentConfig::parse(text, "bad.toml", Path::new("."))
+                .unwrap_err()
+                .to_string()
+        };
+        let m = e("[data]\nsample_period = -0.01\n");
+        assert!(
+            m.contains("bad.toml") && m.contains("data.sample_period"),
+            "{m}"
+        );
+        let m = e("[data]\nsubsteps = 0\n");
+        assert!(m.contains("data.substeps"), "{m}");
+        let m = e("[network]\nhidden = \"forty\"\n");
+        assert!(m.contains("hidden") && m.contains("line 2"), "{m}");
+        let m = e("[network]\nhiden = 40\n");
+        assert!(m.contains("hiden"), "{m}");
+        let m = e("[network]\nhidden = 33\n");
+        assert!(m.contains("network.hidden"), "{m}");
+        let m = e("[training]\noptimizer = { method = \"momentum\", learning_rate = 0.1, momentum = 2.0 }\n");
+        assert!(m.contains("momentum"), "{m}");
+        let m = e("[excitation]\namplitudes = []\n");
+        assert!(m.contains("excitation.amplitudes"), "{m}");
+        let m = e("[plant]\nname = \"nope\"\n");
+        assert!(m.contains("plant.name") && m.contains("nope"), "{m}");
+    }
+}
