@@ -103,7 +103,7 @@ impl Default for StageSettings {
                 ..TrainOptions::default()
             },
             seed: 5,
-            omega_grid: vec![4.0, 6.0, 8.0, 10.0, 15.0, 20.0, 30.0],
+            omega_grid: vec![4.0, 8.0, 15.0, 30.0, 50.0, 100.0],
             zeta: 0.9,
             lqr_grid: [0.1, 1.0, 10.0]
                 .iter()
@@ -115,10 +115,13 @@ impl Default for StageSettings {
                     })
                 })
                 .collect(),
-            arm_grid: [0.01, 0.1, 1.0]
+            // From almost no arm feedback (the pendulum settles as fast as plain NCTC and the
+            // arm slows down over many seconds) to a strong one (the arm stops quickly, at the
+            // price of a counter-swing of the pendulum).
+            arm_grid: [1e-4, 1e-3, 0.01, 0.1, 1.0]
                 .iter()
                 .flat_map(|&qa| {
-                    [0.1, 1.0, 10.0].iter().flat_map(move |&qad| {
+                    [1e-3, 0.01, 0.1, 1.0, 10.0].iter().flat_map(move |&qad| {
                         [0.001, 0.01]
                             .iter()
                             .map(move |&r| ([qa, 100.0, qad, 1.0], r))
