@@ -9,7 +9,9 @@
 //! - `twin-pd`, `twin-lqr`, `twin-nctc`: the closed loop of `firmware::twin` on the target,
 //!   one row per control period in IEEE bit patterns; the host test `tests/tests/twin.rs`
 //!   runs the same code on x86-64 against the same golden files.
-//! - `instructions`: instructions per forward pass and per control step (see [`icount`]).
+//! - `instructions`: instructions per forward pass, per control step and per node poll
+//!   (sensor frame in, actuator frame out, on the in-memory bus of [`bus`]); see [`icount`]
+//!   for the method and its limits.
 //!
 //! The image exits with status 1 if any check on the target failed, if a line could not be
 //! printed, or on a panic (which the firmware rules say cannot happen on any input).
@@ -17,6 +19,7 @@
 #![no_main]
 #![deny(unsafe_code)]
 
+mod bus;
 mod console;
 mod icount;
 
@@ -26,7 +29,9 @@ use cortex_m_rt::entry;
 use nalgebra::SVector;
 use neurocan_firmware::control::{Controller, Lqr, Nctc, Pd, PendulumState, Reference};
 use neurocan_firmware::nn::{DefaultKernel, Exact, Kernel, Mlp};
+use neurocan_firmware::node::{Node, NodeConfig};
 use neurocan_firmware::twin::{self, Header, Scenario};
+use neurocan_shared::can::{ControllerId, Message, ModeCommand, NodeId, NodeMode, SensorState};
 use neurocan_shared::golden::GoldenVectors;
 use neurocan_shared::model;
 use neurocan_shared::plant::furuta::THESIS_LAB;
@@ -261,6 +266,64 @@ fn count_tanh<K: Kernel>(console: &mut Console, counter: &mut InstructionCounter
     }
 }
 
+/// Count one sensor frame in, one control step, one actuator frame out through the firmware
+/// node running PD, on the in-memory bus.
+fn count_node(console: &mut Console, counter: &mut InstructionCounter) {
+    let Some(id) = NodeId::new(1) else {
+        return;
+    };
+    let Ok(mut node) = Node::<bus::LoopbackCan, bus::StillClock>::new(
+        bus::LoopbackCan::default(),
+        bus::StillClock,
+        NodeConfig::new(id),
+    ) else {
+        outln!(console, "node: configuration refused");
+        console.fail();
+        return;
+    };
+    for command in [ModeCommand::Arm, ModeCommand::Run(ControllerId::Pd)] {
+        node.can_mut().pending = Message::Mode(command).encode(id).ok();
+        node.poll();
+    }
+    let sensor = Message::Sensor(SensorState {
+        alpha: COUNT_STATE.alpha,
+        beta: COUNT_STATE.beta,
+        alpha_rate: COUNT_STATE.alpha_rate,
+        beta_rate: COUNT_STATE.beta_rate,
+        seq: 0,
+    })
+    .encode::<bus::CanFrame>(id);
+    let Ok(sensor) = sensor else {
+        outln!(console, "node: sensor frame does not encode");
+        console.fail();
+        return;
+    };
+    let before = node.can_mut().transmitted;
+    let count = counter.measure(1000, || {
+        node.can_mut().pending = Some(sensor);
+        node.poll();
+    });
+    let answered = node.can_mut().transmitted.wrapping_sub(before);
+    let running = node.mode() == NodeMode::Running;
+    match count {
+        Ok(n) if running && answered == 1000 => outln!(
+            console,
+            "node (PD): sensor frame -> control step -> actuator frame: {n} instructions per poll"
+        ),
+        Ok(_) => {
+            outln!(
+                console,
+                "node: not running PD or not answering ({answered} of 1000 answered)"
+            );
+            console.fail();
+        }
+        Err(e) => {
+            outln!(console, "node: no count ({e})");
+            console.fail();
+        }
+    }
+}
+
 /// `a / b` with two decimals.
 struct Ratio(u64, u64);
 
@@ -374,6 +437,7 @@ fn main() -> ! {
             nctc,
         );
     }
+    count_node(&mut console, &mut counter);
     let x = twin::tilt("count").initial;
     match counter.measure(20, || {
         Integrator::DEFAULT.step(&plant, black_box(&x), black_box(0.5))
