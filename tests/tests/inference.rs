@@ -9,7 +9,7 @@
 use std::path::PathBuf;
 
 use nalgebra::SVector;
-use neurocan_firmware::nn::{Exact, Fast, Kernel, Mlp};
+use neurocan_firmware::nn::{Exact, Fast, Kernel, Mlp, Rational};
 use neurocan_host::reference::{ReferenceMlp, Scaling};
 use neurocan_shared::golden::{self, GoldenVectors, KernelId};
 use neurocan_shared::model::{decode, Activation, ModelFile};
@@ -560,8 +560,10 @@ fn f32_firmware_matches_the_f64_reference() {
 /// Measured bound of the fast activations (`firmware/src/nn/activation.rs`): maximum
 /// `|tanh_fast - tanh_exact|` over all inputs is 1.06e-3 (near |z| = 0.35).
 const FAST_TANH_ERROR: f64 = 1.2e-3;
+/// The same for the rational kernel: 9.6e-5 (near the clamp at |z| = 4.97).
+const RATIONAL_TANH_ERROR: f64 = 1e-4;
 
-/// What the fast kernel costs in accuracy on a whole net: each hidden unit is off by at most
+/// What the fast (and the rational) kernel costs in accuracy on a whole net: each hidden unit is off by at most
 /// `FAST_TANH_ERROR`, so output `k` is off by at most `|s'|·‖W2_k‖₁·FAST_TANH_ERROR` (plus
 /// f32 noise), i.e. at most `FAST_TANH_ERROR` of the output's magnitude scale.
 #[test]
@@ -579,6 +581,7 @@ fn fast_kernel_error_on_the_golden_nets() {
             .collect();
         let outputs = net.reference.outputs();
         let mut worst = vec![0.0f64; outputs];
+        let mut worst_rational = vec![0.0f64; outputs];
         macro_rules! measure {
             ($i:literal, $h:literal, $o:literal) => {{
                 let mlp = Mlp::<$i, $h, $o>::from_model(&view).unwrap();
@@ -586,9 +589,13 @@ fn fast_kernel_error_on_the_golden_nets() {
                     let x = SVector::<f32, $i>::from_column_slice(x);
                     let exact = mlp.forward_with::<Exact>(&x).output;
                     let fast = mlp.forward_with::<Fast>(&x).output;
+                    let rational = mlp.forward_with::<Rational>(&x).output;
                     for k in 0..$o {
+                        let magnitude = output_magnitude(&net.reference, k);
                         let diff = f64::from((fast[k] - exact[k]).abs());
-                        worst[k] = worst[k].max(diff / output_magnitude(&net.reference, k));
+                        worst[k] = worst[k].max(diff / magnitude);
+                        let diff = f64::from((rational[k] - exact[k]).abs());
+                        worst_rational[k] = worst_rational[k].max(diff / magnitude);
                     }
                 }
             }};
@@ -604,6 +611,11 @@ fn fast_kernel_error_on_the_golden_nets() {
                 net.stem, FAST_TANH_ERROR
             );
             assert!(*worst <= FAST_TANH_ERROR + 1e-6, "{}: {worst}", net.stem);
+            println!(
+                "{} output {k}: rational kernel max normalised error {:.3e} (bound {:.1e})",
+                net.stem, worst_rational[k], RATIONAL_TANH_ERROR
+            );
+            assert!(worst_rational[k] <= RATIONAL_TANH_ERROR + 1e-6);
         }
     }
 }

@@ -1,4 +1,5 @@
-//! Activation functions, exact (`libm`) and fast (`micromath`, feature `fast-math`).
+//! Activation functions: exact (`libm`), fast (`micromath`, feature `fast-math`) and
+//! rational (a continued fraction, always available).
 //!
 //! A [`Kernel`] is a set of activations; networks are generic over it so the same network
 //! can be evaluated both ways (the benchmark and the error tests do). [`DefaultKernel`] is
@@ -20,6 +21,9 @@
 //! | tanh | `[-2, 2]`, where a trained hidden layer mostly works | 1.06e-3 | same |
 //! | sigmoid | `[-20, 20]` | 5.3e-4 | `x ≈ ±0.693` |
 //! | exp (relative) | `[-20, 20]` | 2.4e-3 | |
+//! | [`Rational`] tanh | `[-20, 20]` | 9.6e-5 | `|x| ≈ 4.97` (the clamp) |
+//! | [`Rational`] tanh | `[-2, 2]` | 1.8e-7 | |
+//! | [`Rational`] sigmoid | `[-20, 20]` | 4.8e-5 | |
 //!
 //! The error is largest just where hidden units are most sensitive (small `|z|`), so it does
 //! not average away: on the two golden nets (`tests/golden/`, trained-like weights, 10,000
@@ -28,6 +32,19 @@
 //! `fast_kernel_error_on_the_golden_nets` in `tests/tests/inference.rs`), about 2000 times
 //! the f32 rounding error of the exact kernel. The tests assert 1.2e-3 (tanh), 6e-4
 //! (sigmoid) and 2.5e-3 (exp, relative).
+//!
+//! # The fast kernel is not fast; [`Rational`] is
+//!
+//! micromath's `exp` spends four divisions on its series, so `Fast` is *slower* than
+//! `Exact`: per tanh 18 ns against 12 ns on the x86-64 host (criterion, `host/benches/
+//! inference.rs`) and 81 against 70 instructions on the Cortex-M4 (QEMU instruction count,
+//! `cargo xtask qemu`). [`Rational`] (a continued fraction, one division, no library) costs
+//! 5.5 ns per tanh on the host, is branch-free so the compiler vectorises it across the
+//! hidden units (`Mlp<5, 40, 2>`: 169 ns against 616 ns exact), and is accurate to 9.6e-5
+//! over all inputs and 1.8e-7 on `[-2, 2]`; on the golden nets it moves the outputs by at
+//! most 1.3e-7 of their scale, as little as f32 rounding. `fast-math` still selects `Fast`
+//! (the QEMU twin traces are pinned to it); switching it to `Rational` is a one-line change
+//! here plus re-blessing the golden traces and `tests/golden/*_fast.vectors`.
 
 /// A set of activation functions.
 pub trait Kernel {
@@ -80,6 +97,33 @@ impl Kernel for Fast {
     #[inline]
     fn exp(x: f32) -> f32 {
         micromath::F32(x).exp().0
+    }
+}
+
+/// Fast activations without a library: `tanh` as the 7th-order Lambert continued fraction
+/// `x(135135 + 17325x² + 378x⁴ + x⁶) / (135135 + 62370x² + 3150x⁴ + 28x⁶)`, with the input
+/// clamped to `±4.97` where the fraction reaches 1 (to 6e-7), and `σ(x) = (1 + tanh(x/2)) / 2`. One division and ten
+/// multiply-adds, no branches but the clamps: about 3 times cheaper than [`Exact`]'s tanh
+/// and 10 times more accurate than `Fast` (see the module doc). `exp` is `libm`'s.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Rational;
+
+impl Kernel for Rational {
+    #[inline]
+    fn tanh(x: f32) -> f32 {
+        let x = x.clamp(-4.97, 4.97);
+        let x2 = x * x;
+        let p = x * (135_135.0 + x2 * (17_325.0 + x2 * (378.0 + x2)));
+        let q = 135_135.0 + x2 * (62_370.0 + x2 * (3_150.0 + x2 * 28.0));
+        (p / q).clamp(-1.0, 1.0)
+    }
+    #[inline]
+    fn sigmoid(x: f32) -> f32 {
+        0.5 + 0.5 * Self::tanh(0.5 * x)
+    }
+    #[inline]
+    fn exp(x: f32) -> f32 {
+        libm::expf(x)
     }
 }
 
@@ -151,5 +195,54 @@ mod tests {
         }
         std::println!("fast exp: max relative error {worst:.3e} over [-20, 20]");
         assert!(worst < 2.5e-3, "fast exp error {worst}");
+    }
+}
+
+#[cfg(test)]
+mod rational_tests {
+    extern crate std;
+    use super::*;
+
+    /// Measures the rational kernel against the exact one; the figures are in the module doc.
+    #[test]
+    fn rational_kernel_error_is_bounded() {
+        let mut tanh_worst = (0.0f32, 0.0f32);
+        let mut core_worst = 0.0f32;
+        let mut sig_worst = 0.0f32;
+        for i in 0..=400_000 {
+            let x = -20.0 + i as f32 * 1e-4;
+            let e = (Rational::tanh(x) - Exact::tanh(x)).abs();
+            if e > tanh_worst.0 {
+                tanh_worst = (e, x);
+            }
+            if x.abs() <= 2.0 {
+                core_worst = core_worst.max(e);
+            }
+            sig_worst = sig_worst.max((Rational::sigmoid(x) - Exact::sigmoid(x)).abs());
+        }
+        std::println!(
+            "rational tanh: max abs error {:.3e} at {} over [-20, 20], {core_worst:.3e} over \
+             [-2, 2]; rational sigmoid: {sig_worst:.3e} over [-20, 20]",
+            tanh_worst.0,
+            tanh_worst.1
+        );
+        assert!(tanh_worst.0 < 1e-4, "rational tanh error {}", tanh_worst.0);
+        assert!(
+            core_worst < 1e-6,
+            "rational tanh error {core_worst} over [-2, 2]"
+        );
+        assert!(sig_worst < 5e-5, "rational sigmoid error {sig_worst}");
+        for x in [
+            -1e30f32,
+            -50.0,
+            50.0,
+            1e30,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+        ] {
+            assert!((Rational::tanh(x) - x.signum()).abs() < 1e-6, "tanh({x})");
+        }
+        assert_eq!(Rational::tanh(0.0), 0.0);
+        assert_eq!(Rational::tanh(-1e-3), -Rational::tanh(1e-3), "odd");
     }
 }

@@ -8,5 +8,5 @@ pub mod mlp;
 
 #[cfg(feature = "fast-math")]
 pub use activation::Fast;
-pub use activation::{DefaultKernel, Exact, Kernel};
+pub use activation::{DefaultKernel, Exact, Kernel, Rational};
 pub use mlp::{Forward, HiddenActivation, Mlp, MlpError};
