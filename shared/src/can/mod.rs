@@ -16,6 +16,25 @@
 //! shows node 1; add `node - 1` to each id for another board). The model-transfer channel
 //! carries ISO-TP ([`isotp`]) on [`MessageKind::IsoTpData`] and [`MessageKind::IsoTpFlow`].
 //!
+//! # Model transfer
+//!
+//! ```text
+//! host                                        node
+//! TransferControl Begin{role, length, crc} ->
+//!                                          <- TransferStatus{op: Begin, result}
+//! IsoTpData first frame                    ->
+//!                                          <- IsoTpFlow continue (block size 8)
+//! IsoTpData consecutive frames …           ->  (a flow control after every block)
+//!                                          <- TransferStatus{op: Data, result}
+//! TransferControl Commit                   ->
+//!                                          <- TransferStatus{op: Commit, result}
+//! ```
+//!
+//! The node checks the received file completely (length against the begin command, the file
+//! CRC, the model decode, the CRC against the begin command, kind and shape) before it stages
+//! it; every refusal is a [`TransferResult`] code the host shows. Commit swaps every staged
+//! net in at once; abort drops them.
+//!
 //! # Contract
 //!
 //! [`Message::decode`] never panics, whatever the identifier and bytes: it returns a small
