@@ -458,8 +458,14 @@ fn central_difference(time: &[f64], values: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-/// Read a trajectory in the documented format (see the module doc).
-pub fn read_csv(input: impl BufRead) -> Result<Trajectory, CsvError> {
+/// The parsed numeric columns of a CSV in the documented format.
+struct Table {
+    index: [Option<usize>; 8],
+    unit: InputUnit,
+    rows: Vec<[Option<f64>; 8]>,
+}
+
+fn read_table(input: impl BufRead, required: usize) -> Result<Table, CsvError> {
     let mut header: Option<(usize, Vec<String>)> = None;
     let mut index = [None::<usize>; 8];
     let mut unit = InputUnit::Torque;
@@ -520,7 +526,7 @@ pub fn read_csv(input: impl BufRead) -> Result<Trajectory, CsvError> {
                 }
                 names.push(name.to_owned());
             }
-            for slot in 0..4 {
+            for slot in 0..required {
                 if index[slot].is_none() {
                     return Err(CsvError::MissingColumn {
                         line: line_no,
@@ -577,6 +583,12 @@ pub fn read_csv(input: impl BufRead) -> Result<Trajectory, CsvError> {
     if rows.len() < 3 {
         return Err(CsvError::TooShort { found: rows.len() });
     }
+    Ok(Table { index, unit, rows })
+}
+
+/// Read a trajectory in the documented format (see the module doc).
+pub fn read_csv(input: impl BufRead) -> Result<Trajectory, CsvError> {
+    let Table { index, unit, rows } = read_table(input, 4)?;
     let column = |slot: usize| -> Option<Vec<f64>> {
         index[slot].map(|_| rows.iter().map(|r| r[slot].unwrap_or_default()).collect())
     };
@@ -597,6 +609,30 @@ pub fn read_csv(input: impl BufRead) -> Result<Trajectory, CsvError> {
         input,
         input_unit: unit,
     })
+}
+
+/// Read an input log: the `time[s]` and `u[N*m]` (or `u[V]`) columns of the documented
+/// format, other columns ignored. Returns `(time, u, unit)`.
+pub fn read_input_csv(input: impl BufRead) -> Result<(Vec<f64>, Vec<f64>, InputUnit), CsvError> {
+    let Table { unit, rows, .. } = read_table(input, 2)?;
+    let time = rows.iter().map(|r| r[0].unwrap_or_default()).collect();
+    let u = rows.iter().map(|r| r[1].unwrap_or_default()).collect();
+    Ok((time, u, unit))
+}
+
+/// Sample a logged input at `n` instants `k·dt` with zero-order hold (before the first
+/// logged time the first value holds).
+pub fn hold_input(time: &[f64], u: &[f64], n: usize, dt: f64) -> Vec<f64> {
+    let mut j = 0;
+    (0..n)
+        .map(|k| {
+            let t = k as f64 * dt;
+            while j + 1 < time.len() && time[j + 1] <= t + 1e-12 {
+                j += 1;
+            }
+            u.get(j).copied().unwrap_or_default()
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -49,6 +49,9 @@ impl AccelerationModel for ReferenceMlp {
 /// Hidden sizes the firmware identifier is built for.
 pub const FIRMWARE_HIDDEN_SIZES: [usize; 4] = [5, 20, 40, 100];
 
+// The variants differ in size by design (one per built network size); boxing would only
+// add an indirection to every evaluation.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug)]
 enum FirmwareNet {
     H5(Mlp<5, 5, 2>),

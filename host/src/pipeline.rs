@@ -681,7 +681,7 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         };
         let train_set = split.train.identifier_samples();
         let validation =
-            (split.validation.len() > 0).then(|| split.validation.identifier_samples());
+            (!split.validation.is_empty()).then(|| split.validation.identifier_samples());
         let init = if index == 0 {
             config.training.init
         } else {
@@ -735,7 +735,7 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
                 model,
             });
         }
-        let one_step_test = if split.test.len() > 0 {
+        let one_step_test = if !split.test.is_empty() {
             identify::one_step(&firmware, &split.test)
         } else {
             identify::one_step(&firmware, &split.train)
@@ -1052,7 +1052,8 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         "Simulation (parallel) model on the held-out input: the net's accelerations integrated twice, against the plant, per coordinate.",
     );
 
-    let train_plots: Vec<(String, Vec<f64>, Vec<f64>, Vec<f64>)> = id
+    type Labelled = (String, Vec<f64>, Vec<f64>, Vec<f64>);
+    let train_plots: Vec<Labelled> = id
         .cycles
         .iter()
         .map(|r| {

@@ -3,6 +3,8 @@ use clap::{Parser, Subcommand};
 
 pub mod can;
 pub mod model;
+pub mod simulate;
+pub mod train;
 
 /// NeuroCAN: identify a plant with a neural network, design a neural controller, run it on
 /// firmware and test the loop over CAN.
@@ -21,6 +23,10 @@ enum Command {
     /// CAN tools: upload, commit, abort, mode, status, monitor, record, plant, nets, check-log, scenario.
     #[command(flatten)]
     Can(can::CanCommand),
+    /// Run a plant open loop and write its trajectory as CSV.
+    Simulate(simulate::SimulateArgs),
+    /// Run the experiment pipeline (identification, …) from a TOML config.
+    Train(train::TrainArgs),
 }
 
 /// Parse the command line and run the subcommand.
@@ -29,5 +35,7 @@ pub fn run() -> anyhow::Result<()> {
     match cli.command {
         Command::Model(cmd) => model::run(cmd),
         Command::Can(cmd) => can::run(cmd),
+        Command::Simulate(args) => simulate::run(args),
+        Command::Train(args) => train::run(args),
     }
 }

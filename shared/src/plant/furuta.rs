@@ -359,29 +359,30 @@ pub const THESIS_LAB_NAME: &str = "thesis-lab";
 /// Where [`THESIS_LAB`] comes from.
 pub const THESIS_LAB_SOURCE: &str = "lab-scale rig in the spirit of the thesis' Table 1 \
 (pendulum 0.2 kg, 0.6 m long); the rest chosen here: arm 0.5 kg uniform rod 0.3 m, servo \
-rotor 0.05 kg m^2, arm friction 0.5 and hinge friction 0.005 N m s/rad, torque input";
+rotor 0.1 kg m^2, arm friction 2.0 and hinge friction 0.03 N m s/rad, torque input";
 
 /// A lab-scale rig in the spirit of the thesis' Table 1, whose OCR keeps only a pendulum
 /// mass of 0.2 kg and a 0.6 m dimension (taken as the pendulum length). Chosen here: a
-/// uniform 0.5 kg, 0.3 m arm pivoted at one end, a geared servo with 0.05 kg·m² reflected
-/// rotor inertia (the thesis' `I_m`), arm friction 0.5 N·m·s/rad (the thesis' `b`, giving
-/// a mechanical time constant `J₀/b` of about 0.17 s) and a lightly damped hinge (damping
-/// ratio about 0.02, natural frequency 0.79 Hz hanging). Torques of 2–10 N·m (the thesis'
-/// `T0`) around 1 Hz then swing the arm by a few radians and the pendulum from about 0.4 rad
-/// to beyond horizontal, the thesis' progression from weakly to strongly nonlinear.
+/// uniform 0.5 kg, 0.3 m arm pivoted at one end, a geared servo with 0.1 kg·m² reflected
+/// rotor inertia (the thesis' `I_m`) and 2.0 N·m·s/rad viscous friction (the thesis' `b`;
+/// mechanical time constant `J₀/b` ≈ 0.07 s), and a hinge with 0.03 N·m·s/rad (damping
+/// ratio ≈ 0.13, natural frequency 0.79 Hz hanging). With the thesis' torque at `T0` = 2,
+/// 4, …, 10 N·m from the hanging position the pendulum swings by about 0.25, 0.55, 0.85,
+/// 1.0 and 1.3 rad: the thesis' progression from weakly to strongly nonlinear, without the
+/// pendulum going over the top (measured with `neurocan train`, see the report).
 pub const THESIS_LAB: FurutaParams = FurutaParams {
     arm_mass: 0.5,
     arm_length: 0.3,
     arm_com: 0.15,
     arm_inertia: 0.5 * 0.3 * 0.3 / 12.0,
-    rotor_inertia: 0.05,
+    rotor_inertia: 0.1,
     pendulum_mass: 0.2,
     pendulum_length: 0.6,
     pendulum_com: 0.3,
     pendulum_inertia: 0.2 * 0.6 * 0.6 / 12.0,
     pendulum_axial_inertia: 0.0,
-    arm_damping: 0.5,
-    pendulum_damping: 0.005,
+    arm_damping: 2.0,
+    pendulum_damping: 0.03,
     gravity: STANDARD_GRAVITY,
     motor: None,
 };

@@ -1,0 +1,145 @@
+//! `neurocan simulate`: run a plant open loop and write its trajectory as CSV (the format
+//! of `host::data`), so a user can check the model against a rig or another simulator.
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use neurocan_shared::plant::{Dynamics, Integrator};
+
+use crate::data;
+use crate::plant::{self, Plant};
+use crate::signals::Signal;
+
+/// Arguments of `neurocan simulate`.
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// Plant: thesis-lab, qube-servo-2 or first-order.
+    #[arg(long, default_value = neurocan_shared::plant::DEFAULT_PLANT)]
+    pub plant: String,
+    /// Parameter file (TOML) overriding fields of the plant's set.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Initial state, comma separated: `alpha,beta,alpha_rate,beta_rate` (rad, beta = 0
+    /// upright) for a pendulum, `q` for first-order. Default: hanging at rest / 0.
+    #[arg(long)]
+    pub x0: Option<String>,
+    /// Input: a CSV with `time[s]` and `u[N*m]` (or `u[V]`) columns, held between samples,
+    /// or a signal `KIND:field=value,…` (e.g. `thesis:amplitude=6`, `chirp:amplitude=1,f_start=0.1,f_end=3`).
+    #[arg(long)]
+    pub input: String,
+    /// Duration (s).
+    #[arg(long)]
+    pub duration: f64,
+    /// Sample period (s).
+    #[arg(long, default_value_t = neurocan_shared::plant::SAMPLE_PERIOD)]
+    pub dt: f64,
+    /// RK4 steps per sample.
+    #[arg(long, default_value_t = 10)]
+    pub substeps: u32,
+    /// Output CSV.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+fn parse_x0(text: &str, n: usize) -> Result<Vec<f64>> {
+    let values: Vec<f64> = text
+        .split(',')
+        .enumerate()
+        .map(|(i, v)| {
+            v.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .with_context(|| {
+                    format!(
+                        "--x0: component {} `{}` is not a finite number",
+                        i + 1,
+                        v.trim()
+                    )
+                })
+        })
+        .collect::<Result<_>>()?;
+    if values.len() != n {
+        bail!(
+            "--x0: {} components given, this plant has {n} states",
+            values.len()
+        );
+    }
+    Ok(values)
+}
+
+fn input_samples(spec: &str, n: usize, dt: f64) -> Result<Vec<f64>> {
+    let path = Path::new(spec);
+    if spec.ends_with(".csv") || path.is_file() {
+        let file =
+            std::fs::File::open(path).with_context(|| format!("--input {spec}: cannot open"))?;
+        let (time, u, _) = data::read_input_csv(BufReader::new(file))
+            .map_err(|e| anyhow::anyhow!("{spec}: {e}"))?;
+        return Ok(data::hold_input(&time, &u, n, dt));
+    }
+    let signal = Signal::parse(spec).map_err(|e| anyhow::anyhow!("--input: {e}"))?;
+    Ok(signal.sample(n, dt)?)
+}
+
+/// Run `neurocan simulate`.
+pub fn run(args: SimulateArgs) -> Result<()> {
+    if !(args.duration.is_finite() && args.duration > 0.0) {
+        bail!(
+            "--duration: {} s must be positive and finite",
+            args.duration
+        );
+    }
+    let integrator = Integrator::new(args.dt, args.substeps).map_err(|e| match e {
+        neurocan_shared::plant::StepError::SamplePeriod => {
+            anyhow::anyhow!("--dt: {} s must be positive and finite", args.dt)
+        }
+        _ => anyhow::anyhow!("--substeps: must be at least 1"),
+    })?;
+    let n = (args.duration / args.dt + 1e-9).floor() as usize + 1;
+    let plant = plant::by_name(&args.plant, args.params.as_deref())?;
+    let inputs = input_samples(&args.input, n, args.dt)?;
+    let out = std::fs::File::create(&args.out)
+        .with_context(|| format!("{}: cannot create", args.out.display()))?;
+    let mut out = std::io::BufWriter::new(out);
+    match plant {
+        Plant::Furuta(p) => {
+            let x0 = match &args.x0 {
+                Some(t) => {
+                    let v = parse_x0(t, 4)?;
+                    [v[0], v[1], v[2], v[3]]
+                }
+                None => [0.0, std::f64::consts::PI, 0.0, 0.0],
+            };
+            let t = data::simulate_plant(&p, &integrator, x0, &inputs);
+            data::write_csv(&t, &mut out)
+                .with_context(|| format!("{}: cannot write", args.out.display()))?;
+        }
+        Plant::FirstOrder(p) => {
+            let mut x = [match &args.x0 {
+                Some(t) => parse_x0(t, 1)?[0],
+                None => 0.0,
+            }];
+            use std::io::Write;
+            let w = |r: std::io::Result<()>| {
+                r.with_context(|| format!("{}: cannot write", args.out.display()))
+            };
+            w(writeln!(out, "# NeuroCAN first-order plant (thesis Appendix E): q' = 5u - q - pi(atan 2q - atan q/2)"))?;
+            w(writeln!(out, "time[s],u[1],q[1],q_rate[1/s]"))?;
+            for (k, &u) in inputs.iter().enumerate() {
+                let rate = p.derivative(&x, u)[0];
+                w(writeln!(
+                    out,
+                    "{},{},{},{}",
+                    k as f64 * args.dt,
+                    u,
+                    x[0],
+                    rate
+                ))?;
+                x = integrator.step(&p, &x, u);
+            }
+        }
+    }
+    eprintln!("{} samples written to {}", n, args.out.display());
+    Ok(())
+}
