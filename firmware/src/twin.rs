@@ -27,6 +27,7 @@
 use core::fmt;
 
 use neurocan_shared::model::{self, DecodeError};
+use neurocan_shared::plant::furuta::{FurutaParams, STANDARD_GRAVITY};
 use neurocan_shared::plant::{Dynamics, Integrator};
 
 use crate::control::lqr::LqrConfig;
@@ -47,10 +48,30 @@ pub const PERIOD: f32 = 0.01;
 /// Torque limit of every scenario (N·m).
 pub const TORQUE_LIMIT: f32 = 5.0;
 
-/// PD gains that hold the default plant (`thesis-lab`) upright from a 0.1 rad tilt; the arm
-/// drifts, as the thesis observed for PD. Found by simulating the plant. These and the LQR
-/// gains are tied to `THESIS_LAB`'s values: the tests below fail if a change of the set
-/// makes them stop stabilising it.
+/// The plant of every twin scenario: the values of the `thesis-lab` set when the traces were
+/// recorded, pinned here so that retuning the default set does not change the golden traces
+/// (what the twin shows, same code same bits, holds for any parameter set; the gains below
+/// are designed for these values).
+pub const PLANT: FurutaParams = FurutaParams {
+    arm_mass: 0.5,
+    arm_length: 0.3,
+    arm_com: 0.15,
+    arm_inertia: 0.5 * 0.3 * 0.3 / 12.0,
+    rotor_inertia: 0.05,
+    pendulum_mass: 0.2,
+    pendulum_length: 0.6,
+    pendulum_com: 0.3,
+    pendulum_inertia: 0.2 * 0.6 * 0.6 / 12.0,
+    pendulum_axial_inertia: 0.0,
+    arm_damping: 0.5,
+    pendulum_damping: 0.005,
+    gravity: STANDARD_GRAVITY,
+    motor: None,
+};
+
+/// PD gains that hold [`PLANT`] upright from a 0.1 rad tilt; the arm drifts, as the thesis
+/// observed for PD. Found by simulating the plant; the tests below fail if they stop
+/// stabilising it.
 pub const PD: PdConfig = PdConfig {
     kp: -50.0,
     kd: -5.0,
@@ -58,7 +79,7 @@ pub const PD: PdConfig = PdConfig {
     torque_limit: TORQUE_LIMIT,
 };
 
-/// Discrete LQR gains for the default plant (`thesis-lab`) at 10 ms, `Q = diag(10, 50, 1,
+/// Discrete LQR gains for [`PLANT`] at 10 ms, `Q = diag(10, 50, 1,
 /// 1)`, `R = 1`, computed offline from the RK4-discretised linearisation about upright.
 pub const LQR: LqrConfig = LqrConfig {
     gains: [-2.803_716, -30.620_77, -2.898_867, -5.900_938],
@@ -241,7 +262,6 @@ where
 
 #[cfg(test)]
 mod tests {
-    use neurocan_shared::plant::furuta::THESIS_LAB;
     use neurocan_shared::plant::FurutaPendulum;
 
     use super::*;
@@ -249,7 +269,7 @@ mod tests {
     use crate::control::pd::Pd;
 
     fn max_tilt<C: Controller>(controller: &mut C) -> (f64, [f64; 4]) {
-        let plant = FurutaPendulum::new(THESIS_LAB).unwrap();
+        let plant = FurutaPendulum::new(PLANT).unwrap();
         let mut worst = 0.0f64;
         let last = run(
             &plant,

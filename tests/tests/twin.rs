@@ -10,7 +10,6 @@ use std::path::PathBuf;
 
 use neurocan_firmware::control::{Controller, Lqr, Pd};
 use neurocan_firmware::twin::{self, Header, Scenario};
-use neurocan_shared::plant::furuta::THESIS_LAB;
 use neurocan_shared::plant::{FurutaPendulum, Integrator};
 
 fn golden(name: &str) -> (PathBuf, String) {
@@ -24,7 +23,7 @@ fn golden(name: &str) -> (PathBuf, String) {
 
 /// The trace exactly as the QEMU image prints it (without the section header).
 fn host_trace<C: Controller>(controller: &mut C, scenario: &Scenario) -> String {
-    let plant = FurutaPendulum::new(THESIS_LAB).expect("built-in plant is valid");
+    let plant = FurutaPendulum::new(twin::PLANT).expect("built-in plant is valid");
     let mut text = String::new();
     writeln!(text, "{}", Header(scenario)).unwrap();
     twin::run(&plant, &Integrator::DEFAULT, controller, scenario, |row| {

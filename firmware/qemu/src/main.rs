@@ -34,7 +34,6 @@ use neurocan_firmware::twin::{self, Header, Scenario};
 use neurocan_shared::can::{ControllerId, Message, ModeCommand, NodeId, NodeMode, SensorState};
 use neurocan_shared::golden::GoldenVectors;
 use neurocan_shared::model;
-use neurocan_shared::plant::furuta::THESIS_LAB;
 use neurocan_shared::plant::{FurutaPendulum, Integrator};
 
 use console::Console;
@@ -347,7 +346,7 @@ fn main() -> ! {
     };
     let mut counter = InstructionCounter::new(peripherals.SYST);
     let (plant, mut pd, mut lqr) = match (
-        FurutaPendulum::new(THESIS_LAB),
+        FurutaPendulum::new(twin::PLANT),
         Pd::new(twin::PD),
         Lqr::new(twin::LQR),
     ) {
