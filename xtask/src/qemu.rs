@@ -11,7 +11,8 @@
 //! - `## report NAME`: measurements (instruction counts) that depend on the compiler's code
 //!   generation, so they are printed and written to `target/qemu/report.txt`, not compared.
 //!
-//! The image exits through semihosting: non-zero when a check on the target failed or it
+//! It first checks the formatting of both image workspaces (the root's `cargo fmt --all`
+//! does not reach them). The image exits through semihosting: non-zero when a check on the target failed or it
 //! panicked, and this command fails then too. It also builds the board firmware
 //! (`firmware/nucleo`) and checks its budget, unless `--skip-board`, so that the board
 //! image builds in every CI run that runs this tier.
@@ -306,8 +307,20 @@ fn check_golden(sections: &Sections, overwrite: bool) -> Result<Vec<String>> {
     Ok(failures)
 }
 
+/// The image workspaces are outside the root workspace, so `cargo fmt --all` there does not
+/// reach them: check their formatting here.
+fn check_format(dirs: &[&Path]) -> Result<()> {
+    for dir in dirs {
+        let mut cmd = crate::util::cargo();
+        cmd.current_dir(dir).args(["fmt", "--check"]);
+        exec(&mut cmd).with_context(|| format!("run `cargo fmt` in {}", dir.display()))?;
+    }
+    Ok(())
+}
+
 pub fn run(args: QemuArgs) -> Result<()> {
     let dir = root().join("firmware/qemu");
+    check_format(&[&dir, &root().join("firmware/nucleo")])?;
     let elf = build_image(&dir, "neurocan-qemu")?;
     let size = image_size(&elf, QEMU_RAM_ORIGIN)?;
     let timeout = Duration::from_secs(args.timeout.unwrap_or(DEFAULT_TIMEOUT_SECS));
