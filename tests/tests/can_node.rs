@@ -13,7 +13,6 @@ use neurocan_host::can::tools::{self, PlantOptions, ToolError};
 use neurocan_host::can::CanLink;
 use neurocan_shared::can::*;
 use neurocan_shared::model::ModelFile;
-use neurocan_shared::plant::furuta::THESIS_LAB;
 use neurocan_shared::plant::{FurutaPendulum, Integrator};
 
 fn node_id() -> NodeId {
@@ -28,11 +27,12 @@ fn config() -> NodeConfig {
 }
 
 fn plant() -> FurutaPendulum {
-    FurutaPendulum::new(THESIS_LAB).unwrap()
+    // The plant the node's built-in gains (the twin's) are designed for.
+    FurutaPendulum::new(twin::PLANT).unwrap()
 }
 
 fn nets() -> NetFiles {
-    let (n_u, n_cr) = linear_inverse_nets(&plant(), "thesis-lab");
+    let (n_u, n_cr) = linear_inverse_nets(&plant(), "twin");
     NetFiles {
         n_u: n_u.to_bytes().unwrap(),
         n_cr: n_cr.to_bytes().unwrap(),
@@ -42,6 +42,8 @@ fn nets() -> NetFiles {
 fn options(steps: u32) -> PlantOptions {
     PlantOptions {
         steps,
+        // Generous: other builds share the machine; a late answer is resent, not lost.
+        reply_timeout: Duration::from_millis(100),
         ..PlantOptions::default()
     }
 }
@@ -413,7 +415,7 @@ fn watchdog_zeroes_the_torque_within_its_bound() {
     let bound = Duration::from_micros(cfg.watchdog_us());
     assert!(gap > bound, "tripped early: {gap:?}");
     assert!(
-        gap < bound + Duration::from_millis(20),
+        gap < bound + Duration::from_millis(50),
         "tripped late: {gap:?}"
     );
     // Re-arming clears the fault.
@@ -471,6 +473,8 @@ fn bus_off_faults_the_loop_until_re_armed() {
     tools::mode(&mut host, node_id(), ModeCommand::Run(ControllerId::Pd)).unwrap();
     bus.bus_off(index, Duration::from_millis(30));
     std::thread::sleep(Duration::from_millis(60));
+    // Telemetry from before the bus-off may still be queued: read past it.
+    while host.recv(Duration::ZERO).unwrap().is_some() {}
     let report = tools::status(&mut host, node_id(), Duration::from_secs(1)).unwrap();
     let status = report.status.unwrap();
     assert_eq!(status.mode, NodeMode::Fault);

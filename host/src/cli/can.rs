@@ -10,8 +10,9 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use neurocan_firmware::node::NodeConfig;
+use neurocan_firmware::twin;
 use neurocan_shared::can::{ModeCommand, ModelRole, NodeId, ReferenceSetpoint};
-use neurocan_shared::plant::{furuta_set, FurutaPendulum, Integrator, DEFAULT_PLANT};
+use neurocan_shared::plant::{furuta_set, FurutaPendulum, Integrator};
 
 use crate::can::bus::Bus;
 use crate::can::dbc::{default_path, Database};
@@ -55,16 +56,15 @@ pub struct PlantArgs {
     /// Reference angle β_d (rad) sent before the run.
     #[arg(long)]
     reference: Option<f32>,
-    /// Plant parameter set.
-    #[arg(long, default_value = DEFAULT_PLANT)]
+    /// Plant: `twin` (the plant the node's built-in gains are designed for) or a built-in
+    /// Furuta parameter set.
+    #[arg(long, default_value = TWIN_PLANT)]
     plant: String,
 }
 
 impl PlantArgs {
     fn plant(&self) -> Result<FurutaPendulum> {
-        let set = furuta_set(&self.plant)
-            .with_context(|| format!("--plant {}: unknown parameter set", self.plant))?;
-        FurutaPendulum::new(set.params).map_err(|e| anyhow::anyhow!("plant {}: {e:?}", self.plant))
+        plant_model(&self.plant)
     }
 
     fn options(&self) -> PlantOptions {
@@ -153,8 +153,8 @@ pub enum CanCommand {
         /// Output directory.
         #[arg(long, short)]
         out: PathBuf,
-        /// Plant parameter set.
-        #[arg(long, default_value = DEFAULT_PLANT)]
+        /// Plant: `twin` or a built-in Furuta parameter set.
+        #[arg(long, default_value = TWIN_PLANT)]
         plant: String,
     },
     /// Check a candump -L log against the DBC and the decoder.
@@ -176,6 +176,21 @@ pub enum CanCommand {
         #[command(flatten)]
         plant: PlantArgs,
     },
+}
+
+/// The name of the twin's plant, the one the node's built-in gains are designed for.
+const TWIN_PLANT: &str = "twin";
+
+/// The plant called `name`: `twin` or a built-in Furuta set.
+fn plant_model(name: &str) -> Result<FurutaPendulum> {
+    let params = if name == TWIN_PLANT {
+        twin::PLANT
+    } else {
+        furuta_set(name)
+            .with_context(|| format!("--plant {name}: expected {TWIN_PLANT} or a built-in set"))?
+            .params
+    };
+    FurutaPendulum::new(params).map_err(|e| anyhow::anyhow!("plant {name}: {e:?}"))
 }
 
 fn role(name: &str) -> Result<ModelRole> {
@@ -356,11 +371,7 @@ pub fn run(command: CanCommand) -> Result<()> {
             print_metrics(&run);
         }
         CanCommand::Nets { out, plant } => {
-            let set = furuta_set(&plant)
-                .with_context(|| format!("--plant {plant}: unknown parameter set"))?;
-            let model = FurutaPendulum::new(set.params)
-                .map_err(|e| anyhow::anyhow!("plant {plant}: {e:?}"))?;
-            let (n_u, n_cr) = nets::linear_inverse_nets(&model, set.name);
+            let (n_u, n_cr) = nets::linear_inverse_nets(&plant_model(&plant)?, &plant);
             std::fs::create_dir_all(&out)
                 .with_context(|| format!("{}: cannot create", out.display()))?;
             for (name, file) in [("n_u.ncan", n_u), ("n_cr.ncan", n_cr)] {
