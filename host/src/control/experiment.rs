@@ -104,11 +104,10 @@ impl Default for ExperimentSettings {
         Self {
             period: 0.01,
             substeps: 10,
-            // The identification's largest torque amplitude (thesis Table 2: T0 up to
-            // 10 N·m), so the identified model has seen every torque a controller applies;
-            // 5 N·m is not enough to catch the thesis-lab pendulum from 30° without the arm
-            // reaching speeds whose friction eats the rest of the torque.
-            torque_limit: 10.0,
+            // Catching the thesis-lab pendulum (arm friction 2 N·m·s/rad) from 30° takes a peak
+            // of about 26 N·m under an unconstrained LQR and is infeasible below 20 N·m (the
+            // arm friction eats the torque as the arm speeds up); 30 N·m leaves some margin.
+            torque_limit: 30.0,
             start_deg: 30.0,
             setpoint_duration: 5.0,
             servo_amplitude_deg: 10.0,

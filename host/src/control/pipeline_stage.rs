@@ -1,0 +1,241 @@
+//! The `control` stage of `neurocan train` / `cargo xtask train` (see `crate::pipeline`).
+//!
+//! After the identification stage: identify the pendulum around upright (see
+//! [`super::upright`]; the main identifier is excited from hanging and is checked against
+//! the plant in the control region, and the report shows both errors), train the inverse
+//! nets on the upright identifier, design and tune every controller, run the experiments,
+//! and write `identifier_upright.ncan`, `n_u.ncan`, `n_cr.ncan`, `controllers.json`, the
+//! plots and a report section. Settings come from the config's `[control]` table:
+//!
+//! ```toml
+//! [control]
+//! enabled = true          # run the stage
+//! torque_limit = 30.0     # N·m, every controller
+//! start_deg = 30.0        # initial pendulum angle of both experiments
+//! servo_amplitude_deg = 10.0
+//! servo_frequency = 0.5   # Hz
+//! inverse_samples = 1500  # per inverse net
+//! max_epochs = 150        # LM epochs of the upright identifier and each inverse net
+//! ```
+
+use serde::Deserialize;
+
+use super::experiment::ExperimentSettings;
+use super::identified::{region_error, IdentifiedModel};
+use super::report::write_control_outputs;
+use super::stage::{run_stage, StageSettings};
+use super::upright::{identify_upright, UprightSettings};
+use crate::pipeline::{Context, PipelineError};
+use crate::report::num;
+use neurocan_shared::plant::FurutaPendulum;
+
+/// The `[control]` table.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlConfig {
+    /// Run the stage.
+    pub enabled: bool,
+    /// Torque limit of every controller (N·m).
+    pub torque_limit: f64,
+    /// Initial pendulum angle (deg).
+    pub start_deg: f64,
+    /// Servo sine amplitude (deg).
+    pub servo_amplitude_deg: f64,
+    /// Servo sine frequency (Hz).
+    pub servo_frequency: f64,
+    /// Samples per inverse net.
+    pub inverse_samples: usize,
+    /// LM epochs of the upright identifier and of each inverse net.
+    pub max_epochs: usize,
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        let e = ExperimentSettings::default();
+        Self {
+            enabled: true,
+            torque_limit: e.torque_limit,
+            start_deg: e.start_deg,
+            servo_amplitude_deg: e.servo_amplitude_deg,
+            servo_frequency: e.servo_frequency,
+            inverse_samples: StageSettings::default().samples,
+            max_epochs: 150,
+        }
+    }
+}
+
+fn stage_error(message: impl std::fmt::Display) -> PipelineError {
+    PipelineError::Stage {
+        stage: "control",
+        message: message.to_string(),
+    }
+}
+
+impl ControlConfig {
+    /// Parse and check the raw `[control]` table; errors name the field.
+    pub fn from_table(table: &toml::Table) -> Result<Self, PipelineError> {
+        let config = Self::deserialize(toml::Value::Table(table.clone()))
+            .map_err(|e| stage_error(format!("[control]: {e}")))?;
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(stage_error(format!(
+                    "[control] {name} = {v} must be positive and finite"
+                )))
+            }
+        };
+        positive("torque_limit", config.torque_limit)?;
+        positive("start_deg", config.start_deg)?;
+        positive("servo_amplitude_deg", config.servo_amplitude_deg)?;
+        positive("servo_frequency", config.servo_frequency)?;
+        if config.start_deg >= 80.0 {
+            return Err(stage_error("[control] start_deg must be below 80"));
+        }
+        if config.inverse_samples < 50 {
+            return Err(stage_error("[control] inverse_samples must be at least 50"));
+        }
+        if config.max_epochs == 0 {
+            return Err(stage_error("[control] max_epochs must be at least 1"));
+        }
+        Ok(config)
+    }
+}
+
+/// The stage function for `crate::pipeline::STAGES`.
+pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
+    let config = ControlConfig::from_table(&ctx.config.control)?;
+    if !config.enabled {
+        return Ok(());
+    }
+    let started = std::time::Instant::now();
+    let bar = ctx.progress_bar(3);
+    bar.set_prefix("control");
+    bar.set_message("upright identification");
+    let params = *ctx.plant.params();
+    let plant = FurutaPendulum::new(params).map_err(stage_error)?;
+    let mut settings = StageSettings::default();
+    settings.experiment.period = ctx.integrator.sample_period();
+    settings.experiment.substeps = ctx.integrator.substeps();
+    settings.experiment.torque_limit = config.torque_limit;
+    settings.experiment.start_deg = config.start_deg;
+    settings.experiment.servo_amplitude_deg = config.servo_amplitude_deg;
+    settings.experiment.servo_frequency = config.servo_frequency;
+    settings.samples = config.inverse_samples;
+    settings.training.max_epochs = config.max_epochs;
+    settings.training.seed = ctx.config.seed.wrapping_add(11);
+    settings.seed = ctx.config.seed.wrapping_add(5);
+    let upright_settings = UprightSettings {
+        torque: config.torque_limit,
+        training: crate::train::TrainOptions {
+            max_epochs: config.max_epochs,
+            seed: ctx.config.seed.wrapping_add(21),
+            ..UprightSettings::default().training
+        },
+        seed: ctx.config.seed.wrapping_add(17),
+        ..UprightSettings::default()
+    };
+    let upright = identify_upright(&plant, &ctx.integrator, &upright_settings)
+        .map_err(stage_error)?
+        .ok_or_else(|| stage_error("the upright records are empty"))?;
+    let upright_model = IdentifiedModel::new(&upright.net)
+        .ok_or_else(|| stage_error("upright identifier shape"))?;
+    let truth = |x: &[f64; 4], u: f64| plant.accelerations(x, u);
+    let mut region = settings.region;
+    region[0] = (-config.torque_limit, config.torque_limit);
+    let upright_error = region_error(&upright_model, &truth, &region, 2000, 1);
+    let main_error = ctx
+        .identification
+        .as_ref()
+        .and_then(|id| IdentifiedModel::new(&id.net))
+        .map(|m| region_error(&m, &truth, &region, 2000, 1));
+    bar.inc(1);
+    bar.set_message("inverse nets, design, experiments");
+    let stage = run_stage(
+        &upright_model,
+        Some(&upright_model.envelope()),
+        &params,
+        &settings,
+    )
+    .map_err(stage_error)?;
+    bar.inc(1);
+    bar.set_message("report");
+    let upright_file = upright.net.to_model_file(
+        "identifier_upright",
+        "identifier around upright: short open-loop records from near-upright states, LM",
+    );
+    let path = ctx.out_dir.join("identifier_upright.ncan");
+    let bytes = upright_file.to_bytes().map_err(stage_error)?;
+    std::fs::write(&path, bytes).map_err(|source| PipelineError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    let mut section = write_control_outputs(&stage, &ctx.out_dir, started.elapsed().as_secs_f64())
+        .map_err(stage_error)?;
+    let mut intro = format!(
+        "Data source of the controller design. The controllers work near upright; the main \
+         identifier was excited from x0 = {:?}. Its error in the control region \
+         (|β| ≤ 60°, |α̇| ≤ 25 rad/s, |β̇| ≤ 12 rad/s, |u| ≤ {} N·m; 2000 random points) against the \
+         plant: ",
+        ctx.config.data.x0,
+        num(config.torque_limit),
+    );
+    match main_error {
+        Some((e, size)) => intro.push_str(&format!(
+            "RMS error α̈ {} and β̈ {} rad/s² (RMS of the true values {} and {}).",
+            num(e[0]),
+            num(e[1]),
+            num(size[0]),
+            num(size[1])
+        )),
+        None => intro.push_str("not available (no identification stage ran)."),
+    }
+    intro.push_str(&format!(
+        " So a second identifier (5-{}-2, LM, {} epochs, {} training and {} validation samples \
+         from {} short open-loop records started near upright under a random held torque of up to \
+         ±{} N·m, cut at |β| = 70°; `identifier_upright.ncan`) is the data source of the inverse \
+         nets and of the linearisation, as the thesis recommends (training data from several \
+         sets, each exciting another region). Its error in the same region: α̈ {} and β̈ {} rad/s²; \
+         validation loss {}.",
+        upright_settings.hidden,
+        upright.report.total_epochs(),
+        upright.train_samples,
+        upright.validation_samples,
+        upright_settings.records,
+        num(config.torque_limit),
+        num(upright_error.0[0]),
+        num(upright_error.0[1]),
+        upright
+            .report
+            .best()
+            .best_validation_loss
+            .map_or("-".into(), num),
+    ));
+    section.body = format!("{}\n\n{}", intro, section.body);
+    ctx.report.push(section);
+    bar.inc(1);
+    bar.finish_and_clear();
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn control_table_errors_name_the_field() {
+        let table: toml::Table = toml::from_str("torque_limit = -1.0").unwrap();
+        let err = ControlConfig::from_table(&table).unwrap_err().to_string();
+        assert!(err.contains("torque_limit"), "{err}");
+        let table: toml::Table = toml::from_str("torque_limt = 3.0").unwrap();
+        let err = ControlConfig::from_table(&table).unwrap_err().to_string();
+        assert!(err.contains("torque_limt"), "{err}");
+        let table: toml::Table = toml::from_str("start_deg = \"x\"").unwrap();
+        let err = ControlConfig::from_table(&table).unwrap_err().to_string();
+        assert!(err.contains("start_deg"), "{err}");
+        assert_eq!(
+            ControlConfig::from_table(&toml::Table::new()).unwrap(),
+            ControlConfig::default()
+        );
+    }
+}
