@@ -17,4 +17,5 @@ pub mod plant;
 pub mod reference;
 pub mod report;
 pub mod signals;
+pub mod study;
 pub mod train;

@@ -859,7 +859,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
     ));
     s.paragraph(format!(
         "Identifier: q̈ = n(u, α, β, α̇, β̇), {} tanh hidden units, {} output bias ({} weights), \
-         trained as a prediction model with {} (cycle 1: {:?} initial weights, best of {} \
+         trained as a prediction model with {} (cycle 1: {} initial weights, best of {} \
          seeded runs; later cycles warm-started), early stopping after {} validation failures, \
          at most {} epochs per run. Evaluation uses the firmware's f32 `Mlp` built from each \
          cycle's model file. The simulation model integrates the net's accelerations twice \

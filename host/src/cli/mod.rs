@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 pub mod can;
 pub mod model;
 pub mod simulate;
+pub mod study;
 pub mod train;
 
 /// NeuroCAN: identify a plant with a neural network, design a neural controller, run it on
@@ -27,6 +28,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Run the experiment pipeline (identification, …) from a TOML config.
     Train(train::TrainArgs),
+    /// Reproduce the thesis' Appendix E comparisons as Markdown tables.
+    Study(study::StudyArgs),
 }
 
 /// Parse the command line and run the subcommand.
@@ -37,5 +40,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::Can(cmd) => can::run(cmd),
         Command::Simulate(args) => simulate::run(args),
         Command::Train(args) => train::run(args),
+        Command::Study(args) => study::run(args),
     }
 }

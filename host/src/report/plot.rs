@@ -140,6 +140,23 @@ pub fn draw(
     Ok(())
 }
 
+/// Tick labels: powers of ten on a log axis (`1e-5`), plain numbers otherwise.
+fn axis_label(v: f64, log: bool) -> String {
+    if log {
+        format!("{v:.0e}")
+    } else if v != 0.0 && (v.abs() < 1e-3 || v.abs() >= 1e5) {
+        format!("{v:.1e}")
+    } else {
+        let s = format!("{v:.3}");
+        let s = s.trim_end_matches('0').trim_end_matches('.');
+        if s == "-0" {
+            "0".into()
+        } else {
+            s.to_owned()
+        }
+    }
+}
+
 fn draw_panel(
     panel: &Panel<'_>,
     area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
@@ -158,6 +175,7 @@ fn draw_panel(
                 .configure_mesh()
                 .x_desc(panel.x_label.as_str())
                 .y_desc(panel.y_label.as_str())
+                .y_label_formatter(&|v: &f64| axis_label(*v, panel.log_y))
                 .label_style(("sans-serif", 14))
                 .draw()
                 .map_err(|e| e.to_string())?;

@@ -35,6 +35,23 @@ pub enum Init {
     Keep,
 }
 
+impl Init {
+    /// The name as written in configs (`input-scaled`, `nguyen-widrow`, `keep`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::InputScaled => "input-scaled",
+            Self::NguyenWidrow => "nguyen-widrow",
+            Self::Keep => "keep",
+        }
+    }
+}
+
+impl std::fmt::Display for Init {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// The half-width of the nearly linear part of tanh the thesis keeps pre-activations in.
 pub const LINEAR_ZONE: f64 = 0.7;
 
