@@ -8,4 +8,5 @@ fn main() {
     println!("cargo:rustc-link-search={}", out.display());
     println!("cargo:rerun-if-changed=memory.x");
     println!("cargo:rerun-if-changed=../../tests/golden");
+    println!("cargo:rerun-if-changed=golden");
 }

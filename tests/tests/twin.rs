@@ -5,6 +5,12 @@
 //! (`cargo xtask qemu --overwrite`) and compared by `cargo xtask qemu`; this test compares the
 //! host's trace with the same files, so host == golden == target. A mismatch names the first
 //! differing row; the header line names the activation kernel, the first thing to check.
+//!
+//! The `nctc-linear` scenario runs NCTC with nets built from the twin plant's linearisation
+//! (`neurocan_host::can::nets`), stored as `firmware/qemu/golden/nctc-n_u.ncan` and
+//! `nctc-n_cr.ncan` because the image embeds them; `linear_nets_are_current` checks that the
+//! stored files are what the host builds (`NEUROCAN_BLESS=1` rewrites them, deliberately, and
+//! then `cargo xtask qemu --overwrite` refreshes the trace).
 use std::fmt::Write;
 use std::path::PathBuf;
 
@@ -74,6 +80,48 @@ fn nctc_trace_is_bit_identical_to_the_cortex_m4() {
         "no fallback step"
     );
     assert_same_as_target("nctc", &host);
+}
+
+fn linear_net_paths() -> [PathBuf; 2] {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../firmware/qemu/golden");
+    [dir.join("nctc-n_u.ncan"), dir.join("nctc-n_cr.ncan")]
+}
+
+#[test]
+fn linear_nets_are_current() {
+    let plant = FurutaPendulum::new(twin::PLANT).unwrap();
+    let (n_u, n_cr) = neurocan_host::can::nets::linear_inverse_nets(&plant, "twin");
+    for (file, path) in [n_u, n_cr].iter().zip(linear_net_paths()) {
+        let bytes = file.to_bytes().unwrap();
+        if std::env::var_os("NEUROCAN_BLESS").is_some() {
+            std::fs::write(&path, &bytes).unwrap();
+        }
+        let stored = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert!(
+            stored == bytes,
+            "{} is not what neurocan_host::can::nets builds for twin::PLANT \
+             (NEUROCAN_BLESS=1 rewrites it)",
+            path.display()
+        );
+    }
+}
+
+#[test]
+fn nctc_linear_trace_is_bit_identical_to_the_cortex_m4() {
+    let [n_u, n_cr] = linear_net_paths()
+        .map(|path| std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())));
+    let mut nctc = twin::nctc_from_models(&n_cr, &n_u).unwrap();
+    let scenario = twin::tilt("nctc-linear");
+    let host = host_trace(&mut nctc, &scenario);
+    // These nets hold the pendulum up by themselves, without the fallback.
+    let plant = FurutaPendulum::new(twin::PLANT).unwrap();
+    let mut fallbacks = 0;
+    let last = twin::run(&plant, &Integrator::DEFAULT, &mut nctc, &scenario, |row| {
+        fallbacks += usize::from(row.flags.fallback);
+    });
+    assert_eq!(fallbacks, 0, "NCTC fell back to LQR");
+    assert!(last[1].abs() < 0.02, "final tilt {} rad", last[1]);
+    assert_same_as_target("nctc-linear", &host);
 }
 
 #[test]

@@ -6,7 +6,7 @@
 //! - `vectors`: H1's golden vectors (`tests/golden/*.vectors`, embedded at build time) run
 //!   through the firmware `Mlp` on the target and compared bit for bit *on the target* with
 //!   the host's outputs; the section holds the pass/fail counts, and any mismatch fails the run.
-//! - `twin-pd`, `twin-lqr`, `twin-nctc`: the closed loop of `firmware::twin` on the target,
+//! - `twin-pd`, `twin-lqr`, `twin-nctc`, `twin-nctc-linear`: the closed loop of `firmware::twin` on the target,
 //!   one row per control period in IEEE bit patterns; the host test `tests/tests/twin.rs`
 //!   runs the same code on x86-64 against the same golden files.
 //! - `instructions`: instructions per forward pass, per control step and per node poll
@@ -53,6 +53,11 @@ static VECTORS_5_40_2: &[u8] = include_bytes!("../../../tests/golden/mlp_5_40_2.
 /// The controller-sized golden net and its vectors.
 static MLP_5_20_1: &[u8] = include_bytes!("../../../tests/golden/mlp_5_20_1.ncan");
 static VECTORS_5_20_1: &[u8] = include_bytes!("../../../tests/golden/mlp_5_20_1.vectors");
+
+/// NCTC nets from the twin plant's linearisation (written by the host test
+/// `tests/tests/twin.rs::linear_nets_are_current`).
+static NCTC_N_U: &[u8] = include_bytes!("../golden/nctc-n_u.ncan");
+static NCTC_N_CR: &[u8] = include_bytes!("../golden/nctc-n_cr.ncan");
 
 /// Printed mismatches per net at most (the count covers all of them).
 const SHOWN_MISMATCHES: usize = 8;
@@ -378,6 +383,18 @@ fn main() -> ! {
     };
     if let Some(nctc) = &mut nctc {
         trace(&mut console, &plant, nctc, &twin::tilt("nctc"));
+    }
+    match twin::nctc_from_models(NCTC_N_CR, NCTC_N_U) {
+        Ok(mut linear) => trace(
+            &mut console,
+            &plant,
+            &mut linear,
+            &twin::tilt("nctc-linear"),
+        ),
+        Err(e) => {
+            outln!(console, "## report error-linear\n{e}");
+            console.fail();
+        }
     }
 
     outln!(console, "## report instructions");
