@@ -490,6 +490,24 @@ fn bus_off_faults_the_loop_until_re_armed() {
 
 #[test]
 fn lockstep_survives_lost_duplicated_reordered_and_delayed_frames() {
+    // The same run on a clean bus, for reference.
+    let clean = {
+        let bus = Bus::new(9);
+        let node = spawn_node(bus.endpoint(), config()).unwrap();
+        let mut host = bus.endpoint();
+        tools::mode(&mut host, node_id(), ModeCommand::Arm).unwrap();
+        tools::mode(&mut host, node_id(), ModeCommand::Run(ControllerId::Pd)).unwrap();
+        let run = tools::run_plant(
+            &mut host,
+            node_id(),
+            &plant(),
+            &Integrator::DEFAULT,
+            &options(200),
+            |_, _, _| {},
+        );
+        node.stop();
+        run.unwrap()
+    };
     let bus = Bus::new(9);
     let node = spawn_node(bus.endpoint(), config()).unwrap();
     let mut host = bus.endpoint();
@@ -498,6 +516,12 @@ fn lockstep_survives_lost_duplicated_reordered_and_delayed_frames() {
     let rule = |action, probability| FaultRule {
         probability,
         ..FaultRule::every(MessageKind::SensorState, action)
+    };
+    // A lost sensor frame is resent after 15 ms, inside the node's 50 ms watchdog bound
+    // (a longer wait would rightly trip the watchdog).
+    let fast_resend = PlantOptions {
+        reply_timeout: Duration::from_millis(15),
+        ..options(200)
     };
     bus.inject(rule(FaultAction::Drop, 0.05));
     bus.inject(rule(FaultAction::Duplicate, 0.05));
@@ -511,7 +535,7 @@ fn lockstep_survives_lost_duplicated_reordered_and_delayed_frames() {
         node_id(),
         &plant(),
         &Integrator::DEFAULT,
-        &options(200),
+        &fast_resend,
         |_, _, _| {},
     )
     .unwrap();
@@ -529,7 +553,19 @@ fn lockstep_survives_lost_duplicated_reordered_and_delayed_frames() {
         .enumerate()
         .all(|(i, c)| c.seq == i as u8));
     assert!(run.lost >= 1, "{} lost", run.lost);
-    assert!(run.metrics().final_abs_beta < 0.02);
+    // PD has no state, so a duplicated step changes nothing: the loop is the clean loop.
+    let first = run
+        .torques
+        .iter()
+        .zip(&clean.torques)
+        .position(|(a, b)| a != b);
+    assert_eq!(
+        first,
+        None,
+        "torques differ from step {first:?}: {:?} vs {:?}",
+        run.commands.get(first.unwrap_or(0)),
+        clean.commands.get(first.unwrap_or(0))
+    );
     println!(
         "fault figures: bus {stats:?}, plant resent {} and ignored {} stale",
         run.lost, run.stale

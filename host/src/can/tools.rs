@@ -389,6 +389,7 @@ pub struct PlantOptions {
     /// A reference to send before the run.
     pub reference: Option<ReferenceSetpoint>,
     /// Lockstep: how long to wait for the actuator frame before resending the sensor frame.
+    /// Keep it below the node's watchdog bound, or a lost frame trips the watchdog.
     pub reply_timeout: Duration,
     /// Lockstep: resends of one sensor frame before the run fails.
     pub retries: u32,
