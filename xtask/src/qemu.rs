@@ -391,6 +391,20 @@ mod tests {
     }
 
     #[test]
+    fn image_size_reads_a_real_elf() {
+        // The test binary itself is an ELF file: with RAM "starting" above every address
+        // its allocated sections count as flash only; with RAM at 0, `.bss` counts as RAM.
+        let exe = std::env::current_exe().unwrap();
+        let all_flash = image_size(&exe, u64::MAX).unwrap();
+        assert!(all_flash.flash > 0);
+        assert_eq!(all_flash.ram, 0);
+        let all_ram = image_size(&exe, 0).unwrap();
+        assert_eq!(all_ram.flash, all_flash.flash);
+        assert!(all_ram.ram >= all_ram.flash, "RAM also counts .bss");
+        assert!(image_size(Path::new("Cargo.toml"), 0).is_err());
+    }
+
+    #[test]
     fn first_difference_names_the_line() {
         assert_eq!(first_difference("a\nb\n", "a\nb\n"), None);
         let diff = first_difference("a\nb\n", "a\nc\n").unwrap();
