@@ -1,8 +1,8 @@
 //! An in-memory CAN driver and a settable clock, so the firmware node runs under QEMU
 //! (whose Cortex-M boards have no CAN controller) and its cost per frame can be counted.
 //!
-//! [`LoopbackCan`] hands out the one frame put in [`LoopbackCan::pending`] and keeps the last
-//! frame the node sent; it never fails, so the node's error paths are not exercised here
+//! [`LoopbackCan`] hands out the one frame put in [`LoopbackCan::pending`] and keeps the
+//! frames the node sent since the last [`LoopbackCan::take_sent`]; it never fails, so the node's error paths are not exercised here
 //! (the host's bus tests do that).
 
 use embedded_can::{Frame, Id};
@@ -71,15 +71,24 @@ impl CanFault for NoError {
     }
 }
 
-/// One pending received frame, the last transmitted one and a transmit count.
+/// Frames kept between two [`LoopbackCan::take_sent`] calls; more are counted, not kept.
+pub const SENT_KEPT: usize = 16;
+
+/// One pending received frame, the frames transmitted since the last look, a count.
 #[derive(Debug, Default)]
 pub struct LoopbackCan {
     /// Handed to the next `receive`.
     pub pending: Option<CanFrame>,
-    /// The last frame transmitted.
-    pub sent: Option<CanFrame>,
+    sent: heapless::Vec<CanFrame, SENT_KEPT>,
     /// Frames transmitted so far.
     pub transmitted: u32,
+}
+
+impl LoopbackCan {
+    /// The frames transmitted since the last call (the first [`SENT_KEPT`] of them).
+    pub fn take_sent(&mut self) -> heapless::Vec<CanFrame, SENT_KEPT> {
+        core::mem::take(&mut self.sent)
+    }
 }
 
 impl embedded_can::nb::Can for LoopbackCan {
@@ -87,7 +96,8 @@ impl embedded_can::nb::Can for LoopbackCan {
     type Error = NoError;
 
     fn transmit(&mut self, frame: &CanFrame) -> nb::Result<Option<CanFrame>, NoError> {
-        self.sent = Some(*frame);
+        // A full queue drops the frame; `transmitted` still counts it.
+        let _ = self.sent.push(*frame);
         self.transmitted = self.transmitted.wrapping_add(1);
         Ok(None)
     }

@@ -31,7 +31,11 @@ use neurocan_firmware::control::{Controller, Lqr, Nctc, Pd, PendulumState, Refer
 use neurocan_firmware::nn::{DefaultKernel, Exact, Kernel, Mlp};
 use neurocan_firmware::node::{Node, NodeConfig};
 use neurocan_firmware::twin::{self, Header, Scenario};
-use neurocan_shared::can::{ControllerId, Message, ModeCommand, NodeId, NodeMode, SensorState};
+use neurocan_shared::can::isotp;
+use neurocan_shared::can::{
+    ControllerId, IsoTpBytes, Message, ModeCommand, ModelRole, NodeId, NodeMode, SensorState,
+    TransferControl,
+};
 use neurocan_shared::golden::GoldenVectors;
 use neurocan_shared::model;
 use neurocan_shared::plant::{FurutaPendulum, Integrator};
@@ -270,13 +274,79 @@ fn count_tanh<K: Kernel>(console: &mut Console, counter: &mut InstructionCounter
     }
 }
 
+/// The firmware node on the in-memory bus.
+type LoopNode = Node<bus::LoopbackCan, bus::StillClock>;
+
+/// Hand `message` to the node and let it poll once; false if it does not encode.
+fn deliver(node: &mut LoopNode, id: NodeId, message: Message) -> bool {
+    match message.encode::<bus::CanFrame>(id) {
+        Ok(frame) => {
+            node.can_mut().pending = Some(frame);
+            node.poll();
+            true
+        }
+        Err(_) => false,
+    }
+}
+
+/// Upload `file` into the node for `role` as the host does (begin, ISO-TP data following
+/// the node's flow control); true if every frame went out and the node staged the net.
+fn upload(node: &mut LoopNode, id: NodeId, role: ModelRole, file: &[u8]) -> bool {
+    let (Ok(length), Some(crc)) = (
+        u16::try_from(file.len()),
+        file.len().checked_sub(4).and_then(|at| file.get(at..)),
+    ) else {
+        return false;
+    };
+    let mut crc_bytes = [0u8; 4];
+    for (dst, src) in crc_bytes.iter_mut().zip(crc) {
+        *dst = *src;
+    }
+    let begin = TransferControl::Begin {
+        role,
+        length,
+        file_crc: u32::from_le_bytes(crc_bytes),
+    };
+    if !deliver(node, id, Message::TransferControl(begin)) {
+        return false;
+    }
+    let Ok((mut sender, first)) = isotp::Sender::new(file, node.config().isotp, 0) else {
+        return false;
+    };
+    let mut next = Some(first);
+    // Bounded: a 5-20-1 file is well under 200 frames.
+    for _ in 0..1000 {
+        if let Some(data) = next.take() {
+            let frame = IsoTpBytes { len: 8, data };
+            if !deliver(node, id, Message::IsoTpData(frame)) {
+                return false;
+            }
+        }
+        for sent in node.can_mut().take_sent() {
+            if let Ok((_, Message::IsoTpFlow(flow))) = Message::decode_frame(&sent) {
+                if sender.on_frame(flow.as_slice(), 0).is_err() {
+                    return false;
+                }
+            }
+        }
+        if sender.is_done() {
+            return node.staged(role);
+        }
+        match sender.poll(0) {
+            Ok(frame) => next = frame,
+            Err(_) => return false,
+        }
+    }
+    false
+}
+
 /// Count one sensor frame in, one control step, one actuator frame out through the firmware
-/// node running PD, on the in-memory bus.
+/// node, with PD and then with NCTC (its nets uploaded over the in-memory bus first).
 fn count_node(console: &mut Console, counter: &mut InstructionCounter) {
     let Some(id) = NodeId::new(1) else {
         return;
     };
-    let Ok(mut node) = Node::<bus::LoopbackCan, bus::StillClock>::new(
+    let Ok(mut node) = LoopNode::new(
         bus::LoopbackCan::default(),
         bus::StillClock,
         NodeConfig::new(id),
@@ -285,10 +355,6 @@ fn count_node(console: &mut Console, counter: &mut InstructionCounter) {
         console.fail();
         return;
     };
-    for command in [ModeCommand::Arm, ModeCommand::Run(ControllerId::Pd)] {
-        node.can_mut().pending = Message::Mode(command).encode(id).ok();
-        node.poll();
-    }
     let sensor = Message::Sensor(SensorState {
         alpha: COUNT_STATE.alpha,
         beta: COUNT_STATE.beta,
@@ -302,28 +368,53 @@ fn count_node(console: &mut Console, counter: &mut InstructionCounter) {
         console.fail();
         return;
     };
-    let before = node.can_mut().transmitted;
-    let count = counter.measure(1000, || {
-        node.can_mut().pending = Some(sensor);
-        node.poll();
-    });
-    let answered = node.can_mut().transmitted.wrapping_sub(before);
-    let running = node.mode() == NodeMode::Running;
-    match count {
-        Ok(n) if running && answered == 1000 => outln!(
+    let uploaded = upload(&mut node, id, ModelRole::InverseDynamics, NCTC_N_U)
+        && upload(&mut node, id, ModelRole::ComputedReference, NCTC_N_CR)
+        && deliver(
+            &mut node,
+            id,
+            Message::TransferControl(TransferControl::Commit),
+        );
+    if !uploaded || node.active_crc(ModelRole::InverseDynamics).is_none() {
+        outln!(
             console,
-            "node (PD): sensor frame -> control step -> actuator frame: {n} instructions per poll"
-        ),
-        Ok(_) => {
-            outln!(
-                console,
-                "node: not running PD or not answering ({answered} of 1000 answered)"
-            );
-            console.fail();
+            "node: the NCTC nets did not upload over the in-memory bus"
+        );
+        console.fail();
+        return;
+    }
+    for controller in [ControllerId::Pd, ControllerId::Nctc] {
+        for command in [ModeCommand::Arm, ModeCommand::Run(controller)] {
+            deliver(&mut node, id, Message::Mode(command));
         }
-        Err(e) => {
-            outln!(console, "node: no count ({e})");
-            console.fail();
+        let before = node.can_mut().transmitted;
+        let count = counter.measure(1000, || {
+            node.can_mut().pending = Some(sensor);
+            node.poll();
+        });
+        let _ = node.can_mut().take_sent();
+        let answered = node.can_mut().transmitted.wrapping_sub(before);
+        let running = node.mode() == NodeMode::Running && node.controller() == controller;
+        let fallback = node.last_output().flags.fallback;
+        match count {
+            Ok(n) if running && answered == 1000 && !fallback => outln!(
+                console,
+                "node ({controller:?}): sensor frame -> control step -> actuator frame: \
+                 {n} instructions per poll ({} us at 168 MHz, one cycle per instruction)",
+                Ratio(n.centi, 168 * 100)
+            ),
+            Ok(_) => {
+                outln!(
+                    console,
+                    "node ({controller:?}): not running it, fell back, or not answering \
+                     ({answered} of 1000 answered)"
+                );
+                console.fail();
+            }
+            Err(e) => {
+                outln!(console, "node: no count ({e})");
+                console.fail();
+            }
         }
     }
 }
