@@ -206,6 +206,24 @@ impl Kernel for Identity {
     }
 }
 
+/// A what-if kernel, not used by the product: tanh by the (3,2) Padé approximant
+/// `x (27 + x²) / (27 + 9 x²)`, clamped to ±1 (absolute error below 0.02 on [-3, 3]). It
+/// shows what the step would cost with an activation of a dozen instructions.
+struct Pade;
+
+impl Kernel for Pade {
+    fn tanh(x: f32) -> f32 {
+        let x2 = x * x;
+        (x * (27.0 + x2) / (27.0 + 9.0 * x2)).clamp(-1.0, 1.0)
+    }
+    fn sigmoid(x: f32) -> f32 {
+        0.5 + 0.5 * Self::tanh(0.5 * x)
+    }
+    fn exp(x: f32) -> f32 {
+        Exact::exp(x)
+    }
+}
+
 /// Print the instructions of one forward pass of `mlp` with kernel `K`, split into the
 /// linear part and the activations, against the target of 1.5 x (multiply-adds +
 /// activation cost), i.e. one instruction per multiply-add plus what the activations cost.
@@ -530,6 +548,14 @@ fn main() -> ! {
             &mut counter,
             "Mlp<5,20,1>",
             kernel,
+            mlp,
+            &x,
+        );
+        count_forward::<Pade, 5, 20, 1>(
+            &mut console,
+            &mut counter,
+            "Mlp<5,20,1>",
+            "what-if Pade tanh",
             mlp,
             &x,
         );
