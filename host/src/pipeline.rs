@@ -508,7 +508,10 @@ pub struct Context {
 pub type Stage = fn(&mut Context) -> Result<(), PipelineError>;
 
 /// The stages `neurocan train` runs, in order. Add a stage here (see the module doc).
-pub const STAGES: &[(&str, Stage)] = &[("identify", identify_stage)];
+pub const STAGES: &[(&str, Stage)] = &[
+    ("identify", identify_stage),
+    ("control", crate::control::pipeline_stage::control_stage),
+];
 
 /// Run every stage and write the report; returns the context with everything computed.
 pub fn run(
