@@ -467,6 +467,22 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, nets: &Path) -> Result<Repo
             "watchdog: no zero-torque watchdog frame after the plant stopped".into(),
         ),
     }
+    // The monitor decodes live frames (the faulted node's telemetry and heartbeat).
+    let monitored: Vec<&str> = console
+        .lines()
+        .filter(|l| l.starts_with("[monitor]"))
+        .collect();
+    let decoded = monitored
+        .iter()
+        .filter(|l| l.contains("node 1: Status("))
+        .count();
+    r.check(
+        decoded >= 5 && monitored.iter().all(|l| !l.contains("not NeuroCAN")),
+        format!(
+            "monitor: {} frames shown, {decoded} decoded status frames",
+            monitored.len()
+        ),
+    );
     // Figures.
     let mut f = String::new();
     let (plain, worst) = frame_bits(8);
