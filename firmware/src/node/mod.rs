@@ -240,6 +240,7 @@ where
     status: Status,
     counters: Counters,
     last_sensor_us: u64,
+    last_seq: u8,
     watchdog_live: bool,
     next_telemetry_us: u64,
     next_heartbeat_us: u64,
@@ -281,6 +282,7 @@ where
             status: Status::default(),
             counters: Counters::default(),
             last_sensor_us: now,
+            last_seq: 0,
             watchdog_live: false,
             next_telemetry_us: now,
             next_heartbeat_us: now,
@@ -503,12 +505,13 @@ where
             }
             ModeCommand::Stop => {
                 self.mode = NodeMode::Stopped;
-                self.send_zero_torque(self.status.seq, false);
+                self.send_zero_torque(self.last_seq, false);
             }
         }
         self.send_status();
     }
 
+    /// A zero-torque actuator frame outside a step; `seq` is the last sensor frame's.
     fn send_zero_torque(&mut self, seq: u8, watchdog: bool) {
         self.last_output = StepOutput::default();
         self.send(Message::Actuator(ActuatorCommand {
@@ -527,6 +530,7 @@ where
     fn on_sensor(&mut self, sensor: SensorState) {
         let started = self.clock.now_us();
         self.last_sensor_us = started;
+        self.last_seq = sensor.seq;
         self.watchdog_live = matches!(self.mode, NodeMode::Armed | NodeMode::Running);
         let state = PendulumState {
             alpha: sensor.alpha,
@@ -739,7 +743,7 @@ where
             self.watchdog_live = false;
             self.faults.0 |= FaultFlags::WATCHDOG;
             self.status.watchdog_trips = self.status.watchdog_trips.saturating_add(1);
-            self.send_zero_torque(self.status.seq, true);
+            self.send_zero_torque(self.last_seq, true);
             self.send_status();
         }
         if let Some(e) = self.rx.poll(now) {

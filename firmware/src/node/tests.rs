@@ -179,7 +179,7 @@ fn watchdog_trips_exactly_after_its_bound() {
     clock.now.set(10 * bound);
     node.poll();
     assert_eq!(node.mode(), NodeMode::Running);
-    deliver(&mut node, sensor(0.0, 0));
+    deliver(&mut node, sensor(0.0, 7));
     sent(&mut node);
     let last = 10 * bound;
     clock.now.set(last + bound);
@@ -196,6 +196,7 @@ fn watchdog_trips_exactly_after_its_bound() {
     let zero = actuators(&out);
     assert_eq!(zero.len(), 1);
     assert!(zero[0].flags.watchdog && zero[0].flags.fault && zero[0].torque == 0.0);
+    assert_eq!(zero[0].seq, 7, "names the last sensor frame");
     assert!(out
         .iter()
         .any(|m| matches!(m, Message::Status(s) if s.faults.has(FaultFlags::WATCHDOG))));
