@@ -108,7 +108,7 @@ impl<const N: usize> DiscreteModel<N> {
         let mut change = f64::INFINITY;
         for iteration in 1..=MAX_ITERATIONS {
             let s = r + (gamma.transpose() * p * gamma).x;
-            if !(s > 0.0) {
+            if s.is_nan() || s <= 0.0 {
                 return Err(LqrError::NotPositive(s));
             }
             let pg = p * gamma;
@@ -121,7 +121,7 @@ impl<const N: usize> DiscreteModel<N> {
                 let s = r + (gamma.transpose() * p * gamma).x;
                 let gains = (gamma.transpose() * p * phi).transpose() / s;
                 let radius = spectral_radius(&self.closed_loop(&gains));
-                if !(radius < 1.0) {
+                if radius.is_nan() || radius >= 1.0 {
                     return Err(LqrError::Unstable(radius));
                 }
                 return Ok(LqrDesign {

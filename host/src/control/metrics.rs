@@ -67,7 +67,7 @@ pub fn metrics(trace: &Trace) -> Metrics {
         .state
         .iter()
         .zip(&trace.time)
-        .find(|(x, _)| !(x[1].abs() < std::f64::consts::FRAC_PI_2))
+        .find(|(x, _)| x[1].is_nan() || x[1].abs() >= std::f64::consts::FRAC_PI_2)
         .map_or_else(
             || trace.time.last().map_or(0.0, |t| t + trace.period()),
             |(_, t)| *t,

@@ -92,7 +92,8 @@ fn plot_scenario(
         .iter()
         .map(|r| r.beta.to_degrees())
         .collect();
-    let columns: Vec<(String, &[f64], Vec<f64>, Vec<f64>, Vec<f64>)> = runs
+    type Column<'a> = (String, &'a [f64], Vec<f64>, Vec<f64>, Vec<f64>);
+    let columns: Vec<Column<'_>> = runs
         .iter()
         .map(|(_, id, t)| {
             (

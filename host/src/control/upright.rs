@@ -121,7 +121,7 @@ pub fn identify_upright(
         let t = simulate_plant(plant, integrator, x0, &inputs);
         let keep =
             t.q.iter()
-                .position(|q| !(q[1].abs() <= settings.beta_limit))
+                .position(|q| q[1].is_nan() || q[1].abs() > settings.beta_limit)
                 .unwrap_or(t.len());
         if keep < 2 {
             continue;
