@@ -12,7 +12,8 @@
 //!   generation, so they are printed and written to `target/qemu/report.txt`, not compared.
 //!
 //! It first checks the formatting of both image workspaces (the root's `cargo fmt --all`
-//! does not reach them). The image exits through semihosting: non-zero when a check on the target failed or it
+//! does not reach them) and that they lock the same versions of the crates whose arithmetic
+//! the traces contain (libm, micromath, nalgebra…) as the root workspace. The image exits through semihosting: non-zero when a check on the target failed or it
 //! panicked, and this command fails then too. It also builds the board firmware
 //! (`firmware/nucleo`) and checks its budget, unless `--skip-board`, so that the board
 //! image builds in every CI run that runs this tier.
@@ -307,6 +308,61 @@ fn check_golden(sections: &Sections, overwrite: bool) -> Result<Vec<String>> {
     Ok(failures)
 }
 
+/// Crates whose arithmetic is in the traces: the image workspaces must lock the versions the
+/// root workspace (the host side of the twin) locks, or host and target could differ for a
+/// reason that is not code at all.
+const ARITHMETIC_CRATES: &[&str] = &["libm", "micromath", "nalgebra", "simba", "num-traits"];
+
+/// `(name, version)` of every package in a `Cargo.lock`.
+fn locked_versions(lock: &str) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    let mut name: Option<String> = None;
+    for line in lock.lines() {
+        if let Some(value) = line.strip_prefix("name = ") {
+            name = Some(value.trim_matches('"').to_owned());
+        } else if let Some(value) = line.strip_prefix("version = ") {
+            if let Some(name) = name.take() {
+                out.push((name, value.trim_matches('"').to_owned()));
+            }
+        }
+    }
+    out
+}
+
+/// Fail if an image workspace locks another version of an [`ARITHMETIC_CRATES`] crate than
+/// the root workspace.
+fn check_locked_arithmetic(dirs: &[&Path]) -> Result<()> {
+    let read = |path: PathBuf| {
+        std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))
+    };
+    let root_lock = locked_versions(&read(root().join("Cargo.lock"))?);
+    for dir in dirs {
+        let lock_path = dir.join("Cargo.lock");
+        let lock = locked_versions(&read(lock_path.clone())?);
+        for (name, version) in lock
+            .iter()
+            .filter(|(n, _)| ARITHMETIC_CRATES.contains(&n.as_str()))
+        {
+            let host: Vec<&str> = root_lock
+                .iter()
+                .filter(|(n, _)| n == name)
+                .map(|(_, v)| v.as_str())
+                .collect();
+            if !host.is_empty() && !host.contains(&version.as_str()) {
+                bail!(
+                    "{} locks {name} {version} but the root workspace locks {}: the target would \
+                     not run the host's arithmetic; in {} run `cargo update -p {name} --precise {}`",
+                    lock_path.display(),
+                    host.join(", "),
+                    dir.display(),
+                    host[0]
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
 /// The image workspaces are outside the root workspace, so `cargo fmt --all` there does not
 /// reach them: check their formatting here.
 fn check_format(dirs: &[&Path]) -> Result<()> {
@@ -320,7 +376,9 @@ fn check_format(dirs: &[&Path]) -> Result<()> {
 
 pub fn run(args: QemuArgs) -> Result<()> {
     let dir = root().join("firmware/qemu");
-    check_format(&[&dir, &root().join("firmware/nucleo")])?;
+    let board = root().join("firmware/nucleo");
+    check_format(&[&dir, &board])?;
+    check_locked_arithmetic(&[&dir, &board])?;
     let elf = build_image(&dir, "neurocan-qemu")?;
     let size = image_size(&elf, QEMU_RAM_ORIGIN)?;
     let timeout = Duration::from_secs(args.timeout.unwrap_or(DEFAULT_TIMEOUT_SECS));
@@ -402,6 +460,19 @@ mod tests {
         assert_eq!(all_ram.flash, all_flash.flash);
         assert!(all_ram.ram >= all_ram.flash, "RAM also counts .bss");
         assert!(image_size(Path::new("Cargo.toml"), 0).is_err());
+    }
+
+    #[test]
+    fn lock_files_are_read_by_name_and_version() {
+        let lock = "[[package]]\nname = \"libm\"\nversion = \"0.2.16\"\nsource = \"x\"\n\n\
+                    [[package]]\nname = \"nalgebra\"\nversion = \"0.34.2\"\n";
+        assert_eq!(
+            locked_versions(lock),
+            vec![
+                ("libm".to_owned(), "0.2.16".to_owned()),
+                ("nalgebra".to_owned(), "0.34.2".to_owned())
+            ]
+        );
     }
 
     #[test]
