@@ -30,8 +30,9 @@ use clap::Args;
 
 use crate::util::{cargo, display, exec, root};
 
-/// How late after its bound the watchdog frame may come (TCG guest, 1 ms poll).
-const WATCHDOG_SLACK_MS: f64 = 60.0;
+/// How late after its bound the watchdog frame may come: fw-sim polls every 1 ms, but the
+/// TCG guest shares two host cores with builds (measured 2-13 ms late).
+const WATCHDOG_SLACK_MS: f64 = 100.0;
 /// The watchdog bound of fw-sim's default configuration: 5 periods of 10 ms.
 const WATCHDOG_BOUND_MS: f64 = 50.0;
 /// Nominal bit rate for the bus-time figures.
