@@ -4,7 +4,14 @@
 //! turns them into model files (the one place f64 weights are rounded to f32), simulates
 //! plants, runs the experiments and reports, and talks to firmware over SocketCAN.
 //!
-//! - [`reference`]: the f64 reference MLP and its export to a model file.
+//! - [`mod@reference`]: the f64 reference MLP and its export to a model file.
+//! - [`plant`], [`signals`], [`data`]: plants by name, excitation signals, data sets and CSV.
+//! - [`train`], [`identify`], [`study`]: Levenberg–Marquardt and friends, the identifier of
+//!   the thesis, and Appendix E's comparisons.
+//! - [`control`]: inverse nets, controller design, closed-loop experiments.
+//! - [`pipeline`], [`report`]: the main job (`neurocan train`) and its Markdown/PNG report.
+//! - [`can`]: SocketCAN tools, the in-process bus with fault injection, the plant node.
+//! - [`cli`]: the `neurocan` command line.
 #![deny(unsafe_code)]
 
 pub mod can;
