@@ -53,6 +53,20 @@ fn lm_epoch(c: &mut Criterion) {
     c.bench_function("cholesky_320", |b| {
         b.iter(|| neurocan_host::train::solve::damped_cholesky_solve(&ne.jtj, 1e-3, &ne.jte))
     });
+    c.bench_function("cholesky_320_blocked", |b| {
+        b.iter(|| {
+            neurocan_host::train::solve::blocked_damped_cholesky_solve(&ne.jtj, 1e-3, &ne.jte)
+        })
+    });
+    c.bench_function("cholesky_320_nalgebra", |b| {
+        b.iter(|| {
+            let mut a = ne.jtj.clone();
+            for d in 0..a.nrows() {
+                a[(d, d)] += 1e-3;
+            }
+            a.cholesky().map(|ch| ch.solve(&ne.jte))
+        })
+    });
     c.bench_function("loss_501x5-40-2", |b| {
         b.iter(|| neurocan_host::train::loss(&net, &samples))
     });

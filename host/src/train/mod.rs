@@ -571,7 +571,9 @@ fn single_run(
     let mut mu = lm.map(|l| l.mu);
     let mut weights = DVector::from_vec(net.parameters());
     let mut velocity = DVector::zeros(weights.len());
-    let mut train_loss = train_eval.loss(net);
+    // The forward pass at the current weights, reused by the next epoch.
+    let mut batch = train_eval.batch(net);
+    let mut train_loss = jacobian::mean_square(&batch.residual);
     let initial_loss = train_loss;
     let mut valid_loss = valid_eval.as_ref().map(|v| v.loss(net));
     let mut history = vec![EpochRecord {
@@ -599,7 +601,6 @@ fn single_run(
             stop = StopReason::Goal;
             break;
         }
-        let batch = train_eval.batch(net);
         let gradient_norm;
         if let (Some(settings), Some(m)) = (lm, mu.as_mut()) {
             let ne = jacobian::normal_equations_of(net, &batch);
@@ -610,13 +611,15 @@ fn single_run(
             }
             let mut accepted = false;
             while *m <= settings.mu_max {
-                if let Some(step) = solve::damped_cholesky_solve(&ne.jtj, *m, &ne.jte) {
+                if let Some(step) = solve::blocked_damped_cholesky_solve(&ne.jtj, *m, &ne.jte) {
                     let trial = &weights + &step;
                     net.set_parameters(trial.as_slice());
-                    let trial_loss = train_eval.loss(net);
+                    let trial_batch = train_eval.batch(net);
+                    let trial_loss = jacobian::mean_square(&trial_batch.residual);
                     if trial_loss.is_finite() && trial_loss < train_loss {
                         weights = trial;
                         train_loss = trial_loss;
+                        batch = trial_batch;
                         *m *= settings.mu_decrease;
                         accepted = true;
                         break;
@@ -647,7 +650,8 @@ fn single_run(
             velocity = &velocity * momentum - gradient * rate;
             weights += &velocity;
             net.set_parameters(weights.as_slice());
-            train_loss = train_eval.loss(net);
+            batch = train_eval.batch(net);
+            train_loss = jacobian::mean_square(&batch.residual);
         }
         if !train_loss.is_finite() || train_loss > options.divergence_factor * initial_loss {
             stop = StopReason::Diverged {
