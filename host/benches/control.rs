@@ -5,7 +5,9 @@
 //! Both nets are the golden 5-20-1 model of `tests/golden/` (trained-like weights). States
 //! cycle through 64 points inside its envelope, so every step runs the nominal law (the
 //! setup checks that no step falls back). Multiply-adds per step:
-//! `Nctc::<20>::MULTIPLY_ADDS` = 2 · (5·20 + 20·1) + 9 = 249, plus 40 `tanh`.
+//! `Nctc::<20>::MULTIPLY_ADDS` = 2 · (5·20 + 20·1) + 9 = 249, plus 40 `tanh` (`nctc_step`,
+//! NCTC with integral action); with arm feedback a third `n_CR` pass generates the arm
+//! reference: `MULTIPLY_ADDS_WITH_ARM` = 377, plus 60 `tanh` (`nctc_arm_step`).
 //!
 //! `cargo bench -p neurocan-host --bench control -- --warm-up-time 1 --measurement-time 3`
 use std::hint::black_box;
@@ -36,6 +38,11 @@ fn states() -> Vec<PendulumState> {
 }
 
 fn bench_step(c: &mut Criterion) {
+    bench_config(c, "nctc_step", [0.0, 0.0]);
+    bench_config(c, "nctc_arm_step", [0.1, 0.5]);
+}
+
+fn bench_config(c: &mut Criterion, name: &str, arm_gains: [f32; 2]) {
     let view = decode(NET).expect("golden model decodes");
     let net = InverseNet::from_model(&view).expect("golden model is 5-20-1");
     let config = NctcConfig {
@@ -43,7 +50,7 @@ fn bench_step(c: &mut Criterion) {
         l1: 20.0,
         ki: 5.0,
         integral_limit: 0.5,
-        arm_gains: [0.1, 0.5],
+        arm_gains,
         // Inside the golden model's first-input envelope (±2.4).
         pendulum_accel_limit: 2.0,
         arm_accel_limit: 2.0,
@@ -66,11 +73,15 @@ fn bench_step(c: &mut Criterion) {
         );
     }
     println!(
-        "NCTC step: {} multiply-adds (both nets' layers and the law) and 40 tanh",
-        Nctc::<20>::MULTIPLY_ADDS
+        "{name}: {} multiply-adds",
+        if arm_gains == [0.0, 0.0] {
+            Nctc::<20>::MULTIPLY_ADDS
+        } else {
+            Nctc::<20>::MULTIPLY_ADDS_WITH_ARM
+        }
     );
     let mut k = 0;
-    c.bench_function("nctc_step", |b| {
+    c.bench_function(name, |b| {
         b.iter(|| {
             k = (k + 1) & 63;
             nctc.step(black_box(&xs[k]), black_box(&reference))

@@ -2,7 +2,8 @@
 //!
 //! One step:
 //! 1. `e = β_d − β`, `ė = β̇_d − β̇`, and (with integral action) `∫e` over the period;
-//! 2. the wanted pendulum acceleration `a = β̈_d + L1·ė + L0·e + K_i·∫e − k_α·α − k_α̇·α̇`
+//! 2. the wanted pendulum acceleration
+//!    `a = β̈_d + L1·ė + L0·e + K_i·∫e − k_α·(α − α_d) − k_α̇·(α̇ − α̇_d)`
 //!    (the last two terms are the optional arm-state feedback, zero for the thesis' NCTC),
 //!    clipped to `±pendulum_accel_limit`;
 //! 3. `α̈_w = n_CR(a, α, β, α̇, β̇)`: the arm acceleration that gives that pendulum
@@ -20,6 +21,17 @@
 //! the configured [`SafeLaw`] instead, raises `envelope_violation` and `fallback`, and
 //! clears the integrator. The integrator also does not accumulate while the torque is
 //! saturated (anti-windup) and is clamped to `±integral_limit`.
+//!
+//! With arm feedback, the arm follows a reference `α_d, α̇_d` that the controller generates
+//! from the pendulum reference with the same net: each nominal step integrates
+//! `α̈_d = n_CR(β̈_d, α_d, β_d, α̇_d, β̇_d) − n_CR(0) − 2λ·α̇_d − λ²·α_d` over one period
+//! (explicit Euler): the arm motion that makes the pendulum follow `β_d`. With `β_d ≡ 0` the
+//! true map gives `α̈ = 0` whatever `α̇` (the arm's zero dynamics are an integrator), so the
+//! net's offset at zero input `n_CR(0)` is removed and a slow leak `λ` =
+//! [`ARM_REFERENCE_LEAK`] returns the reference to rest instead of integrating the net's
+//! error; a setpoint keeps the arm reference at rest, a sine makes it swing with the
+//! pendulum instead of fighting it. The step then costs a third forward pass.
+//! [`Controller::reset`] puts the arm reference back to rest.
 
 use nalgebra::SVector;
 
@@ -30,6 +42,10 @@ use super::{
     StepOutput,
 };
 use crate::nn::Mlp;
+
+/// Corner frequency `λ` (rad/s) of the leak that returns the arm reference to rest: well
+/// below the pendulum motions it follows (a 0.5 Hz sine is 3.1 rad/s).
+pub const ARM_REFERENCE_LEAK: f32 = 0.2;
 
 /// The inverse nets `n_CR` and `n_u`: inputs `[wanted acceleration, α, β, α̇, β̇]`, one
 /// output, `H` hidden units (thesis: 20).
@@ -103,6 +119,10 @@ pub struct Nctc<const H: usize = 20> {
     n_cr: InverseNet<H>,
     n_u: InverseNet<H>,
     integral: f32,
+    /// Arm reference `[α_d, α̇_d]` (used only with arm feedback).
+    arm_reference: [f32; 2],
+    /// `n_CR` at zero input (its offset), removed from the arm reference's acceleration.
+    n_cr_offset: f32,
 }
 
 impl<const H: usize> Nctc<H> {
@@ -114,11 +134,14 @@ impl<const H: usize> Nctc<H> {
         n_u: InverseNet<H>,
     ) -> Result<Self, ConfigError> {
         config.validate()?;
+        let offset = n_cr.predict(&SVector::<f32, 5>::zeros()).x;
         Ok(Self {
+            n_cr_offset: if offset.is_finite() { offset } else { 0.0 },
             config,
             n_cr,
             n_u,
             integral: 0.0,
+            arm_reference: [0.0, 0.0],
         })
     }
 
@@ -132,8 +155,49 @@ impl<const H: usize> Nctc<H> {
         self.integral
     }
 
-    /// Multiply-adds in one step: both nets' forward passes plus the law's nine.
+    /// The arm reference `[α_d, α̇_d]` (rad, rad/s); at rest without arm feedback.
+    pub fn arm_reference(&self) -> [f32; 2] {
+        self.arm_reference
+    }
+
+    fn arm_feedback(&self) -> bool {
+        self.config.arm_gains != [0.0, 0.0]
+    }
+
+    /// Multiply-adds in one step without arm feedback: both nets' forward passes plus the
+    /// law's nine.
     pub const MULTIPLY_ADDS: usize = 2 * InverseNet::<H>::MULTIPLY_ADDS + 9;
+
+    /// Multiply-adds in one step with arm feedback: a third `n_CR` pass for the arm
+    /// reference, and eight more for the arm terms, the leak and the integration.
+    pub const MULTIPLY_ADDS_WITH_ARM: usize = 3 * InverseNet::<H>::MULTIPLY_ADDS + 17;
+
+    /// Advance the arm reference by one period along `n_CR` (held if the reference leaves
+    /// the net's envelope).
+    fn advance_arm_reference(&mut self, reference: &Reference) {
+        let c = &self.config;
+        let [alpha_d, rate_d] = self.arm_reference;
+        let x = SVector::<f32, 5>::from([
+            reference
+                .beta_accel
+                .clamp(-c.pendulum_accel_limit, c.pendulum_accel_limit),
+            wrap_angle(alpha_d),
+            reference.beta,
+            rate_d,
+            reference.beta_rate,
+        ]);
+        if self.n_cr.envelope_violation(&x).is_some() {
+            return;
+        }
+        let accel = self.n_cr.predict(&x).x
+            - self.n_cr_offset
+            - 2.0 * ARM_REFERENCE_LEAK * rate_d
+            - ARM_REFERENCE_LEAK * ARM_REFERENCE_LEAK * alpha_d;
+        if accel.is_finite() {
+            let accel = accel.clamp(-c.arm_accel_limit, c.arm_accel_limit);
+            self.arm_reference = [alpha_d + rate_d * c.period, rate_d + accel * c.period];
+        }
+    }
 
     fn fallback(&mut self, state: &PendulumState, reference: &Reference) -> StepOutput {
         self.integral = 0.0;
@@ -167,9 +231,14 @@ impl<const H: usize> Controller for Nctc<H> {
         } else {
             0.0
         };
+        let [alpha_d, rate_d] = if self.arm_feedback() {
+            self.arm_reference
+        } else {
+            [0.0, 0.0]
+        };
         let wanted = reference.beta_accel + c.l1 * e_rate + c.l0 * e + c.ki * integral
-            - c.arm_gains[0] * state.alpha
-            - c.arm_gains[1] * state.alpha_rate;
+            - c.arm_gains[0] * (state.alpha - alpha_d)
+            - c.arm_gains[1] * (state.alpha_rate - rate_d);
         let wanted = wanted.clamp(-c.pendulum_accel_limit, c.pendulum_accel_limit);
         let [alpha, beta, alpha_rate, beta_rate] = state.to_array();
         let alpha = wrap_angle(alpha);
@@ -194,6 +263,9 @@ impl<const H: usize> Controller for Nctc<H> {
         if !saturated {
             self.integral = integral;
         }
+        if self.arm_feedback() {
+            self.advance_arm_reference(reference);
+        }
         StepOutput {
             torque,
             flags: StepFlags {
@@ -205,6 +277,7 @@ impl<const H: usize> Controller for Nctc<H> {
 
     fn reset(&mut self) {
         self.integral = 0.0;
+        self.arm_reference = [0.0, 0.0];
     }
 }
 
@@ -347,6 +420,45 @@ mod tests {
         assert!(!out.flags.envelope_violation);
         assert!((out.torque - 0.005).abs() < 1e-5, "{}", out.torque);
         assert!((wrap_angle(-7.0) - (-7.0 + core::f32::consts::TAU)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn arm_reference_follows_the_pendulum_reference_and_resets() {
+        let mut cfg = config(0.0, SafeLaw::ZeroTorque);
+        cfg.arm_gains = [1.0, 2.0];
+        // n_CR: α̈ = −0.5·a; n_u: u = 0.01·α̈.
+        let mut c = Nctc::new(
+            cfg,
+            linear_net([-0.5, 0.0, 0.0, 0.0, 0.0], 200.0),
+            linear_net([0.01, 0.0, 0.0, 0.0, 0.0], 200.0),
+        )
+        .unwrap();
+        let r = Reference {
+            beta_accel: 2.0,
+            ..Reference::default()
+        };
+        c.step(&PendulumState::default(), &r);
+        // α̈_d = −1 over 10 ms: α̇_d = −0.01, α_d still 0.
+        let [a, ad] = c.arm_reference();
+        assert!(a.abs() < 1e-9 && (ad + 0.01).abs() < 1e-6, "{a} {ad}");
+        c.step(&PendulumState::default(), &r);
+        let [a, _] = c.arm_reference();
+        assert!((a + 1e-4).abs() < 1e-7, "{a}");
+        // The arm term now pulls towards the reference: a = 2 − 1·(0 − α_d) − 2·(0 − α̇_d).
+        let out = c.step(&PendulumState::default(), &r);
+        let [a, ad] = [-1e-4f32, -0.02f32];
+        let wanted = 2.0 + a + 2.0 * ad;
+        assert!(
+            (out.torque - 0.01 * -0.5 * wanted).abs() < 1e-5,
+            "{}",
+            out.torque
+        );
+        c.reset();
+        assert_eq!(c.arm_reference(), [0.0, 0.0]);
+        // Without arm gains the reference stays at rest.
+        let mut plain = nctc(0.0, SafeLaw::ZeroTorque);
+        plain.step(&PendulumState::default(), &r);
+        assert_eq!(plain.arm_reference(), [0.0, 0.0]);
     }
 
     #[test]
