@@ -1,0 +1,115 @@
+//! The identification pipeline end to end on a small experiment: deterministic for a seed,
+//! validated through the firmware's f32 net, and stopping cleanly on divergence.
+use std::path::{Path, PathBuf};
+
+use neurocan_firmware::nn::Mlp;
+use neurocan_host::pipeline::{self, ExperimentConfig, PipelineError};
+use neurocan_shared::model::decode;
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("neurocan-identify-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn small_config(extra: &str) -> ExperimentConfig {
+    let text = format!(
+        r#"
+seed = 3
+[data]
+train_samples = 301
+validation_samples = 60
+test_samples = 60
+[excitation]
+amplitudes = [2.0, 4.0]
+[test]
+samples = 301
+[network]
+hidden = 20
+[training]
+max_epochs = 30
+restarts = 1
+{extra}
+"#
+    );
+    ExperimentConfig::parse(&text, "small.toml", Path::new(".")).expect("valid config")
+}
+
+#[test]
+fn identification_is_deterministic_and_runs_through_the_firmware_net() {
+    let (a, b) = (temp_dir("a"), temp_dir("b"));
+    let ctx_a = pipeline::run(small_config(""), &a, false).expect("pipeline runs");
+    let ctx_b = pipeline::run(small_config(""), &b, false).expect("pipeline runs");
+    let (ida, idb) = (
+        ctx_a.identification.as_ref().expect("identified"),
+        ctx_b.identification.as_ref().expect("identified"),
+    );
+    // Same seed, same bytes.
+    assert_eq!(ida.model_bytes, idb.model_bytes);
+    assert_eq!(
+        std::fs::read(a.join("identifier.ncan")).unwrap(),
+        ida.model_bytes
+    );
+    for file in [
+        "report.md",
+        "training.png",
+        "simulation.png",
+        "data.png",
+        "data/cycle-1.csv",
+    ] {
+        assert!(a.join(file).is_file(), "{file} missing");
+    }
+    // The file is what the firmware runs: decode and build the fixed-size net.
+    let view = decode(&ida.model_bytes).expect("valid model file");
+    let fw = Mlp::<5, 20, 2>::from_model(&view).expect("firmware accepts it");
+    assert_eq!(fw.model_crc(), view.crc);
+    assert!(Mlp::<5, 40, 2>::from_model(&view).is_err());
+    // The simulation model tracks the plant on the held-out input after the first cycle
+    // (weakly nonlinear data): better than 50 % fit on both angles, no divergence.
+    let first = &ida.cycles[0];
+    eprintln!(
+        "cycle 1: simulation fit {:?} %, one-step fit {:?} %",
+        first.simulation.angles.fit_percent, first.one_step_test.fit_percent
+    );
+    assert_eq!(first.simulation.diverged_at, None);
+    for fit in first.simulation.angles.fit_percent {
+        assert!(fit > 50.0, "simulation fit {fit} %");
+    }
+    // One-step accelerations on the test block are close.
+    for fit in first.one_step_test.fit_percent {
+        assert!(fit > 80.0, "one-step fit {fit} %");
+    }
+    let report = std::fs::read_to_string(a.join("report.md")).unwrap();
+    assert!(report.contains("## Identification of the rotary pendulum"));
+    assert!(report.contains("simulation.png"));
+    let _ = std::fs::remove_dir_all(&a);
+    let _ = std::fs::remove_dir_all(&b);
+}
+
+#[test]
+fn divergence_stops_with_a_clear_message_and_keeps_the_best_weights() {
+    let dir = temp_dir("diverge");
+    let config = small_config(
+        "optimizer = { method = \"steepest-descent\", learning_rate = 1000.0 }\ndivergence_factor = 10.0",
+    );
+    let err = match pipeline::run(config, &dir, false) {
+        Err(e) => e,
+        Ok(_) => panic!("a learning rate of 1000 must diverge"),
+    };
+    assert!(
+        matches!(err, PipelineError::Diverged { cycle: 1, .. }),
+        "{err}"
+    );
+    let message = err.to_string();
+    assert!(
+        message.contains("diverged") && message.contains("best weights"),
+        "{message}"
+    );
+    // The best weights so far are saved and are a valid model.
+    let bytes = std::fs::read(dir.join("identifier.ncan")).expect("best weights saved");
+    assert!(decode(&bytes).is_ok());
+    // The report up to the failure is written and says why it stopped.
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(report.contains("diverged"), "{report}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
