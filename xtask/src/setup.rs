@@ -24,6 +24,10 @@ const MAIN_PACKAGES: &[(&str, &str)] = &[
     ("can-utils", "/usr/bin/candump"),
     ("cpio", "/usr/bin/cpio"),
     ("gcc-arm-none-eabi", "/usr/bin/arm-none-eabi-objdump"),
+    // Report plots: plotters' `ttf` feature links fontconfig/freetype and needs a font.
+    ("libfontconfig1-dev", "/usr/include/fontconfig/fontconfig.h"),
+    ("libfreetype-dev", "/usr/include/freetype2/ft2build.h"),
+    ("fonts-dejavu-core", "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf"),
 ];
 
 /// Packages from bookworm-backports.
