@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use neurocan_firmware::nn::Mlp;
-use neurocan_host::pipeline::{self, ExperimentConfig, PipelineError};
+use neurocan_host::pipeline::{self, Context, ExperimentConfig, PipelineError};
 use neurocan_shared::model::decode;
 
 fn temp_dir(name: &str) -> PathBuf {
@@ -38,12 +38,14 @@ restarts = 1
 #[test]
 fn identification_is_deterministic_and_runs_through_the_firmware_net() {
     let (a, b) = (temp_dir("a"), temp_dir("b"));
-    let ctx_a = pipeline::run(small_config(""), &a, false).expect("pipeline runs");
-    let ctx_b = pipeline::run(small_config(""), &b, false).expect("pipeline runs");
-    let (ida, idb) = (
-        ctx_a.identification.as_ref().expect("identified"),
-        ctx_b.identification.as_ref().expect("identified"),
-    );
+    // The identification stage alone (later stages have their own tests).
+    let identify = |dir: &Path| {
+        let mut ctx = Context::new(small_config(""), dir, false).expect("context");
+        let id = pipeline::identify(&mut ctx).expect("identification runs");
+        ctx.report.write(dir).expect("report written");
+        id
+    };
+    let (ida, idb) = (&identify(&a), &identify(&b));
     // Same seed, same bytes.
     assert_eq!(ida.model_bytes, idb.model_bytes);
     assert_eq!(
