@@ -3,7 +3,8 @@
 //! With `e = β_d − β`: settling time is the first time after which `|e|` stays below 1°
 //! to the end of the run; overshoot is the largest error of the sign opposite to the
 //! initial error (degrees); RMS error over the whole run (degrees); peak `|u|`; arm drift is
-//! the mean `|α̇|` over the second half of the run; "inside envelope" is whether no step
+//! `|mean α̇|` over the second half of the run (the mean arm speed: a steady
+//! drift counts, a swing about rest does not); "inside envelope" is whether no step
 //! raised `envelope_violation`; "up for" is the time until `|β|` first reached 90°.
 
 use super::sim::Trace;
@@ -25,7 +26,7 @@ pub struct Metrics {
     pub rms_late_deg: f64,
     /// Peak `|u|` (N·m).
     pub peak_torque: f64,
-    /// Mean `|α̇|` over the second half (rad/s).
+    /// `|mean α̇|` over the second half (rad/s).
     pub arm_drift: f64,
     /// Final `|α|` (rad).
     pub final_arm_angle: f64,
@@ -97,7 +98,7 @@ pub fn metrics(trace: &Trace) -> Metrics {
     let arm_drift = if second_half.is_empty() {
         f64::NAN
     } else {
-        second_half.iter().map(|x| x[2].abs()).sum::<f64>() / second_half.len() as f64
+        (second_half.iter().map(|x| x[2]).sum::<f64>() / second_half.len() as f64).abs()
     };
     let fallbacks = trace.flags.iter().filter(|f| f.fallback).count();
     Metrics {

@@ -153,6 +153,49 @@ fn rows_of(rows: &[ResultRow], nominal: bool) -> Vec<ResultRow> {
         .collect()
 }
 
+/// Plain-words summary of the nominal rows of one scenario: who fell, who settled fastest,
+/// who tracked best, whose arm kept turning.
+fn summary(rows: &[ResultRow], scenario: Scenario) -> String {
+    let nominal: Vec<&ResultRow> = rows
+        .iter()
+        .filter(|r| r.case == "nominal" && r.scenario == scenario)
+        .collect();
+    let names = |f: &dyn Fn(&&ResultRow) -> bool| {
+        let v: Vec<&str> = nominal
+            .iter()
+            .filter(|r| f(r))
+            .map(|r| r.controller.name())
+            .collect();
+        if v.is_empty() {
+            "none".to_owned()
+        } else {
+            v.join(", ")
+        }
+    };
+    let fell = names(&|r| !r.metrics.stayed_up);
+    let drifting = names(&|r| r.metrics.stayed_up && r.metrics.arm_drift > 1.0);
+    let up: Vec<&&ResultRow> = nominal.iter().filter(|r| r.metrics.stayed_up).collect();
+    let fastest = up
+        .iter()
+        .filter_map(|r| r.metrics.settling_time.map(|t| (t, r.controller.name())))
+        .min_by(|a, b| a.0.total_cmp(&b.0));
+    let tracking = up
+        .iter()
+        .map(|r| (r.metrics.rms_error_deg, r.controller.name()))
+        .min_by(|a, b| a.0.total_cmp(&b.0));
+    let mut text = format!("**{}** (nominal): fell: {fell}; ", scenario.name());
+    if let Some((t, name)) = fastest {
+        text.push_str(&format!("fastest to |e| < 1°: {name} ({t:.2} s); "));
+    }
+    if let Some((rms, name)) = tracking {
+        text.push_str(&format!("lowest RMS error: {name} ({rms:.2}°); "));
+    }
+    text.push_str(&format!(
+        "stayed up with the arm drifting (|mean α̇| > 1 rad/s over the second half): {drifting}."
+    ));
+    text
+}
+
 /// Write the model files, `controllers.json` and the plots into `dir`, and return the
 /// report section.
 pub fn write_control_outputs(
@@ -272,6 +315,8 @@ pub fn write_control_outputs(
         stage.set.pd.torque_limit, stage.set.pd.period
     ));
     s.paragraph(markdown_table(&rows_of(&stage.rows, true)));
+    s.paragraph(summary(&stage.rows, Scenario::Setpoint));
+    s.paragraph(summary(&stage.rows, Scenario::Servo));
     s.paragraph(
         "Robustness (pendulum mass with its inertia and both frictions ±20 %, Gaussian sensor \
          noise, one sample of measurement delay; gains and nets unchanged):",
