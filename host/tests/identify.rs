@@ -115,3 +115,43 @@ fn divergence_stops_with_a_clear_message_and_keeps_the_best_weights() {
     assert!(report.contains("diverged"), "{report}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn noisy_quantised_measurements_reach_the_training_data() {
+    let run = |measurement: &str, name: &str| {
+        let text = format!(
+            "seed = 3\n[data]\ntrain_samples = 301\nvalidation_samples = 60\ntest_samples = 60\n\
+             [data.measurement]\n{measurement}\n[excitation]\namplitudes = [4.0]\n\
+             [test]\nsamples = 301\n[network]\nhidden = 20\n[training]\nmax_epochs = 30\nrestarts = 1\n"
+        );
+        let config =
+            ExperimentConfig::parse(&text, "noisy.toml", Path::new(".")).expect("valid config");
+        let dir = temp_dir(name);
+        let mut ctx = Context::new(config, &dir, false).expect("context");
+        let id = pipeline::identify(&mut ctx).expect("identification runs");
+        let _ = std::fs::remove_dir_all(&dir);
+        id
+    };
+    let clean = run("", "clean");
+    let noisy = run(
+        "encoder_counts_per_rev = 2048\nrate_noise = 0.05\naccel_noise = 0.5\nseed = 2",
+        "noisy",
+    );
+    // Angles sit on whole encoder counts.
+    let step = 2.0 * std::f64::consts::PI / 2048.0;
+    for q in &noisy.cycles[0].data.train.q {
+        for a in q {
+            assert!(((a / step) - (a / step).round()).abs() < 1e-6);
+        }
+    }
+    // Noise costs one-step accuracy against the (noisy) test block, but the net still beats
+    // the mean.
+    let (c, n) = (
+        clean.cycles[0].one_step_test.fit_percent,
+        noisy.cycles[0].one_step_test.fit_percent,
+    );
+    eprintln!("one-step fit clean {c:?} %, noisy {n:?} %");
+    for k in 0..2 {
+        assert!(n[k] < c[k] && n[k] > 0.0, "clean {c:?} noisy {n:?}");
+    }
+}
