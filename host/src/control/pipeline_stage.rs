@@ -17,6 +17,10 @@
 //! inverse_samples = 1500  # per inverse net
 //! max_epochs = 150        # LM epochs of the upright identifier and each inverse net
 //! ```
+//!
+//! The controllers command torque: a voltage-driven plant configuration is run torque-driven
+//! here. The defaults (torque limit, control region of `StageSettings`) are sized for the
+//! default `thesis-lab` plant; another plant needs its own `torque_limit` at least.
 
 use serde::Deserialize;
 
