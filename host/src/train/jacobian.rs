@@ -143,6 +143,33 @@ pub struct NormalEquations {
     pub loss: f64,
 }
 
+/// `BᵀB` computing only the blocks on and below the diagonal (then mirrored): about 60 % of
+/// the full product's work, each block one GEMM.
+fn symmetric_gram(bt: &DMatrix<f64>, bm: &DMatrix<f64>) -> DMatrix<f64> {
+    const BLOCK: usize = 64;
+    let (n, m) = (bm.nrows(), bm.ncols());
+    let mut out = DMatrix::zeros(m, m);
+    let mut i = 0;
+    while i < m {
+        let hi = BLOCK.min(m - i);
+        let rows = bt.view((i, 0), (hi, n));
+        let mut j = 0;
+        while j <= i {
+            let wj = BLOCK.min(m - j);
+            let cols = bm.view((0, j), (n, wj));
+            out.view_mut((i, j), (hi, wj)).gemm(1.0, &rows, &cols, 0.0);
+            j += BLOCK;
+        }
+        i += BLOCK;
+    }
+    for c in 0..m {
+        for r in 0..c {
+            out[(r, c)] = out[(c, r)];
+        }
+    }
+    out
+}
+
 /// Build the normal equations from a forward pass (see the module doc for the factoring).
 pub(crate) fn normal_equations_of(net: &ReferenceMlp, b: &Batch) -> NormalEquations {
     let (n, i, h, o) = (b.x1.nrows(), net.inputs(), net.hidden(), net.outputs());
@@ -158,7 +185,7 @@ pub(crate) fn normal_equations_of(net: &ReferenceMlp, b: &Batch) -> NormalEquati
         }
     }
     let bt = bm.transpose();
-    let gram_bb = &bt * &bm;
+    let gram_bb = symmetric_gram(&bt, &bm);
     let gram_bh = &bt * &b.hidden;
     let ht = b.hidden.transpose();
     let gram_hh = &ht * &b.hidden;
