@@ -16,9 +16,9 @@
 //!   fused multiply-add on its own, and the M4's FPU runs with flush-to-zero and default-NaN
 //!   off after reset (`FPDSCR` = 0), i.e. IEEE behaviour like SSE.
 //! - The activation kernel is part of the arithmetic: the trace header names it
-//!   ([`KERNEL`]), because the host workspace builds this crate with `fast-math` (the host
-//!   crate enables it), so the QEMU image enables it too. A build with a different kernel
-//!   differs in the header line first, which says why.
+//!   ([`KERNEL`]). Neither the root workspace nor the QEMU image turns on `fast-math`, so
+//!   both run the exact kernel; a build with a different kernel differs in the header line
+//!   first, which says why.
 //! - The sensor is modelled as rounding the plant's `f64` state to `f32` ([`measure`]), the
 //!   torque is widened back to `f64` exactly; both conversions are exact IEEE operations.
 //!

@@ -28,7 +28,7 @@ use core::hint::black_box;
 use cortex_m_rt::entry;
 use nalgebra::SVector;
 use neurocan_firmware::control::{Controller, Lqr, Nctc, Pd, PendulumState, Reference};
-use neurocan_firmware::nn::{DefaultKernel, Exact, Kernel, Mlp};
+use neurocan_firmware::nn::{Exact, Fast, Kernel, Mlp, Rational};
 use neurocan_firmware::node::{Node, NodeConfig};
 use neurocan_firmware::twin::{self, Header, Scenario};
 use neurocan_shared::can::isotp;
@@ -203,24 +203,6 @@ impl Kernel for Identity {
     }
     fn exp(x: f32) -> f32 {
         x
-    }
-}
-
-/// A what-if kernel, not used by the product: tanh by the (3,2) Padé approximant
-/// `x (27 + x²) / (27 + 9 x²)`, clamped to ±1 (absolute error below 0.02 on [-3, 3]). It
-/// shows what the step would cost with an activation of a dozen instructions.
-struct Pade;
-
-impl Kernel for Pade {
-    fn tanh(x: f32) -> f32 {
-        let x2 = x * x;
-        (x * (27.0 + x2) / (27.0 + 9.0 * x2)).clamp(-1.0, 1.0)
-    }
-    fn sigmoid(x: f32) -> f32 {
-        0.5 + 0.5 * Self::tanh(0.5 * x)
-    }
-    fn exp(x: f32) -> f32 {
-        Exact::exp(x)
     }
 }
 
@@ -512,9 +494,9 @@ fn main() -> ! {
         "method: -icount shift=0, SysTick at 40 instructions per tick, loop overhead removed; \
          instructions, not cycles"
     );
-    let kernel = twin::KERNEL;
     count_tanh::<Exact>(&mut console, &mut counter, "exact");
-    count_tanh::<DefaultKernel>(&mut console, &mut counter, kernel);
+    count_tanh::<Fast>(&mut console, &mut counter, "fast");
+    count_tanh::<Rational>(&mut console, &mut counter, "rational");
     let x = SVector::<f32, 5>::from([0.5, 0.05, 0.02, -0.1, 0.05]);
     if let Some(mlp) = &identifier {
         count_forward::<Exact, 5, 40, 2>(
@@ -525,14 +507,7 @@ fn main() -> ! {
             mlp,
             &x,
         );
-        count_forward::<DefaultKernel, 5, 40, 2>(
-            &mut console,
-            &mut counter,
-            "Mlp<5,40,2>",
-            kernel,
-            mlp,
-            &x,
-        );
+        count_forward::<Fast, 5, 40, 2>(&mut console, &mut counter, "Mlp<5,40,2>", "fast", mlp, &x);
     }
     if let Some(mlp) = &inverse {
         count_forward::<Exact, 5, 20, 1>(
@@ -543,19 +518,12 @@ fn main() -> ! {
             mlp,
             &x,
         );
-        count_forward::<DefaultKernel, 5, 20, 1>(
+        count_forward::<Fast, 5, 20, 1>(&mut console, &mut counter, "Mlp<5,20,1>", "fast", mlp, &x);
+        count_forward::<Rational, 5, 20, 1>(
             &mut console,
             &mut counter,
             "Mlp<5,20,1>",
-            kernel,
-            mlp,
-            &x,
-        );
-        count_forward::<Pade, 5, 20, 1>(
-            &mut console,
-            &mut counter,
-            "Mlp<5,20,1>",
-            "what-if Pade tanh",
+            "rational",
             mlp,
             &x,
         );
@@ -566,7 +534,7 @@ fn main() -> ! {
         count_step(
             &mut console,
             &mut counter,
-            "nctc (two Mlp<5,20,1>, fast kernel)",
+            "nctc (two Mlp<5,20,1>, exact kernel)",
             nctc,
         );
     }

@@ -1,9 +1,16 @@
-//! Activation functions: exact (`libm`), fast (`micromath`, feature `fast-math`) and
+//! Activation functions: exact (`libm`), fast (`micromath`, feature `micromath`) and
 //! rational (a continued fraction, always available).
 //!
 //! A [`Kernel`] is a set of activations; networks are generic over it so the same network
 //! can be evaluated both ways (the benchmark and the error tests do). [`DefaultKernel`] is
-//! what `predict` uses: [`Exact`], or `Fast` when the `fast-math` feature is on.
+//! what `predict` and the controllers use: [`Exact`], or `Fast` when the `fast-math` feature
+//! is on.
+//!
+//! Two features, on purpose: `micromath` only makes `Fast` available (benchmarks and error
+//! tests enable it), `fast-math` also switches [`DefaultKernel`]. Cargo unifies features
+//! across a workspace build, so a dev-dependency that turned on `fast-math` would silently
+//! change what every other crate's controllers compute; no crate in the root workspace, the
+//! QEMU image or the board image turns it on.
 //!
 //! The fast kernel computes `tanh(x) = 1 - 2 / (exp(2x) + 1)` (input clamped to ±9) and
 //! `σ(x) = 1 / (1 + exp(-x))` (clamped to ±80) with micromath's `exp`: a range reduction to
@@ -42,9 +49,9 @@
 //! 5.5 ns per tanh on the host, is branch-free so the compiler vectorises it across the
 //! hidden units (`Mlp<5, 40, 2>`: 169 ns against 616 ns exact), and is accurate to 9.6e-5
 //! over all inputs and 1.8e-7 on `[-2, 2]`; on the golden nets it moves the outputs by at
-//! most 1.3e-7 of their scale, as little as f32 rounding. `fast-math` still selects `Fast`
-//! (the QEMU twin traces are pinned to it); switching it to `Rational` is a one-line change
-//! here plus re-blessing the golden traces and `tests/golden/*_fast.vectors`.
+//! most 1.3e-7 of their scale, as little as f32 rounding. The product therefore runs
+//! [`Exact`]; `fast-math` still selects `Fast`, as the feature was specified. Making
+//! `Rational` the default would be a one-line change here plus re-blessing the golden traces.
 
 /// A set of activation functions.
 pub trait Kernel {
@@ -76,12 +83,12 @@ impl Kernel for Exact {
     }
 }
 
-/// Fast activations through `micromath`'s approximate `exp`.
-#[cfg(feature = "fast-math")]
+/// Fast activations through `micromath`'s approximate `exp` (feature `micromath`).
+#[cfg(feature = "micromath")]
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Fast;
 
-#[cfg(feature = "fast-math")]
+#[cfg(feature = "micromath")]
 impl Kernel for Fast {
     #[inline]
     fn tanh(x: f32) -> f32 {
@@ -134,7 +141,7 @@ pub type DefaultKernel = Exact;
 #[cfg(feature = "fast-math")]
 pub type DefaultKernel = Fast;
 
-#[cfg(all(test, feature = "fast-math"))]
+#[cfg(all(test, feature = "micromath"))]
 mod tests {
     extern crate std;
     use super::*;

@@ -6,7 +6,7 @@
 pub mod activation;
 pub mod mlp;
 
-#[cfg(feature = "fast-math")]
+#[cfg(feature = "micromath")]
 pub use activation::Fast;
 pub use activation::{DefaultKernel, Exact, Kernel, Rational};
 pub use mlp::{Forward, HiddenActivation, Mlp, MlpError};
