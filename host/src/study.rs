@@ -120,8 +120,34 @@ fn bar(progress: bool, len: u64, prefix: &str) -> ProgressBar {
     b
 }
 
-/// Study 1: optimisers and initial weights on the first-order plant.
-fn optimisers(out: &Path, options: &StudyOptions) -> Result<Section, PipelineError> {
+/// One optimiser/initialisation pair of study 1 (medians over the seeds).
+#[derive(Clone, Debug, PartialEq)]
+pub struct OptimiserResult {
+    /// The rule.
+    pub optimizer: Optimizer,
+    /// The initial weights.
+    pub init: Init,
+    /// Epochs run.
+    pub epochs: usize,
+    /// Training loss after 10 epochs.
+    pub loss_at_10: f64,
+    /// Training loss after 100 epochs.
+    pub loss_at_100: f64,
+    /// Final (best) training loss.
+    pub final_loss: f64,
+    /// Simulation-model fit on the held-out input (%).
+    pub test_fit: f64,
+    /// Training time (ms).
+    pub time_ms: f64,
+}
+
+type Curve = (String, Vec<f64>, Vec<f64>);
+
+/// Study 1's numbers: every optimiser × initialisation on the first-order plant, and the
+/// first seed's loss curves.
+pub fn optimiser_comparison(
+    options: &StudyOptions,
+) -> Result<(Vec<OptimiserResult>, Vec<Curve>), PipelineError> {
     let integrator = Integrator::DEFAULT;
     let train_input = Signal::thesis(1.0, 7).sample(501, 0.01).unwrap_or_default();
     let valid_input = Signal::thesis(1.0, 8).sample(150, 0.01).unwrap_or_default();
@@ -162,8 +188,8 @@ fn optimisers(out: &Path, options: &StudyOptions) -> Result<Section, PipelineErr
         (methods.len() * inits.len()) as u64 * options.seeds,
         "optimisers",
     );
-    let mut rows = Vec::new();
-    let mut curves: Vec<(String, Vec<f64>, Vec<f64>)> = Vec::new();
+    let mut results = Vec::new();
+    let mut curves: Vec<Curve> = Vec::new();
     for (optimizer, epochs) in methods {
         for init in inits {
             let (mut at10, mut at100, mut fin, mut fits, mut times) =
@@ -209,19 +235,40 @@ fn optimisers(out: &Path, options: &StudyOptions) -> Result<Section, PipelineErr
                 }
                 progress.inc(1);
             }
-            rows.push(vec![
-                optimizer.name().to_string(),
-                init.to_string(),
-                epochs.to_string(),
-                num(median(at10)),
-                num(median(at100)),
-                num(median(fin)),
-                num(median(fits)),
-                format!("{:.1}", 1e3 * median(times)),
-            ]);
+            results.push(OptimiserResult {
+                optimizer,
+                init,
+                epochs,
+                loss_at_10: median(at10),
+                loss_at_100: median(at100),
+                final_loss: median(fin),
+                test_fit: median(fits),
+                time_ms: 1e3 * median(times),
+            });
         }
     }
     progress.finish_and_clear();
+    Ok((results, curves))
+}
+
+/// Study 1: optimisers and initial weights on the first-order plant.
+fn optimisers(out: &Path, options: &StudyOptions) -> Result<Section, PipelineError> {
+    let (results, curves) = optimiser_comparison(options)?;
+    let rows: Vec<Vec<String>> = results
+        .iter()
+        .map(|r| {
+            vec![
+                r.optimizer.name().to_string(),
+                r.init.to_string(),
+                r.epochs.to_string(),
+                num(r.loss_at_10),
+                num(r.loss_at_100),
+                num(r.final_loss),
+                num(r.test_fit),
+                format!("{:.1}", r.time_ms),
+            ]
+        })
+        .collect();
     let mut s = Section::new("1. Optimiser and initial weights (first-order plant)");
     s.paragraph(format!(
         "Plant q̇ = 5u − q − π(atan 2q − atan q/2), identified as q̇ = n(u, q) with 5 tanh units \
@@ -482,4 +529,35 @@ pub fn run(
     std::fs::write(&path, report.to_markdown())
         .map_err(|source| PipelineError::Io { path, source })?;
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn levenberg_marquardt_beats_steepest_descent_on_the_first_order_plant() {
+        let options = StudyOptions {
+            seeds: 2,
+            lm_epochs: 50,
+            first_order_epochs: 200,
+            progress: false,
+        };
+        let (results, curves) = optimiser_comparison(&options).unwrap();
+        assert_eq!(results.len(), 6);
+        assert_eq!(curves.len(), 6);
+        let find = |name: &str, init: Init| {
+            results
+                .iter()
+                .find(|r| r.optimizer.name() == name && r.init == init)
+                .unwrap()
+        };
+        for init in [Init::InputScaled, Init::NguyenWidrow] {
+            let lm = find("Levenberg-Marquardt", init);
+            let sd = find("steepest descent", init);
+            // The thesis' finding, by orders of magnitude, with a quarter of the epochs.
+            assert!(lm.final_loss * 100.0 < sd.final_loss, "{lm:?} vs {sd:?}");
+            assert!(lm.test_fit > 95.0, "{lm:?}");
+        }
+    }
 }
