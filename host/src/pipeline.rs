@@ -845,7 +845,8 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         "Plant: {}. Angles in rad, β = 0 upright; records start at x0 = {:?}. RK4 with {} \
          steps per {} s sample. Each training cycle excites the plant with the `{}` signal at \
          amplitude T0 and splits the record into contiguous blocks of {} training, {} \
-         validation and {} test samples. Measurement: {}.",
+         validation and {} test samples. T0 per cycle: {:?} (the OCR of the thesis' Table 2 \
+         lost its values; these follow its Table 4). Measurement: {}.",
         ctx.plant_description,
         c.data.x0,
         c.data.substeps,
@@ -854,6 +855,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         c.data.train_samples,
         c.data.validation_samples,
         c.data.test_samples,
+        c.excitation.amplitudes,
         if c.data.measurement.is_clean() {
             "clean (no noise, no quantisation), as in the thesis".to_string()
         } else {
@@ -904,6 +906,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
                 r.simulation
                     .diverged_at
                     .map_or("no".into(), |k| format!("at sample {k}")),
+                format!("{:.2}", r.report.elapsed.as_secs_f64()),
                 format!("{:08x}", r.model_crc),
             ]
         })
@@ -921,6 +924,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
             "simulation fit α / β (%)",
             "simulation RMS α / β (rad)",
             "diverged",
+            "train time (s)",
             "model CRC",
         ],
         &rows,
