@@ -6,8 +6,8 @@
 //! [`super::Nctc`].
 
 use super::{
-    check_gain, check_period, check_torque_limit, non_finite_output, reference_is_finite, saturate,
-    ConfigError, Controller, PendulumState, Reference, StepFlags, StepOutput,
+    check_gain, check_period, check_torque_limit, non_finite_output, reference_is_finite,
+    saturated_output, ConfigError, Controller, PendulumState, Reference, StepOutput,
 };
 
 /// Configuration of [`Lqr`].
@@ -73,17 +73,10 @@ impl Controller for Lqr {
         if !state.is_finite() || !reference_is_finite(reference) {
             return non_finite_output();
         }
-        let (torque, saturated) = saturate(
+        saturated_output(
             self.config.raw_torque(state, reference),
             self.config.torque_limit,
-        );
-        StepOutput {
-            torque,
-            flags: StepFlags {
-                saturated,
-                ..StepFlags::default()
-            },
-        }
+        )
     }
 
     fn reset(&mut self) {}

@@ -132,6 +132,18 @@ pub fn saturate(torque: f32, limit: f32) -> (f32, bool) {
     (clipped, clipped != torque)
 }
 
+/// The output of a plain state-feedback law: `raw` torque saturated, no other flag.
+pub(crate) fn saturated_output(raw: f32, limit: f32) -> StepOutput {
+    let (torque, saturated) = saturate(raw, limit);
+    StepOutput {
+        torque,
+        flags: StepFlags {
+            saturated,
+            ..StepFlags::default()
+        },
+    }
+}
+
 /// Whether every reference component is finite.
 pub(crate) fn reference_is_finite(reference: &Reference) -> bool {
     reference.beta.is_finite()

@@ -6,8 +6,8 @@
 //! positive torque accelerates the pendulum in the plant's convention; the host picks them.
 
 use super::{
-    check_gain, check_period, check_torque_limit, non_finite_output, reference_is_finite, saturate,
-    ConfigError, Controller, PendulumState, Reference, StepFlags, StepOutput,
+    check_gain, check_period, check_torque_limit, non_finite_output, reference_is_finite,
+    saturated_output, ConfigError, Controller, PendulumState, Reference, StepOutput,
 };
 
 /// Configuration of [`Pd`].
@@ -59,17 +59,10 @@ impl Controller for Pd {
         }
         let e = reference.beta - state.beta;
         let e_rate = reference.beta_rate - state.beta_rate;
-        let (torque, saturated) = saturate(
+        saturated_output(
             self.config.kp * e + self.config.kd * e_rate,
             self.config.torque_limit,
-        );
-        StepOutput {
-            torque,
-            flags: StepFlags {
-                saturated,
-                ..StepFlags::default()
-            },
-        }
+        )
     }
 
     fn reset(&mut self) {}
