@@ -140,6 +140,8 @@ pub fn run(args: SimulateArgs) -> Result<()> {
             }
         }
     }
+    std::io::Write::flush(&mut out)
+        .with_context(|| format!("{}: cannot write", args.out.display()))?;
     eprintln!("{} samples written to {}", n, args.out.display());
     Ok(())
 }
