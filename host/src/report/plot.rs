@@ -175,6 +175,7 @@ fn draw_panel(
                 .configure_mesh()
                 .x_desc(panel.x_label.as_str())
                 .y_desc(panel.y_label.as_str())
+                .x_label_formatter(&|v: &f64| axis_label(*v, false))
                 .y_label_formatter(&|v: &f64| axis_label(*v, panel.log_y))
                 .label_style(("sans-serif", 14))
                 .draw()
