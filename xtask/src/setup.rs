@@ -27,7 +27,10 @@ const MAIN_PACKAGES: &[(&str, &str)] = &[
     // Report plots: plotters' `ttf` feature links fontconfig/freetype and needs a font.
     ("libfontconfig1-dev", "/usr/include/fontconfig/fontconfig.h"),
     ("libfreetype-dev", "/usr/include/freetype2/ft2build.h"),
-    ("fonts-dejavu-core", "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf"),
+    (
+        "fonts-dejavu-core",
+        "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    ),
 ];
 
 /// Packages from bookworm-backports.
