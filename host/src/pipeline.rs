@@ -1123,6 +1123,23 @@ mod tests {
     }
 
     #[test]
+    fn the_checked_in_qube_config_builds_a_voltage_driven_plant() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/qube-servo-2.toml");
+        let config = ExperimentConfig::from_file(&path).unwrap();
+        let params = config
+            .plant
+            .params
+            .as_ref()
+            .map(|p| config.base_dir.join(p));
+        let (plant, _) = plant::furuta(Some(&config.plant.name), params.as_deref()).unwrap();
+        assert_eq!(
+            plant.actuation(),
+            neurocan_shared::plant::furuta::Actuation::Voltage
+        );
+        assert_eq!(plant.params().arm_length, 0.085);
+    }
+
+    #[test]
     fn config_errors_name_the_field() {
         let e = |text: &str| {
             ExperimentConfig::parse(text, "bad.toml", Path::new("."))
