@@ -8,7 +8,8 @@
 //! one sample), rounds it to f32 as the firmware sees it, calls `step`, and applies the
 //! torque it returns.
 
-use neurocan_firmware::control::{Controller, PendulumState, Reference, StepFlags};
+use neurocan_firmware::control::{Controller, Reference, StepFlags};
+use neurocan_firmware::twin;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -109,12 +110,7 @@ pub fn run_closed_loop<C: Controller>(
         };
         let r = reference(t);
         let out = controller.step(
-            &PendulumState {
-                alpha: seen[0] as f32,
-                beta: seen[1] as f32,
-                alpha_rate: seen[2] as f32,
-                beta_rate: seen[3] as f32,
-            },
+            &twin::measure(&seen),
             &Reference {
                 beta: r.beta as f32,
                 beta_rate: r.beta_rate as f32,
