@@ -220,8 +220,20 @@ impl Signal {
                 problem,
             })
         };
-        let finite = |v: f64| v.is_finite();
-        let freq = |v: f64| v.is_finite() && v >= 0.0;
+        let amplitude_ok = |v: f64| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                err("amplitude", "must be finite")
+            }
+        };
+        let frequency_ok = |field, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                err(field, "must be a finite frequency >= 0")
+            }
+        };
         match *self {
             Self::Thesis {
                 amplitude,
@@ -230,15 +242,9 @@ impl Signal {
                 wobble,
                 ..
             } => {
-                if !finite(amplitude) {
-                    return err("amplitude", "must be finite");
-                }
-                if !freq(f_start) {
-                    return err("f_start", "must be a finite frequency >= 0");
-                }
-                if !freq(f_end) {
-                    return err("f_end", "must be a finite frequency >= 0");
-                }
+                amplitude_ok(amplitude)?;
+                frequency_ok("f_start", f_start)?;
+                frequency_ok("f_end", f_end)?;
                 if !(0.0..1.0).contains(&wobble) {
                     return err("wobble", "must lie in [0, 1)");
                 }
@@ -250,13 +256,9 @@ impl Signal {
                 components,
                 ..
             } => {
-                if !finite(amplitude) {
-                    return err("amplitude", "must be finite");
-                }
-                if !freq(f_min) {
-                    return err("f_min", "must be a finite frequency >= 0");
-                }
-                if !(freq(f_max) && f_max >= f_min) {
+                amplitude_ok(amplitude)?;
+                frequency_ok("f_min", f_min)?;
+                if !(f_max.is_finite() && f_max >= f_min) {
                     return err("f_max", "must be finite and at least f_min");
                 }
                 if components == 0 {
@@ -268,15 +270,9 @@ impl Signal {
                 f_start,
                 f_end,
             } => {
-                if !finite(amplitude) {
-                    return err("amplitude", "must be finite");
-                }
-                if !freq(f_start) {
-                    return err("f_start", "must be a finite frequency >= 0");
-                }
-                if !freq(f_end) {
-                    return err("f_end", "must be a finite frequency >= 0");
-                }
+                amplitude_ok(amplitude)?;
+                frequency_ok("f_start", f_start)?;
+                frequency_ok("f_end", f_end)?;
             }
             Self::Aprbs {
                 amplitude,
@@ -284,9 +280,7 @@ impl Signal {
                 max_hold,
                 ..
             } => {
-                if !finite(amplitude) {
-                    return err("amplitude", "must be finite");
-                }
+                amplitude_ok(amplitude)?;
                 if min_hold == 0 {
                     return err("min_hold", "must be at least 1 sample");
                 }
@@ -298,18 +292,12 @@ impl Signal {
                 amplitude,
                 frequency,
             } => {
-                if !finite(amplitude) {
-                    return err("amplitude", "must be finite");
-                }
-                if !freq(frequency) {
-                    return err("frequency", "must be a finite frequency >= 0");
-                }
+                amplitude_ok(amplitude)?;
+                frequency_ok("frequency", frequency)?;
             }
             Self::Step { amplitude, at } => {
-                if !finite(amplitude) {
-                    return err("amplitude", "must be finite");
-                }
-                if !finite(at) {
+                amplitude_ok(amplitude)?;
+                if !at.is_finite() {
                     return err("at", "must be finite");
                 }
             }

@@ -233,16 +233,19 @@ pub const HEARTBEAT: MessageSpec = MessageSpec {
     ],
 };
 
+/// The layout both ISO-TP directions share: the PCI nibbles, then up to seven payload bytes.
+const ISOTP_SIGNALS: &[SignalSpec] = &[
+    unsigned("PciInfo", 0, 4),
+    unsigned("PciType", 4, 4),
+    unsigned("Payload", 8, 56),
+];
+
 /// ISO-TP data, host to node: protocol control information and up to seven payload bytes.
 pub const ISOTP_DATA: MessageSpec = MessageSpec {
     kind: MessageKind::IsoTpData,
     name: "IsoTpData",
     dlc: 8,
-    signals: &[
-        unsigned("PciInfo", 0, 4),
-        unsigned("PciType", 4, 4),
-        unsigned("Payload", 8, 56),
-    ],
+    signals: ISOTP_SIGNALS,
 };
 
 /// ISO-TP flow control, node to host.
@@ -250,11 +253,7 @@ pub const ISOTP_FLOW: MessageSpec = MessageSpec {
     kind: MessageKind::IsoTpFlow,
     name: "IsoTpFlow",
     dlc: 8,
-    signals: &[
-        unsigned("PciInfo", 0, 4),
-        unsigned("PciType", 4, 4),
-        unsigned("Payload", 8, 56),
-    ],
+    signals: ISOTP_SIGNALS,
 };
 
 /// Every message of the protocol, in id order.
