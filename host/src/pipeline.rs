@@ -269,6 +269,8 @@ pub struct ExperimentConfig {
     pub training: TrainingConfig,
     /// Settings of the control stage, kept raw for it to parse.
     pub control: toml::Table,
+    /// Settings of the demos stage (`crate::demo::pipeline_stage`), kept raw for it to parse.
+    pub demos: toml::Table,
     /// Directory relative paths in the file are resolved against.
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -289,6 +291,7 @@ impl Default for ExperimentConfig {
             network: NetworkConfig::default(),
             training: TrainingConfig::default(),
             control: toml::Table::new(),
+            demos: toml::Table::new(),
             base_dir: PathBuf::from("."),
             origin: "default config".into(),
         }
@@ -511,6 +514,7 @@ pub type Stage = fn(&mut Context) -> Result<(), PipelineError>;
 pub const STAGES: &[(&str, Stage)] = &[
     ("identify", identify_stage),
     ("control", crate::control::pipeline_stage::control_stage),
+    ("demos", crate::demo::pipeline_stage),
 ];
 
 /// Run every stage and write the report; returns the context with everything computed.

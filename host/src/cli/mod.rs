@@ -2,6 +2,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod can;
+pub mod demo;
 pub mod model;
 pub mod simulate;
 pub mod study;
@@ -30,6 +31,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Reproduce the thesis' Appendix E comparisons as Markdown tables.
     Study(study::StudyArgs),
+    /// Run a demo of the network family or the robot neurocontrollers (`list` names them).
+    Demo(demo::DemoArgs),
 }
 
 /// Parse the command line and run the subcommand.
@@ -41,5 +44,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::Simulate(args) => simulate::run(args),
         Command::Train(args) => train::run(args),
         Command::Study(args) => study::run(args),
+        Command::Demo(args) => demo::run(args),
     }
 }

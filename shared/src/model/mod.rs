@@ -83,6 +83,17 @@ pub enum NetworkKind {
     Som,
     /// Single-layer perceptron with a threshold output.
     Perceptron,
+    /// A controller file: a control law, its gains and limits, and the CRCs of the nets it
+    /// runs (not a network; see the `controller` module).
+    Controller,
+    /// Winner-take-all competitive learning: one layer of prototypes, no lattice.
+    Competitive,
+    /// Growing Neural Gas (Fritzke): prototypes, edges with ages, accumulated errors.
+    GrowingNeuralGas,
+    /// A single linear neuron trained by the LMS (Widrow–Hoff) rule.
+    LinearNeuron,
+    /// Dynamic movement primitive: RBF forcing-term weights per degree of freedom.
+    MovementPrimitive,
 }
 
 impl NetworkKind {
@@ -94,6 +105,11 @@ impl NetworkKind {
             Self::EchoState => "echo-state",
             Self::Som => "som",
             Self::Perceptron => "perceptron",
+            Self::Controller => "controller",
+            Self::Competitive => "competitive",
+            Self::GrowingNeuralGas => "growing-neural-gas",
+            Self::LinearNeuron => "linear-neuron",
+            Self::MovementPrimitive => "movement-primitive",
         }
     }
 }

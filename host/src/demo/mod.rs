@@ -1,0 +1,122 @@
+//! Demos: each member of the lecture's network family and each robot neurocontroller shown
+//! working on the problem the seeds use it for, as a report section with its figures.
+//!
+//! A demo is one entry of [`DEMOS`]: a name users type (`neurocan demo NAME`), a one-line
+//! summary and a function that runs it and returns its report [`Section`]. The function
+//! writes its PNGs into [`DemoContext::out_dir`] and links them from the section by file
+//! name; with [`DemoContext::quick`] it runs the short version that `cargo xtask train`
+//! includes in its report (seconds, not minutes). Every random choice derives from
+//! [`DemoContext::seed`], so a demo is reproducible.
+//!
+//! **Adding a demo**: put the capability in its own module (config, run, report section),
+//! give it a `pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError>`, and add one
+//! line to [`DEMOS`]. The figures a demo reports are checked by tests against bounds stated
+//! independently of the demo's own output.
+
+use std::path::PathBuf;
+
+use thiserror::Error;
+
+use crate::report::Section;
+
+/// Where and how a demo runs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DemoContext {
+    /// Folder for the demo's PNGs (and any files it writes).
+    pub out_dir: PathBuf,
+    /// The short version (for `cargo xtask train`).
+    pub quick: bool,
+    /// Seed of every random choice.
+    pub seed: u64,
+}
+
+/// Why a demo failed.
+#[derive(Debug, Error)]
+pub enum DemoError {
+    /// A file could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The demo could not run; the message names the step and the cause.
+    #[error("{0}")]
+    Failed(String),
+}
+
+/// A demo function.
+pub type DemoFn = fn(&DemoContext) -> Result<Section, DemoError>;
+
+/// One demo.
+#[derive(Clone, Copy, Debug)]
+pub struct Demo {
+    /// The name users type.
+    pub name: &'static str,
+    /// One line for `--help` and listings.
+    pub summary: &'static str,
+    /// Runs it.
+    pub run: DemoFn,
+}
+
+/// Every demo, in report order.
+pub const DEMOS: &[Demo] = &[];
+
+/// The demo called `name`.
+pub fn find(name: &str) -> Option<&'static Demo> {
+    DEMOS.iter().find(|d| d.name == name)
+}
+
+/// The `demos` stage of `neurocan train` (see `crate::pipeline`): every demo, quick unless
+/// the config's `[demos]` table says `quick = false`, into the run's output folder (a demo
+/// names its files `demo-NAME-*.png`, so they never collide with the other stages').
+///
+/// ```toml
+/// [demos]
+/// enabled = true   # run the demos in `neurocan train`
+/// quick = true     # the short version of each
+/// ```
+pub fn pipeline_stage(
+    ctx: &mut crate::pipeline::Context,
+) -> Result<(), crate::pipeline::PipelineError> {
+    use serde::Deserialize;
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields, default)]
+    struct DemosConfig {
+        enabled: bool,
+        quick: bool,
+    }
+    impl Default for DemosConfig {
+        fn default() -> Self {
+            Self {
+                enabled: true,
+                quick: true,
+            }
+        }
+    }
+    let stage_error = |message: String| crate::pipeline::PipelineError::Stage {
+        stage: "demos",
+        message,
+    };
+    let config = DemosConfig::deserialize(toml::Value::Table(ctx.config.demos.clone()))
+        .map_err(|e| stage_error(format!("[demos]: {e}")))?;
+    if !config.enabled || DEMOS.is_empty() {
+        return Ok(());
+    }
+    let demo_ctx = DemoContext {
+        out_dir: ctx.out_dir.clone(),
+        quick: config.quick,
+        seed: ctx.config.seed,
+    };
+    let bar = ctx.progress_bar(DEMOS.len() as u64);
+    bar.set_prefix("demos");
+    for d in DEMOS {
+        bar.set_message(d.name);
+        let section = (d.run)(&demo_ctx).map_err(|e| stage_error(format!("{}: {e}", d.name)))?;
+        ctx.report.push(section);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok(())
+}
