@@ -14,7 +14,8 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use neurocan_firmware::control::{
-    Controller, InverseNet, LqrConfig, Nctc, NctcConfig, PendulumState, Reference, SafeLaw,
+    Controller, EnvelopePolicy, InverseNet, LqrConfig, Nctc, NctcConfig, PendulumState, Reference,
+    SafeLaw,
 };
 use neurocan_shared::model::decode;
 
@@ -61,6 +62,7 @@ fn bench_config(c: &mut Criterion, name: &str, arm_gains: [f32; 2]) {
             period: 0.01,
             torque_limit: 30.0,
         }),
+        envelope_policy: EnvelopePolicy::Fallback,
     };
     let mut nctc: Nctc = Nctc::new(config, net.clone(), net).expect("valid config");
     let xs = states();

@@ -9,6 +9,7 @@
 //! - [`train`], [`identify`], [`study`]: Levenberg–Marquardt and friends, the identifier of
 //!   the thesis, and Appendix E's comparisons.
 //! - [`control`]: inverse nets, controller design, closed-loop experiments.
+//! - [`fs`]: atomic file writes (temporary file, then rename).
 //! - [`demo`]: the network family and the robot neurocontrollers, one demo each.
 //! - [`pipeline`], [`report`]: the main job (`neurocan train`) and its Markdown/PNG report.
 //! - [`can`]: SocketCAN tools, the in-process bus with fault injection, the plant node.
@@ -20,6 +21,7 @@ pub mod cli;
 pub mod control;
 pub mod data;
 pub mod demo;
+pub mod fs;
 pub mod identify;
 pub mod pipeline;
 pub mod plant;

@@ -9,6 +9,7 @@
 //! input = "voltage"         # "torque" (default) or "voltage" (needs a motor)
 //! pendulum_mass = 0.03
 //! arm_damping = 0.002
+//! max_torque = 0.05         # N·m, the actuator's limit (the controllers saturate there)
 //! [motor]                   # replaces the base motor as a whole
 //! resistance = 8.4
 //! torque_constant = 0.042
@@ -113,12 +114,13 @@ struct ParamFile {
     arm_damping: Option<f64>,
     pendulum_damping: Option<f64>,
     gravity: Option<f64>,
+    max_torque: Option<f64>,
     motor: Option<DcMotor>,
 }
 
 impl ParamFile {
     fn apply(&self, p: &mut FurutaParams) {
-        let fields: [(&Option<f64>, &mut f64); 13] = [
+        let fields: [(&Option<f64>, &mut f64); 14] = [
             (&self.arm_mass, &mut p.arm_mass),
             (&self.arm_length, &mut p.arm_length),
             (&self.arm_com, &mut p.arm_com),
@@ -132,6 +134,7 @@ impl ParamFile {
             (&self.arm_damping, &mut p.arm_damping),
             (&self.pendulum_damping, &mut p.pendulum_damping),
             (&self.gravity, &mut p.gravity),
+            (&self.max_torque, &mut p.max_torque),
         ];
         for (value, slot) in fields {
             if let Some(v) = value {

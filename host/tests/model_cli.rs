@@ -236,3 +236,60 @@ fn bad_json_gives_one_line_naming_the_file_and_the_field() {
     let result = neurocan(&["model", "import", missing.to_str().unwrap(), "-o", out]);
     assert_one_line_error(&result, &missing, "cannot read");
 }
+
+#[test]
+fn controller_files_inspect_export_and_import_like_models() {
+    use neurocan_shared::control::{LawConfig, LqrConfig};
+    use neurocan_shared::model::controller::{ControllerFile, NetCrcs};
+    let dir = scratch("controller");
+    let file = ControllerFile::new(
+        "controller-lqr",
+        "cli test",
+        LawConfig::Lqr(LqrConfig {
+            gains: [-1.0, -40.0, -4.0, -7.5],
+            period: 0.01,
+            torque_limit: 30.0,
+        }),
+        NetCrcs::default(),
+    );
+    let bytes = file.to_bytes().unwrap();
+    let path = dir.join("controller-lqr.ncan");
+    std::fs::write(&path, &bytes).unwrap();
+    let p = path.to_str().unwrap();
+    let out = neurocan(&["model", "inspect", p]);
+    assert!(out.status.success(), "{out:?}");
+    let text = stdout(&out);
+    assert!(text.contains("kind:        controller"), "{text}");
+    assert!(text.contains("law:         lqr (LQR)"), "{text}");
+    assert!(text.contains("-40.0") || text.contains("-40,"), "{text}");
+    let json = dir.join("controller.json");
+    let out = neurocan(&["model", "export", "--json", p, "-o", json.to_str().unwrap()]);
+    assert!(out.status.success(), "{out:?}");
+    let back = dir.join("back.ncan");
+    let out = neurocan(&[
+        "model",
+        "import",
+        json.to_str().unwrap(),
+        "-o",
+        back.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{out:?}");
+    assert_eq!(
+        std::fs::read(&back).unwrap(),
+        bytes,
+        "export then import is the identity"
+    );
+    // JSON that makes an invalid controller is refused with the decoder's reason.
+    let text = std::fs::read_to_string(&json)
+        .unwrap()
+        .replace("\"period\": 0.01", "\"period\": -1.0");
+    std::fs::write(&json, text).unwrap();
+    let out = neurocan(&[
+        "model",
+        "import",
+        json.to_str().unwrap(),
+        "-o",
+        back.to_str().unwrap(),
+    ]);
+    assert_one_line_error(&out, &json, "control period");
+}

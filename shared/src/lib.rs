@@ -4,6 +4,7 @@
 //! and panic-free on any input, so the firmware can use it as it is; the `std` feature adds
 //! owned types and conveniences for the host.
 //!
+//! - [`control`]: the control laws and their configurations (what a controller file carries).
 //! - [`golden`]: golden vector files (inputs, exact output bits) for bit-exact target checks.
 //! - [`model`]: the NeuroCAN model file (postcard, CRC-32), one format for every network kind.
 //! - [`plant`]: plant physics (Furuta pendulum, Appendix E plant, RK4), bit-identical f64.
@@ -12,6 +13,7 @@
 #![warn(missing_docs)]
 
 pub mod can;
+pub mod control;
 pub mod golden;
 pub mod model;
 pub mod plant;

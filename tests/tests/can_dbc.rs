@@ -21,8 +21,8 @@ fn dbc_layout_matches_the_signal_tables() {
 fn a_changed_dbc_is_caught() {
     let text = std::fs::read_to_string(default_path()).unwrap();
     let changed = text.replace(
-        "SG_ Torque : 0|16@1- (0.001,0)",
-        "SG_ Torque : 0|16@1- (0.01,0)",
+        "SG_ Torque : 0|32@1- (1,0)",
+        "SG_ Torque : 0|32@1- (0.01,0)",
     );
     assert_ne!(changed, text);
     let problems = Database::parse(&changed, "changed")
@@ -57,7 +57,7 @@ fn check(message: Message, expected: &[(&str, f64)]) {
             .unwrap_or_else(|| panic!("{}.{name} in the DBC", m.name));
         let got = s.physical(frame.data());
         assert!(
-            (got - value).abs() <= s.factor * 0.5 + 1e-9,
+            (got - value).abs() <= if s.ieee { 0.0 } else { s.factor * 0.5 + 1e-9 },
             "{}.{name}: DBC reads {got}, Rust wrote {value}",
             m.name
         );
@@ -98,7 +98,7 @@ fn every_signal_decodes_the_same_through_the_dbc() {
             mode: NodeMode::Fault,
         }),
         &[
-            ("Torque", 4.321),
+            ("Torque", f64::from(4.321f32)),
             ("Seq", 9.0),
             ("Saturated", 0.0),
             ("EnvelopeViolation", 1.0),
@@ -195,17 +195,20 @@ fn every_signal_decodes_the_same_through_the_dbc() {
     );
     check(
         Message::ModelInfo(ModelInfo {
-            role: ModelRole::ComputedReference,
+            role: ModelRole::Controller,
             active_crc: Some(0xFFFF_0001),
             staged: true,
             active_slot: 1,
+            law: Some(ControllerId::NctcIntegral),
         }),
         &[
-            ("Role", 1.0),
+            ("Role", 2.0),
             ("ActivePresent", 1.0),
             ("StagedPresent", 1.0),
             ("ActiveCrc", f64::from(0xFFFF_0001u32)),
             ("ActiveSlot", 1.0),
+            ("LawPresent", 1.0),
+            ("Law", 3.0),
         ],
     );
     check(

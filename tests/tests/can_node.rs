@@ -2,16 +2,18 @@
 use std::time::Duration;
 
 use embedded_can::{Frame, StandardId};
+use neurocan_firmware::control::{LawConfig, SafeLaw};
 use neurocan_firmware::node::NodeConfig;
 use neurocan_firmware::twin;
 use neurocan_host::can::bus::{Bus, FaultAction, FaultRule};
 use neurocan_host::can::dbc::{default_path, Database};
 use neurocan_host::can::log::{format_line, parse};
 use neurocan_host::can::nets::linear_inverse_nets;
-use neurocan_host::can::sim::{setpoint_scenario, spawn_node, NetFiles};
-use neurocan_host::can::tools::{self, PlantOptions, ToolError};
+use neurocan_host::can::sim::spawn_node;
+use neurocan_host::can::tools::{self, PlantOptions, PlantRun, ToolError, UploadReport};
 use neurocan_host::can::CanLink;
 use neurocan_shared::can::*;
+use neurocan_shared::model::controller::{ControllerFile, NetCrcs};
 use neurocan_shared::model::ModelFile;
 use neurocan_shared::plant::{FurutaPendulum, Integrator};
 
@@ -27,16 +29,74 @@ fn config() -> NodeConfig {
 }
 
 fn plant() -> FurutaPendulum {
-    // The plant the node's built-in gains (the twin's) are designed for.
+    // The plant the node's factory gains are designed for.
     FurutaPendulum::new(twin::PLANT).unwrap()
 }
 
+/// NCTC nets from the plant's linearisation.
+struct NetFiles {
+    n_u: Vec<u8>,
+    n_cr: Vec<u8>,
+}
+
 fn nets() -> NetFiles {
-    let (n_u, n_cr) = linear_inverse_nets(&plant(), "twin");
+    let (n_u, n_cr) = linear_inverse_nets(&plant(), twin::PLANT_NAME);
     NetFiles {
         n_u: n_u.to_bytes().unwrap(),
         n_cr: n_cr.to_bytes().unwrap(),
     }
+}
+
+fn crc(file: &[u8]) -> u32 {
+    u32::from_le_bytes(file[file.len() - 4..].try_into().unwrap())
+}
+
+/// What a scenario did.
+struct ScenarioRun {
+    uploads: Vec<UploadReport>,
+    run: PlantRun,
+}
+
+/// Upload and commit `nets` if given, arm, run `controller` against the plant in lockstep,
+/// stop the node.
+fn setpoint_scenario(
+    link: &mut impl CanLink,
+    node: NodeId,
+    plant: &FurutaPendulum,
+    controller: ControllerId,
+    nets: Option<&NetFiles>,
+    options: &PlantOptions,
+) -> Result<ScenarioRun, ToolError> {
+    let mut uploads = Vec::new();
+    if let Some(nets) = nets {
+        uploads.push(tools::upload(
+            link,
+            node,
+            ModelRole::InverseDynamics,
+            &nets.n_u,
+            |_, _| {},
+        )?);
+        uploads.push(tools::upload(
+            link,
+            node,
+            ModelRole::ComputedReference,
+            &nets.n_cr,
+            |_, _| {},
+        )?);
+        tools::commit(link, node)?;
+    }
+    tools::mode(link, node, ModeCommand::Arm)?;
+    tools::mode(link, node, ModeCommand::Run(controller))?;
+    let run = tools::run_plant(
+        link,
+        node,
+        plant,
+        &Integrator::DEFAULT,
+        options,
+        |_, _, _| {},
+    )?;
+    tools::mode(link, node, ModeCommand::Stop)?;
+    Ok(ScenarioRun { uploads, run })
 }
 
 fn options(steps: u32) -> PlantOptions {
@@ -71,30 +131,20 @@ fn pd_closed_loop_over_the_bus_matches_the_twin() {
     .unwrap();
     let node = node.stop();
     let m = result.run.metrics();
-    // The same PD law and plant directly, without the bus (the bus quantises the sensor).
+    // The same PD law and plant in the twin loop, which models the CAN frames: the same
+    // torques, bit for bit.
     let mut pd = neurocan_firmware::control::pd::Pd::new(twin::PD).unwrap();
-    let mut twin_max = 0.0f64;
-    let last = twin::run(
+    let mut twin_torques = Vec::new();
+    twin::run(
         &plant(),
         &Integrator::DEFAULT,
         &mut pd,
         &twin::tilt("pd"),
-        |row| {
-            twin_max = twin_max.max(row.state[1].abs());
-        },
-    );
+        |row| twin_torques.push(row.torque),
+    )
+    .unwrap();
     assert_eq!(m.steps, 300);
-    assert!(
-        (m.max_abs_beta - twin_max).abs() < 1e-3,
-        "bus {} vs twin {twin_max}",
-        m.max_abs_beta
-    );
-    assert!(
-        (m.final_abs_beta - last[1].abs()).abs() < 5e-3,
-        "bus {} vs twin {}",
-        m.final_abs_beta,
-        last[1]
-    );
+    assert_eq!(result.run.torques, twin_torques);
     assert!(m.final_abs_beta < 0.02);
     assert_eq!(result.run.lost, 0);
     assert_eq!(node.counters(), Counters::default());
@@ -142,7 +192,6 @@ fn nctc_nets_upload_commit_and_run() {
         .commands
         .iter()
         .all(|c| c.controller == ControllerId::Nctc));
-    let crc = |b: &[u8]| u32::from_le_bytes(b[b.len() - 4..].try_into().unwrap());
     assert_eq!(
         node.active_crc(ModelRole::InverseDynamics),
         Some(crc(&nets.n_u))
@@ -241,8 +290,10 @@ fn corrupted_upload_is_rejected_and_the_old_model_keeps_running() {
         .all(|c| c.controller == ControllerId::Nctc && c.mode == NodeMode::Running));
     let node = node.stop();
     assert_eq!(bus.stats().corrupted, 1);
-    let crc = u32::from_le_bytes(nets.n_u[nets.n_u.len() - 4..].try_into().unwrap());
-    assert_eq!(node.active_crc(ModelRole::InverseDynamics), Some(crc));
+    assert_eq!(
+        node.active_crc(ModelRole::InverseDynamics),
+        Some(crc(&nets.n_u))
+    );
 }
 
 #[test]
@@ -407,7 +458,7 @@ fn watchdog_zeroes_the_torque_within_its_bound() {
         .find(|(t, f)| {
             *t > last_sensor
                 && f.id() == id(MessageKind::ActuatorCommand)
-                && f.data()[3] & 0x10 != 0
+                && f.data()[5] & 0x10 != 0
         })
         .unwrap()
         .0;
@@ -488,15 +539,56 @@ fn bus_off_faults_the_loop_until_re_armed() {
     assert!(node.counters().bus_errors >= 2);
 }
 
+/// Deploy the linear nets and an NCTC+I controller file on a fresh node, arm it and run it.
+fn running_nctc_integral(
+    bus: &Bus,
+) -> (
+    neurocan_host::can::sim::NodeThread,
+    neurocan_host::can::bus::Endpoint,
+) {
+    let node = spawn_node(bus.endpoint(), config()).unwrap();
+    let mut host = bus.endpoint();
+    let nets = nets();
+    let mut law = twin::NCTC;
+    law.ki = 5.0;
+    law.fallback = SafeLaw::Lqr(twin::LQR);
+    let controller = ControllerFile::new(
+        "nctc-i",
+        "test",
+        LawConfig::NctcIntegral(law),
+        NetCrcs {
+            n_u: Some(crc(&nets.n_u)),
+            n_cr: Some(crc(&nets.n_cr)),
+        },
+    )
+    .to_bytes()
+    .unwrap();
+    for (role, file) in [
+        (ModelRole::InverseDynamics, &nets.n_u),
+        (ModelRole::ComputedReference, &nets.n_cr),
+        (ModelRole::Controller, &controller),
+    ] {
+        tools::upload(&mut host, node_id(), role, file, |_, _| {}).unwrap();
+    }
+    tools::commit(&mut host, node_id()).unwrap();
+    tools::mode(&mut host, node_id(), ModeCommand::Arm).unwrap();
+    tools::mode(
+        &mut host,
+        node_id(),
+        ModeCommand::Run(ControllerId::NctcIntegral),
+    )
+    .unwrap();
+    (node, host)
+}
+
 #[test]
 fn lockstep_survives_lost_duplicated_reordered_and_delayed_frames() {
-    // The same run on a clean bus, for reference.
+    // NCTC+I has state (its integrator): a resent sensor frame that ran a second step would
+    // change every later torque. The node answers a resend without a step, so the faulty
+    // loop must give the clean loop's torques exactly.
     let clean = {
         let bus = Bus::new(9);
-        let node = spawn_node(bus.endpoint(), config()).unwrap();
-        let mut host = bus.endpoint();
-        tools::mode(&mut host, node_id(), ModeCommand::Arm).unwrap();
-        tools::mode(&mut host, node_id(), ModeCommand::Run(ControllerId::Pd)).unwrap();
+        let (node, mut host) = running_nctc_integral(&bus);
         let run = tools::run_plant(
             &mut host,
             node_id(),
@@ -509,10 +601,7 @@ fn lockstep_survives_lost_duplicated_reordered_and_delayed_frames() {
         run.unwrap()
     };
     let bus = Bus::new(9);
-    let node = spawn_node(bus.endpoint(), config()).unwrap();
-    let mut host = bus.endpoint();
-    tools::mode(&mut host, node_id(), ModeCommand::Arm).unwrap();
-    tools::mode(&mut host, node_id(), ModeCommand::Run(ControllerId::Pd)).unwrap();
+    let (node, mut host) = running_nctc_integral(&bus);
     let rule = |action, probability| FaultRule {
         probability,
         ..FaultRule::every(MessageKind::SensorState, action)
@@ -539,7 +628,7 @@ fn lockstep_survives_lost_duplicated_reordered_and_delayed_frames() {
         |_, _, _| {},
     )
     .unwrap();
-    node.stop();
+    let node = node.stop();
     let stats = bus.stats();
     assert!(
         stats.dropped > 0 && stats.duplicated > 0 && stats.reordered > 0 && stats.delayed > 0,
@@ -553,12 +642,15 @@ fn lockstep_survives_lost_duplicated_reordered_and_delayed_frames() {
         .enumerate()
         .all(|(i, c)| c.seq == i as u8));
     assert!(run.lost >= 1, "{} lost", run.lost);
-    // PD has no state, so a duplicated step changes nothing: the loop is the clean loop.
+    assert!(
+        node.duplicate_sensor_frames() >= stats.duplicated as u32,
+        "every duplicate answered without a step"
+    );
     let first = run
         .torques
         .iter()
         .zip(&clean.torques)
-        .position(|(a, b)| a != b);
+        .position(|(a, b)| a.to_bits() != b.to_bits());
     assert_eq!(
         first,
         None,
@@ -567,7 +659,7 @@ fn lockstep_survives_lost_duplicated_reordered_and_delayed_frames() {
         clean.commands.get(first.unwrap_or(0))
     );
     println!(
-        "fault figures: bus {stats:?}, plant resent {} and ignored {} stale",
-        run.lost, run.stale
+        "fault figures: bus {stats:?}, plant resent {} and ignored {} stale, node answered {} resends without a step",
+        run.lost, run.stale, node.duplicate_sensor_frames()
     );
 }

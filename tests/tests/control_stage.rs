@@ -1,21 +1,26 @@
-//! System test of the controller stage: design from a model, the files it writes, and the
-//! firmware controller rebuilt from those files alone driving the plant exactly as in the
-//! stage's own experiment.
+//! System test of the controller stage: design from a model, the files it writes, and every
+//! designed controller deployed from those files alone on the firmware node over the
+//! in-process bus, giving exactly the report's row.
 //!
 //! The true plant stands in for the identified model here (the pipeline uses the upright
 //! identifier), with small tuning grids to keep the test quick.
 
-use neurocan_firmware::control::{InverseNet, Nctc};
-use neurocan_host::control::experiment::{Case, ControllerId, Plant, Scenario};
+use std::time::Duration;
+
+use neurocan_firmware::node::NodeConfig;
+use neurocan_host::can::bus::Bus;
+use neurocan_host::can::sim::{deploy, run_scenario, spawn_node, trace_of};
+use neurocan_host::control::deploy::{Deployment, PlantEntry, Producer};
+use neurocan_host::control::experiment::{ControllerId, Experiment};
 use neurocan_host::control::metrics::metrics;
-use neurocan_host::control::report::write_control_outputs;
+use neurocan_host::control::report::{write_control_outputs, OutputContext};
 use neurocan_host::control::stage::{run_stage, StageSettings};
-use neurocan_shared::model::decode;
-use neurocan_shared::plant::furuta::THESIS_LAB;
+use neurocan_shared::can::{ModelRole, NodeId};
+use neurocan_shared::plant::furuta::{Actuation, THESIS_LAB};
 use neurocan_shared::plant::FurutaPendulum;
 
 #[test]
-fn stage_files_rebuild_the_controller_that_ran() {
+fn every_deployed_controller_runs_the_report_row_on_the_node() {
     let pendulum = FurutaPendulum::new(THESIS_LAB).unwrap();
     let model = |x: &[f64; 4], u: f64| pendulum.accelerations(x, u);
     let settings = StageSettings {
@@ -27,87 +32,107 @@ fn stage_files_rebuild_the_controller_that_ran() {
     let stage = run_stage(&model, None, &THESIS_LAB, &settings).unwrap();
     let dir = std::env::temp_dir().join(format!("neurocan-control-stage-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let section = write_control_outputs(&stage, &dir, 0.0).unwrap();
+    let context = OutputContext {
+        producer: Producer {
+            tool: "test".into(),
+            binary_crc: String::new(),
+            config: "test".into(),
+        },
+        plant: PlantEntry {
+            description: "thesis-lab".into(),
+            params: THESIS_LAB,
+            actuation: Actuation::Torque,
+        },
+    };
+    let section = write_control_outputs(&stage, &settings.experiment, &context, &dir, 0.0).unwrap();
     assert!(section
         .body
         .contains("| setpoint | nominal | NCTC+LQR-arm |"));
+    assert!(section.body.contains("`controller-nctc-arm.ncan`"));
     for file in [
         "control_setpoint.png",
         "control_servo.png",
-        "controllers.json",
+        "deployment.json",
     ] {
         assert!(
             std::fs::metadata(dir.join(file)).unwrap().len() > 100,
             "{file}"
         );
     }
-    let json = std::fs::read_to_string(dir.join("controllers.json")).unwrap();
-    for key in [
-        "\"pd\"",
-        "\"lqr\"",
-        "\"nctc\"",
-        "\"nctc_integral\"",
-        "\"nctc_arm\"",
-    ] {
-        assert!(json.contains(key), "{key} in {json}");
+
+    // The folder alone: every controller deployed on the node, every experiment in lockstep
+    // against the deployment's plant, gives the report's metrics exactly.
+    let deployment = Deployment::load(&dir).unwrap();
+    assert_eq!(deployment.controllers.len(), ControllerId::ALL.len());
+    let plant = deployment.plant().unwrap();
+    let node_id = NodeId::new(1).unwrap();
+    for entry in &deployment.controllers {
+        let deployed = deployment.controller(&dir, entry.law).unwrap();
+        for experiment in Experiment::ALL {
+            let bus = Bus::new(11);
+            let node = spawn_node(bus.endpoint(), NodeConfig::new(node_id)).unwrap();
+            let mut host = bus.endpoint();
+            deploy(&mut host, node_id, &deployed).unwrap();
+            let scenario = deployment.scenario(experiment);
+            let run = run_scenario(
+                &mut host,
+                node_id,
+                entry.law,
+                &plant.pendulum,
+                &plant.integrator,
+                &scenario,
+                Duration::from_millis(200),
+            )
+            .unwrap();
+            let node = node.stop();
+            assert_eq!(
+                node.active_crc(ModelRole::Controller)
+                    .map(|c| format!("{c:#010x}")),
+                Some(entry.file.crc.clone())
+            );
+            let on_node = metrics(&trace_of(&run, &scenario, plant.integrator.sample_period()));
+            let row = entry
+                .nominal
+                .iter()
+                .find(|r| r.experiment == experiment)
+                .unwrap();
+            assert_eq!(
+                on_node,
+                row.metrics,
+                "{} {}: node vs report",
+                entry.law.label(),
+                experiment.name()
+            );
+            // And the report's row is the stage's own table row.
+            let table = stage
+                .rows
+                .iter()
+                .find(|r| {
+                    r.case == "nominal" && r.controller == entry.law && r.experiment == experiment
+                })
+                .unwrap();
+            assert_eq!(table.metrics, row.metrics);
+        }
     }
-
-    // The firmware nets from the files alone.
-    let load = |name: &str| {
-        let bytes = std::fs::read(dir.join(name)).unwrap();
-        InverseNet::from_model(&decode(&bytes).unwrap()).unwrap()
-    };
-    let (n_u, n_cr) = (load("n_u.ncan"), load("n_cr.ncan"));
-    assert_eq!(n_u.model_crc(), stage.set.n_u.model_crc());
-    assert_eq!(n_cr.model_crc(), stage.set.n_cr.model_crc());
-
-    // Rebuilt from the files, the NCTC+LQR-arm reproduces the stage's nominal setpoint run.
-    let mut set = stage.set.clone();
-    set.n_u = n_u;
-    set.n_cr = n_cr;
-    let plant = Plant::new(
-        THESIS_LAB,
-        settings.experiment.period,
-        settings.experiment.substeps,
-        "nominal",
-    )
-    .unwrap();
-    let trace = set
-        .run(
-            ControllerId::NctcArm,
-            &plant,
-            Scenario::Setpoint,
-            &Case::nominal(),
-            &settings.experiment,
-        )
-        .unwrap();
-    let (_, _, original) = stage
-        .traces
-        .iter()
-        .find(|(s, id, _)| *s == Scenario::Setpoint && *id == ControllerId::NctcArm)
-        .unwrap();
-    assert_eq!(&trace, original);
-    // The firmware type the node runs accepts the same configuration.
-    assert!(Nctc::new(set.nctc_arm, set.n_cr.clone(), set.n_u.clone()).is_ok());
 
     // What the stage found: the arm feedback keeps the pendulum up and the arm near rest,
     // plain NCTC keeps it up with the arm turning.
-    let m = metrics(original);
-    assert!(m.stayed_up && m.inside_envelope, "{m:?}");
-    let plain = stage
-        .rows
-        .iter()
-        .find(|r| {
-            r.scenario == Scenario::Setpoint
-                && r.case == "nominal"
-                && r.controller == ControllerId::Nctc
-        })
-        .unwrap();
-    assert!(plain.metrics.stayed_up, "{:?}", plain.metrics);
+    let row = |id| {
+        stage
+            .rows
+            .iter()
+            .find(|r| {
+                r.experiment == Experiment::Setpoint && r.case == "nominal" && r.controller == id
+            })
+            .unwrap()
+            .metrics
+    };
+    let (arm, plain) = (row(ControllerId::NctcArm), row(ControllerId::Nctc));
+    assert!(arm.stayed_up && arm.inside_envelope, "{arm:?}");
+    assert!(plain.stayed_up, "{plain:?}");
     assert!(
-        m.arm_drift < 0.2 * plain.metrics.arm_drift,
-        "{m:?} vs {:?}",
-        plain.metrics
+        arm.arm_drift < 0.2 * plain.arm_drift,
+        "{arm:?} vs {plain:?}"
     );
     std::fs::remove_dir_all(&dir).ok();
 }

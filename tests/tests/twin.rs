@@ -6,6 +6,9 @@
 //! host's trace with the same files, so host == golden == target. A mismatch names the first
 //! differing row; the header line names the activation kernel, the first thing to check.
 //!
+//! The plant is `twin::PLANT`, the built-in `thesis-lab` set; `factory_gains_are_the_host_design`
+//! recomputes the factory gains from it with the host's design code.
+//!
 //! The `nctc-linear` scenario runs NCTC with nets built from the twin plant's linearisation
 //! (`neurocan_host::can::nets`), stored as `firmware/qemu/golden/nctc-n_u.ncan` and
 //! `nctc-n_cr.ncan` because the image embeds them; `linear_nets_are_current` checks that the
@@ -34,7 +37,8 @@ fn host_trace<C: Controller>(controller: &mut C, scenario: &Scenario) -> String 
     writeln!(text, "{}", Header(scenario)).unwrap();
     twin::run(&plant, &Integrator::DEFAULT, controller, scenario, |row| {
         writeln!(text, "{row}").unwrap();
-    });
+    })
+    .unwrap();
     text
 }
 
@@ -90,7 +94,7 @@ fn linear_net_paths() -> [PathBuf; 2] {
 #[test]
 fn linear_nets_are_current() {
     let plant = FurutaPendulum::new(twin::PLANT).unwrap();
-    let (n_u, n_cr) = neurocan_host::can::nets::linear_inverse_nets(&plant, "twin");
+    let (n_u, n_cr) = neurocan_host::can::nets::linear_inverse_nets(&plant, twin::PLANT_NAME);
     for (file, path) in [n_u, n_cr].iter().zip(linear_net_paths()) {
         let bytes = file.to_bytes().unwrap();
         if std::env::var_os("NEUROCAN_BLESS").is_some() {
@@ -118,7 +122,9 @@ fn nctc_linear_trace_is_bit_identical_to_the_cortex_m4() {
     let mut fallbacks = 0;
     let last = twin::run(&plant, &Integrator::DEFAULT, &mut nctc, &scenario, |row| {
         fallbacks += usize::from(row.flags.fallback);
-    });
+    })
+    .unwrap()
+    .final_state;
     assert_eq!(fallbacks, 0, "NCTC fell back to LQR");
     assert!(last[1].abs() < 0.02, "final tilt {} rad", last[1]);
     assert_same_as_target("nctc-linear", &host);
@@ -129,4 +135,37 @@ fn lqr_trace_is_bit_identical_to_the_cortex_m4() {
     let mut lqr = Lqr::new(twin::LQR).unwrap();
     let host = host_trace(&mut lqr, &twin::tilt("lqr"));
     assert_same_as_target("lqr", &host);
+}
+
+/// The factory gains the firmware compiles in are what the host designs for `twin::PLANT`:
+/// LQR with `Q = diag(10, 50, 1, 1)`, `R = 1` at 10 ms, PD with the pendulum-error poles at
+/// `ω_n = 50 rad/s`, `ζ = 0.9`, both at the plant's torque limit.
+#[test]
+fn factory_gains_are_the_host_design() {
+    use nalgebra::{SMatrix, SVector};
+    use neurocan_host::control::design::{linearise, lqr_gains, pd_gains, ErrorPoles};
+    let plant = FurutaPendulum::new(twin::PLANT).unwrap();
+    let (linear, _) = linearise(&|x: &[f64; 4], u: f64| plant.accelerations(x, u), 1e-4);
+    let q = SMatrix::from_diagonal(&SVector::from([10.0, 50.0, 1.0, 1.0]));
+    let limit = twin::PLANT.max_torque;
+    let (lqr, _) = lqr_gains(&linear, &q, 1.0, f64::from(twin::PERIOD), limit).unwrap();
+    let pd = pd_gains(
+        &linear,
+        ErrorPoles {
+            omega: 50.0,
+            zeta: 0.9,
+        },
+        f64::from(twin::PERIOD),
+        limit,
+    );
+    let close = |a: f32, b: f32| (a - b).abs() <= 1e-5 * b.abs().max(1.0);
+    for (k, (a, b)) in twin::LQR.gains.iter().zip(lqr.gains).enumerate() {
+        assert!(close(*a, b), "LQR gain {k}: compiled {a}, designed {b}");
+    }
+    assert!(
+        close(twin::PD.kp, pd.kp) && close(twin::PD.kd, pd.kd),
+        "{:?} vs {pd:?}",
+        twin::PD
+    );
+    assert_eq!(twin::LQR.torque_limit, limit as f32);
 }

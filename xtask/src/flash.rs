@@ -43,7 +43,7 @@ pub struct FlashArgs {
 /// Build the board image, print its flash and RAM use and check them against the budget.
 /// Returns the path of the ELF file.
 pub fn build_board() -> Result<std::path::PathBuf> {
-    let elf = build_image(&root().join("firmware/nucleo"), "neurocan-nucleo")?;
+    let elf = build_image(&root().join("firmware/nucleo"), "neurocan-nucleo", &[])?;
     let size = image_size(&elf, RAM_ORIGIN)?;
     println!("{}", budget_line(size));
     check_budget(size)?;

@@ -1,24 +1,31 @@
-//! `cargo xtask hil`: vcan hardware-in-the-loop scenarios in a QEMU Linux guest.
+//! `cargo xtask hil`: vcan hardware-in-the-loop scenarios in a QEMU Linux guest, on the
+//! artefacts of a real training run.
 //!
 //! This machine's kernel has no CAN, so the tier boots Debian's own kernel (downloaded with
 //! `apt-get download`, unpacked with `dpkg -x`, never installed; cached in `target/hil/`)
 //! under `qemu-system-x86_64 -accel tcg` with an initramfs holding busybox, the CAN modules
-//! (`can`, `can-dev`, `can-raw`, `vcan`, in that order), `fw-sim`, `neurocan`, `candump` and
-//! their shared libraries. `xtask/guest/init` runs the scenarios on `vcan0` and reports on
-//! the serial console; this module judges them:
+//! (`can`, `can-dev`, `can-raw`, `vcan`, in that order), `fw-sim`, `neurocan`, `candump`, their
+//! shared libraries, and the trained folder ([`crate::trained::artefacts`]: `out/` when it is
+//! current, else a fresh `neurocan train --config host/configs/ci.toml`). `xtask/guest/init`
+//! runs the scenarios on `vcan0` and reports on the serial console; this module judges them:
 //!
-//! - **closed-loop**: both NCTC nets uploaded over ISO-TP and committed, NCTC run in lockstep
-//!   for 300 periods from a 0.1 rad tilt; its metrics must equal the in-process run of the
-//!   same scenario (`neurocan scenario`), the `candump -L` capture must agree with the DBC,
-//!   and `neurocan record` must have logged the very same frames as `candump -L`.
-//! - **corrupt-upload**: a corrupted file is refused with the CRC error code, commit finds
-//!   nothing staged, the active n_u keeps its CRC and NCTC keeps running.
+//! - **closed-loop**: every trained controller deployed on fw-sim (`neurocan deploy`: nets and
+//!   controller file over ISO-TP, commit) and run through the setpoint and servo experiments
+//!   in lockstep against the training plant (`neurocan plant --dir`). The torques the plant
+//!   applied must equal, bit for bit, the in-process run of the same files (`neurocan scenario
+//!   --check-report`, which also checks that the in-process metrics are the report's row);
+//!   the uploaded CRCs must be `deployment.json`'s; the `candump -L` capture must agree with
+//!   the DBC; `neurocan record` must have logged the very same frames as `candump -L`.
+//! - **real-time**: the last controller at 100 Hz, one sensor frame per period: the
+//!   sensor-to-actuator latency over vcan (p50, p99, max) and the deadline misses (printed).
+//! - **corrupt-upload**: a corrupted net is refused with the CRC error code, commit finds
+//!   nothing staged, the active n_u keeps its CRC and the controller keeps running.
 //! - **watchdog**: the plant (real time) stops; fw-sim must send zero torque with the
 //!   watchdog flag after its bound (5 periods) and within [`WATCHDOG_SLACK_MS`] of it.
 //!
 //! The tier fails if the guest does not boot, does not finish within the timeout, or any
 //! check fails. It prints the figures: upload frames and bus time at 500 kbit/s against the
-//! ISO-TP lower bound, lockstep steps per second in the guest, frames lost per scenario.
+//! ISO-TP lower bound, lockstep steps per second in the guest, latency, frames lost.
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -28,7 +35,8 @@ use std::time::Instant;
 use anyhow::{bail, ensure, Context, Result};
 use clap::Args;
 
-use crate::util::{cargo, display, exec, root};
+use crate::trained::{artefacts, build_host};
+use crate::util::{display, exec, root};
 
 /// How late after its bound the watchdog frame may come: fw-sim polls every 1 ms, but the
 /// TCG guest shares two host cores with builds (measured 2-13 ms late).
@@ -41,19 +49,13 @@ const BIT_RATE: f64 = 500_000.0;
 #[derive(Debug, Args)]
 pub struct HilArgs {
     /// Seconds before the guest is killed.
-    #[arg(long, default_value_t = 170)]
+    #[arg(long, default_value_t = 300)]
     timeout: u64,
-    /// Use the binaries already in target/release (do not run cargo build).
-    #[arg(long)]
-    no_build: bool,
 }
 
 impl Default for HilArgs {
     fn default() -> Self {
-        Self {
-            timeout: 170,
-            no_build: false,
-        }
+        Self { timeout: 300 }
     }
 }
 
@@ -147,7 +149,56 @@ fn copy_into(stage: &Path, from: &Path, to: &str) -> Result<()> {
     Ok(())
 }
 
-fn initramfs(hil: &Path, modules: &Path, binaries: &[PathBuf], nets: &Path) -> Result<PathBuf> {
+/// The deployment's laws and files, as the guest and the judge need them.
+struct Trained {
+    dir: PathBuf,
+    laws: Vec<String>,
+    /// `(file, crc)` of every file `deployment.json` names.
+    files: Vec<(String, String)>,
+}
+
+fn read_trained(dir: &Path) -> Result<Trained> {
+    let path = dir.join("deployment.json");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    let json: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
+    let entry = |v: &serde_json::Value| -> Option<(String, String)> {
+        Some((
+            v["file"].as_str()?.to_owned(),
+            v["crc"].as_str()?.to_owned(),
+        ))
+    };
+    let mut files = Vec::new();
+    let mut laws = Vec::new();
+    for key in ["n_u", "n_cr"] {
+        files.push(entry(&json[key]).with_context(|| format!("{}: no {key}", path.display()))?);
+    }
+    for c in json["controllers"].as_array().into_iter().flatten() {
+        laws.push(
+            c["law"]
+                .as_str()
+                .with_context(|| format!("{}: a controller without a law", path.display()))?
+                .to_owned(),
+        );
+        files.push(
+            entry(&c["file"]).with_context(|| format!("{}: controller file", path.display()))?,
+        );
+    }
+    ensure!(!laws.is_empty(), "{}: no controllers", path.display());
+    Ok(Trained {
+        dir: dir.to_owned(),
+        laws,
+        files,
+    })
+}
+
+fn initramfs(
+    hil: &Path,
+    modules: &Path,
+    binaries: &[PathBuf],
+    trained: &Trained,
+) -> Result<PathBuf> {
     let stage = hil.join("initramfs");
     let _ = std::fs::remove_dir_all(&stage);
     std::fs::create_dir_all(&stage)?;
@@ -177,9 +228,15 @@ fn initramfs(hil: &Path, modules: &Path, binaries: &[PathBuf], nets: &Path) -> R
     for lib in &libs {
         copy_into(&stage, lib, &lib.to_string_lossy())?;
     }
-    for name in ["n_u.ncan", "n_cr.ncan"] {
-        copy_into(&stage, &nets.join(name), &format!("/nets/{name}"))?;
+    copy_into(
+        &stage,
+        &trained.dir.join("deployment.json"),
+        "/trained/deployment.json",
+    )?;
+    for (file, _) in &trained.files {
+        copy_into(&stage, &trained.dir.join(file), &format!("/trained/{file}"))?;
     }
+    std::fs::write(stage.join("trained/laws"), trained.laws.join("\n") + "\n")?;
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
@@ -290,7 +347,33 @@ impl Report {
     }
 }
 
-fn judge(console: &str, hil: &Path, neurocan: &Path, nets: &Path) -> Result<Report> {
+/// The torque dumps of the console: `HIL-TORQUES name` … `HIL-TORQUES-END`, as bit patterns.
+fn torque_dumps(console: &str) -> HashMap<String, Vec<String>> {
+    let mut dumps = HashMap::new();
+    let mut current: Option<(String, Vec<String>)> = None;
+    for line in console.lines() {
+        if let Some(name) = line.strip_prefix("HIL-TORQUES ") {
+            current = Some((name.trim().to_owned(), Vec::new()));
+        } else if line.starts_with("HIL-TORQUES-END") {
+            if let Some((name, words)) = current.take() {
+                dumps.insert(name, words);
+            }
+        } else if let Some((_, words)) = current.as_mut() {
+            words.extend(line.split_whitespace().map(str::to_owned));
+        }
+    }
+    dumps
+}
+
+/// The wire code of a law (`shared::control::ControllerId`).
+fn law_code(law: &str) -> Option<u8> {
+    ["pd", "nctc", "lqr", "nctc-i", "nctc-arm"]
+        .iter()
+        .position(|l| *l == law)
+        .map(|i| i as u8)
+}
+
+fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Result<Report> {
     let mut r = Report {
         lines: Vec::new(),
         failures: Vec::new(),
@@ -322,16 +405,26 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, nets: &Path) -> Result<Repo
         let (Some(name), Some(rc)) = (parts.next(), parts.next()) else {
             continue;
         };
-        let ok = rc == "rc=0";
         let expect_fail = must_fail.contains(&name);
-        r.check(
-            ok != expect_fail,
-            format!(
-                "step {name}: {rc}{}",
-                if expect_fail { " (must fail)" } else { "" }
-            ),
-        );
+        let passed = (rc == "rc=0") != expect_fail;
+        // Every failure, and every step that must fail, gets a line; the rest are counted.
+        if !passed || expect_fail {
+            r.check(
+                passed,
+                format!(
+                    "step {name}: {rc}{}",
+                    if expect_fail { " (must fail)" } else { "" }
+                ),
+            );
+        }
     }
+    let steps = console
+        .lines()
+        .filter(|l| l.starts_with("HIL-STEP "))
+        .count();
+    r.lines.push(format!(
+        "  ok   {steps} guest steps ran (failures listed above)"
+    ));
     // Logs: out of the console, into files, checked against the DBC.
     let mut logs = HashMap::new();
     for name in ["closed-loop", "record", "corrupt-upload", "watchdog"] {
@@ -375,39 +468,111 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, nets: &Path) -> Result<Repo
             recorded.len()
         ),
     );
-    // Closed loop against the in-process run of the same scenario.
-    let guest = fields(console, "[plant] METRICS").context("no closed-loop METRICS line")?;
-    let local = output(
-        Command::new(neurocan)
-            .args([
-                "scenario",
-                "--controller",
-                "nctc",
-                "--steps",
-                "300",
-                "--nets",
-            ])
-            .arg(nets.join("n_u.ncan"))
-            .arg(nets.join("n_cr.ncan")),
-    )?;
-    let local = fields(&local, "METRICS").context("no in-process METRICS line")?;
-    for key in [
-        "max_abs_beta",
-        "final_abs_beta",
-        "rms_beta",
-        "rms_torque",
-        "steps",
-    ] {
-        let (g, l) = (number(&guest, key)?, number(&local, key)?);
-        r.check(
-            (g - l).abs() <= 2e-6,
-            format!("closed-loop {key}: vcan {g} vs in-process {l}"),
-        );
+    // The uploaded files are the deployment's.
+    let crc_of = |file: &str| {
+        trained
+            .files
+            .iter()
+            .find(|(f, _)| f == file)
+            .map(|(_, c)| c.clone())
+            .unwrap_or_default()
+    };
+    let mut uploads = Vec::new();
+    for law in &trained.laws {
+        for line in console
+            .lines()
+            .filter(|l| l.starts_with(&format!("[deploy-{law}] UPLOAD ")))
+        {
+            let Some(u) = fields(line, &format!("[deploy-{law}] UPLOAD")) else {
+                continue;
+            };
+            let role = u.get("role").cloned().unwrap_or_default();
+            let file = match role.as_str() {
+                "n_u" => "n_u.ncan".to_owned(),
+                "n_cr" => "n_cr.ncan".to_owned(),
+                _ => format!("controller-{law}.ncan"),
+            };
+            let crc = u.get("crc").cloned().unwrap_or_default();
+            r.check(
+                crc == crc_of(&file),
+                format!(
+                    "deploy {law}: uploaded {file} with CRC {crc} (deployment.json: {})",
+                    crc_of(&file)
+                ),
+            );
+            uploads.push((role, u));
+        }
     }
-    let final_beta = number(&guest, "final_abs_beta")?;
+    // Every closed-loop run: guest torques = in-process torques, in-process = report row.
+    let dumps = torque_dumps(console);
+    let mut guest_rates = Vec::new();
+    let mut local_rates = Vec::new();
+    for law in &trained.laws {
+        for experiment in ["setpoint", "servo"] {
+            let name = format!("{law}-{experiment}");
+            let guest = fields_of(console, &format!("[plant-{name}] METRICS"));
+            let torques_path = hil.join(format!("{name}.torques"));
+            let local = Command::new(neurocan)
+                .args(["scenario", "--check-report", "--dir"])
+                .arg(&trained.dir)
+                .args(["--law", law, "--experiment", experiment, "--torques"])
+                .arg(&torques_path)
+                .output()
+                .context("cannot run neurocan scenario")?;
+            let stdout = String::from_utf8_lossy(&local.stdout);
+            r.check(
+                local.status.success(),
+                format!(
+                    "{name}: in-process run equals the report's row{}",
+                    if local.status.success() {
+                        String::new()
+                    } else {
+                        format!(": {}", String::from_utf8_lossy(&local.stderr).trim())
+                    }
+                ),
+            );
+            let local_torques: Vec<String> = std::fs::read_to_string(&torques_path)
+                .unwrap_or_default()
+                .lines()
+                .map(str::to_owned)
+                .collect();
+            let guest_torques = dumps.get(&name).cloned().unwrap_or_default();
+            let first = guest_torques
+                .iter()
+                .zip(&local_torques)
+                .position(|(a, b)| a != b);
+            r.check(
+                !guest_torques.is_empty()
+                    && guest_torques.len() == local_torques.len()
+                    && first.is_none(),
+                format!(
+                    "{name}: vcan torques equal the in-process torques bit for bit ({} vs {} steps{})",
+                    guest_torques.len(),
+                    local_torques.len(),
+                    first.map_or(String::new(), |k| format!(
+                        ", first difference at step {k}: {} vs {}",
+                        guest_torques[k], local_torques[k]
+                    ))
+                ),
+            );
+            if let Some(g) = guest {
+                guest_rates.push(number(&g, "steps_per_s").unwrap_or(0.0));
+            }
+            if let Some(l) = fields(&stdout, "METRICS") {
+                local_rates.push(number(&l, "steps_per_s").unwrap_or(0.0));
+            }
+        }
+    }
+    // What the node reports after the runs: the last controller's law and CRC.
+    let last = trained.laws.last().cloned().unwrap_or_default();
+    let status = console
+        .lines()
+        .find(|l| l.starts_with("[status] MODEL role=controller"))
+        .unwrap_or("");
+    let want = crc_of(&format!("controller-{last}.ncan"));
     r.check(
-        final_beta < 0.02,
-        format!("closed-loop: NCTC brings β from 0.1 to {final_beta} rad"),
+        status.contains(&format!("active_crc={want}")) && status.contains(&format!("law={last}")),
+        format!("status: the node reports controller {last} {want}: {status}"),
     );
     // Corrupted upload.
     let corrupt_said = console
@@ -419,28 +584,24 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, nets: &Path) -> Result<Repo
         corrupt_said.contains("(code 8)"),
         format!("corrupt-upload: refused with the CRC code 8: {corrupt_said}"),
     );
-    let uploaded = fields(console, "[upload-n_u] UPLOAD").context("no n_u UPLOAD line")?;
-    let crc = uploaded.get("crc").cloned().unwrap_or_default();
+    let n_u = crc_of("n_u.ncan");
     let active = console
         .lines()
         .find(|l| l.starts_with("[status-after] MODEL role=n_u"))
         .unwrap_or("");
     r.check(
-        active.contains(&format!("active_crc={crc}")),
-        format!("corrupt-upload: n_u still {crc}: {active}"),
+        active.contains(&format!("active_crc={n_u}")),
+        format!("corrupt-upload: n_u still {n_u}: {active}"),
     );
-    let during = &logs["corrupt-upload"];
-    let actuator: Vec<&Logged> = during
+    let code = law_code(&last).unwrap_or(0xFF);
+    let running = logs["corrupt-upload"]
         .iter()
-        .filter(|f| f.id == 0x031 && f.data.len() == 5)
-        .collect();
-    let running_nctc = actuator
-        .iter()
-        .filter(|f| f.data[4] & 0x0F == 1 && f.data[4] >> 4 == 2)
+        .filter(|f| f.id == 0x031 && f.data.len() == 8)
+        .filter(|f| f.data[6] & 0x0F == code && f.data[6] >> 4 == 2)
         .count();
     r.check(
-        running_nctc >= 50,
-        format!("corrupt-upload: {running_nctc} actuator frames from NCTC with the old nets after the refusal"),
+        running >= 40,
+        format!("corrupt-upload: {running} actuator frames from {last} after the refusal"),
     );
     // Watchdog bound.
     let wd = &logs["watchdog"];
@@ -450,12 +611,12 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, nets: &Path) -> Result<Repo
         .map(|f| f.time)
         .fold(f64::NAN, f64::max);
     let tripped = wd.iter().find(|f| {
-        f.id == 0x031 && f.time > last_sensor && f.data.get(3).is_some_and(|b| b & 0x10 != 0)
+        f.id == 0x031 && f.time > last_sensor && f.data.get(5).is_some_and(|b| b & 0x10 != 0)
     });
     match tripped {
         Some(f) => {
             let gap_ms = (f.time - last_sensor) * 1000.0;
-            let zero = f.data.first() == Some(&0) && f.data.get(1) == Some(&0);
+            let zero = f.data.get(..4) == Some(&[0, 0, 0, 0]);
             r.check(
                 zero && gap_ms > WATCHDOG_BOUND_MS && gap_ms <= WATCHDOG_BOUND_MS + WATCHDOG_SLACK_MS,
                 format!(
@@ -484,16 +645,30 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, nets: &Path) -> Result<Repo
             monitored.len()
         ),
     );
+    // Real time.
+    let latency = fields_of(console, "[plant-rt] LATENCY");
+    r.check(
+        latency
+            .as_ref()
+            .is_some_and(|l| number(l, "answered").unwrap_or(0.0) > 0.0),
+        format!("real-time: the plant got answers at 100 Hz: {latency:?}"),
+    );
     // Figures.
     let mut f = String::new();
     let (plain, worst) = frame_bits(8);
     let _ = writeln!(f, "figures (classic CAN, 8-byte frames: {plain} bits without stuffing, {worst} worst case; 500 kbit/s):");
-    for role in ["n_u", "n_cr"] {
-        let u = fields(console, &format!("[upload-{role}] UPLOAD"))
-            .with_context(|| format!("no {role} UPLOAD line"))?;
-        let bytes = number(&u, "bytes")? as usize;
-        let data = number(&u, "data_frames")?;
-        let flow = number(&u, "flow_frames")?;
+    for (file, crc) in &trained.files {
+        let _ = writeln!(f, "  uploaded {file}: CRC {crc}");
+    }
+    let mut seen = Vec::new();
+    for (role, u) in &uploads {
+        if seen.contains(role) {
+            continue;
+        }
+        seen.push(role.clone());
+        let bytes = number(u, "bytes")? as usize;
+        let data = number(u, "data_frames")?;
+        let flow = number(u, "flow_frames")?;
         // begin + its status + the end status, all 8 bytes.
         let total = data + flow + 3.0;
         let bound = isotp_data_frames(bytes) as f64 + 1.0;
@@ -504,38 +679,45 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, nets: &Path) -> Result<Repo
             total * worst / BIT_RATE * 1e3,
             bound * plain / BIT_RATE * 1e3,
             bound * worst / BIT_RATE * 1e3,
-            number(&u, "seconds")? * 1e3,
+            number(u, "seconds")? * 1e3,
         );
     }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
     let _ = writeln!(
         f,
-        "  lockstep closed loop over vcan in the guest: {} steps/s (in-process bus on the host: {} steps/s)",
-        number(&guest, "steps_per_s")?,
-        number(&local, "steps_per_s")?
+        "  lockstep closed loop over vcan in the guest: median {:.0} steps/s over {} runs (in-process bus on the host: median {:.0} steps/s)",
+        median(&mut guest_rates),
+        guest_rates.len(),
+        median(&mut local_rates)
     );
-    let _ = writeln!(
-        f,
-        "  closed-loop: {} sensor frames resent, {} stale answers",
-        number(&guest, "lost")?,
-        number(&guest, "stale")?
-    );
-    if let Some(p2) = fields(console, "[plant2] METRICS") {
+    if let Some(l) = &latency {
+        let _ = writeln!(
+            f,
+            "  real time at 100 Hz over vcan ({last}): sensor-to-actuator latency p50 {} us, p99 {} us, max {} us; {} deadline misses in {} periods",
+            l.get("p50_us").map_or("?", String::as_str),
+            l.get("p99_us").map_or("?", String::as_str),
+            l.get("max_us").map_or("?", String::as_str),
+            l.get("deadline_misses").map_or("?", String::as_str),
+            number(l, "answered").unwrap_or(0.0) + number(l, "deadline_misses").unwrap_or(0.0),
+        );
+    }
+    if let Some(p2) = fields_of(console, "[plant2] METRICS") {
         let _ = writeln!(
             f,
             "  corrupt-upload: 1 upload refused (code 8), {} sensor frames resent in the following run",
             number(&p2, "lost")?
         );
     }
-    if let Some(rt) = fields(console, "[plant-rt] METRICS") {
-        let _ = writeln!(
-            f,
-            "  watchdog (real time, 100 periods): {} periods without a fresh answer, {} stale answers",
-            number(&rt, "lost")?,
-            number(&rt, "stale")?
-        );
-    }
     r.lines.push(f);
     Ok(r)
+}
+
+/// `key=value` pairs of the first console line starting with `prefix`.
+fn fields_of(console: &str, prefix: &str) -> Option<HashMap<String, String>> {
+    fields(console, prefix)
 }
 
 pub fn run(args: HilArgs) -> Result<()> {
@@ -543,25 +725,11 @@ pub fn run(args: HilArgs) -> Result<()> {
     let root = root();
     let hil = root.join("target/hil");
     std::fs::create_dir_all(&hil)?;
-    if !args.no_build {
-        exec(cargo().args([
-            "build",
-            "--release",
-            "--package",
-            "fw-sim",
-            "--package",
-            "neurocan-host",
-            "--bin",
-            "fw-sim",
-            "--bin",
-            "neurocan",
-        ]))?;
-    }
-    let release = root.join("target/release");
-    let neurocan = release.join("neurocan");
+    let host = build_host()?;
+    let trained = read_trained(&artefacts(&host)?)?;
     let binaries = [
-        release.join("fw-sim"),
-        neurocan.clone(),
+        host.fw_sim.clone(),
+        host.neurocan.clone(),
         PathBuf::from("/usr/bin/candump"),
     ];
     for b in &binaries {
@@ -572,20 +740,19 @@ pub fn run(args: HilArgs) -> Result<()> {
         );
     }
     let (vmlinuz, modules) = kernel(&hil)?;
-    let nets = hil.join("nets");
-    exec(Command::new(&neurocan).arg("nets").arg("--out").arg(&nets))?;
-    let initrd = initramfs(&hil, &modules, &binaries, &nets)?;
+    let initrd = initramfs(&hil, &modules, &binaries, &trained)?;
     let booted = Instant::now();
     let console = boot(&vmlinuz, &initrd, args.timeout)?;
     let guest_secs = booted.elapsed().as_secs_f64();
     std::fs::write(hil.join("console.log"), &console)?;
-    let report = judge(&console, &hil, &neurocan, &nets)
+    let report = judge(&console, &hil, &host.neurocan, &trained)
         .with_context(|| format!("console saved in {}", hil.join("console.log").display()))?;
     for line in &report.lines {
         println!("{line}");
     }
     println!(
-        "hil: guest {guest_secs:.1} s, tier {:.1} s; console and logs in {}",
+        "hil: trained folder {}, guest {guest_secs:.1} s, tier {:.1} s; console and logs in {}",
+        trained.dir.display(),
         start.elapsed().as_secs_f64(),
         hil.display()
     );

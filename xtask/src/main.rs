@@ -15,6 +15,7 @@ mod qemu;
 mod setup;
 mod test;
 mod train;
+mod trained;
 mod util;
 
 #[derive(Debug, Parser)]

@@ -10,6 +10,10 @@
 //!   them instead, deliberately. A golden file with no section in the output is an error too.
 //! - `## report NAME`: measurements (instruction counts) that depend on the compiler's code
 //!   generation, so they are printed and written to `target/qemu/report.txt`, not compared.
+//! - `## compare NAME`: the controllers of a real training run ([`crate::trained`]) through
+//!   the firmware's closed loop, compared line by line with `neurocan twin`'s run of the same
+//!   files on the host (no golden file: host and target run the same code on the same
+//!   files). The image embeds them through the module `neurocan twin --emit-rust` writes.
 //!
 //! It first checks the formatting of both image workspaces (the root's `cargo fmt --all`
 //! does not reach them) and that they lock the same versions of the crates whose arithmetic
@@ -90,11 +94,14 @@ pub fn image_size(path: &Path, ram_origin: u64) -> Result<ImageSize> {
 ///
 /// Both image workspaces build into one target directory (`target/thumb-images`), so the
 /// second reuses what they share (`core` built from source, nalgebra, libm, the firmware).
-pub fn build_image(dir: &Path, bin: &str) -> Result<PathBuf> {
+pub fn build_image(dir: &Path, bin: &str, envs: &[(&str, &Path)]) -> Result<PathBuf> {
     let toolchain = CrossToolchain::detect(THUMB_TARGET)?;
     let target_dir = root().join("target/thumb-images");
     let mut cmd = toolchain.cargo(dir, "build", THUMB_TARGET);
     cmd.arg("--release").env("CARGO_TARGET_DIR", &target_dir);
+    for (key, value) in envs {
+        cmd.env(key, value);
+    }
     exec(&mut cmd)?;
     let elf = target_dir.join(THUMB_TARGET).join("release").join(bin);
     if !elf.exists() {
@@ -176,19 +183,38 @@ fn run_qemu(elf: &Path, timeout: Duration) -> Result<Run> {
 struct Sections {
     golden: BTreeMap<String, String>,
     report: BTreeMap<String, String>,
+    compare: BTreeMap<String, String>,
+}
+
+impl Sections {
+    fn map(&mut self, kind: Kind) -> &mut BTreeMap<String, String> {
+        match kind {
+            Kind::Golden => &mut self.golden,
+            Kind::Report => &mut self.report,
+            Kind::Compare => &mut self.compare,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Kind {
+    Golden,
+    Report,
+    Compare,
 }
 
 fn split_sections(stdout: &str) -> Result<Sections> {
     let mut sections = Sections::default();
-    let mut current: Option<(bool, String)> = None;
+    let mut current: Option<(Kind, String)> = None;
     for (number, line) in stdout.lines().enumerate() {
         if let Some(header) = line.strip_prefix("## ") {
             let (kind, name) = header
                 .split_once(' ')
                 .with_context(|| format!("QEMU output line {}: bad header {line:?}", number + 1))?;
-            let golden = match kind {
-                "golden" => true,
-                "report" => false,
+            let kind = match kind {
+                "golden" => Kind::Golden,
+                "report" => Kind::Report,
+                "compare" => Kind::Compare,
                 _ => bail!(
                     "QEMU output line {}: unknown section kind {kind:?}",
                     number + 1
@@ -200,29 +226,23 @@ fn split_sections(stdout: &str) -> Result<Sections> {
             {
                 bail!("QEMU output line {}: bad section name {name:?}", number + 1);
             }
-            let map = if golden {
-                &mut sections.golden
-            } else {
-                &mut sections.report
-            };
-            if map.insert(name.to_owned(), String::new()).is_some() {
+            if sections
+                .map(kind)
+                .insert(name.to_owned(), String::new())
+                .is_some()
+            {
                 bail!("QEMU output line {}: section {name} twice", number + 1);
             }
-            current = Some((golden, name.to_owned()));
+            current = Some((kind, name.to_owned()));
             continue;
         }
-        let Some((golden, name)) = &current else {
+        let Some((kind, name)) = &current else {
             bail!(
                 "QEMU output line {}: text before any section: {line:?}",
                 number + 1
             );
         };
-        let map = if *golden {
-            &mut sections.golden
-        } else {
-            &mut sections.report
-        };
-        if let Some(text) = map.get_mut(name) {
+        if let Some(text) = sections.map(*kind).get_mut(name) {
             text.push_str(line);
             text.push('\n');
         }
@@ -374,12 +394,58 @@ fn check_format(dirs: &[&Path]) -> Result<()> {
     Ok(())
 }
 
+/// Compare the target's `compare` sections with the host twin's; returns the failures.
+fn check_compare(target: &Sections, host: &Sections) -> Vec<String> {
+    let mut failures = Vec::new();
+    if host.compare.is_empty() {
+        failures.push("the host twin printed no trained run".to_owned());
+    }
+    for (name, expected) in &host.compare {
+        match target.compare.get(name) {
+            None => failures.push(format!("{name}: the image did not run it")),
+            Some(actual) => match first_difference(expected, actual) {
+                None => eprintln!(
+                    "compare {name}: {} lines identical on the host twin and the Cortex-M4",
+                    actual.lines().count()
+                ),
+                Some(diff) => failures.push(format!("{name} (host vs Cortex-M4): {diff}")),
+            },
+        }
+    }
+    for name in target.compare.keys() {
+        if !host.compare.contains_key(name) {
+            failures.push(format!("{name}: the host twin has no such run"));
+        }
+    }
+    failures
+}
+
 pub fn run(args: QemuArgs) -> Result<()> {
     let dir = root().join("firmware/qemu");
     let board = root().join("firmware/nucleo");
     check_format(&[&dir, &board])?;
     check_locked_arithmetic(&[&dir, &board])?;
-    let elf = build_image(&dir, "neurocan-qemu")?;
+    let host = crate::trained::build_host()?;
+    let trained = crate::trained::artefacts(&host)?;
+    let module = root().join("target/qemu/trained.rs");
+    std::fs::create_dir_all(root().join("target/qemu"))?;
+    let mut twin = Command::new(&host.neurocan);
+    twin.arg("twin")
+        .arg("--dir")
+        .arg(&trained)
+        .arg("--emit-rust")
+        .arg(&module);
+    eprintln!("$ {}", display(&twin));
+    let twin_out = twin.output().context("cannot run neurocan twin")?;
+    if !twin_out.status.success() {
+        bail!(
+            "neurocan twin failed: {}",
+            String::from_utf8_lossy(&twin_out.stderr).trim()
+        );
+    }
+    let host_sections = split_sections(&String::from_utf8_lossy(&twin_out.stdout))
+        .context("neurocan twin's output")?;
+    let elf = build_image(&dir, "neurocan-qemu", &[("NEUROCAN_TRAINED_RS", &module)])?;
     let size = image_size(&elf, QEMU_RAM_ORIGIN)?;
     let timeout = Duration::from_secs(args.timeout.unwrap_or(DEFAULT_TIMEOUT_SECS));
     let run = run_qemu(&elf, timeout)?;
@@ -411,17 +477,19 @@ pub fn run(args: QemuArgs) -> Result<()> {
         .with_context(|| format!("cannot write {}", report_path.display()))?;
     println!("{report}(written to {})", report_path.display());
 
-    let failures = check_golden(&sections, args.overwrite)?;
+    let mut failures = check_golden(&sections, args.overwrite)?;
+    failures.extend(check_compare(&sections, &host_sections));
     if !args.skip_board {
         crate::flash::build_board()?;
     }
     if !failures.is_empty() {
         for failure in &failures {
-            eprintln!("golden mismatch: {failure}");
+            eprintln!("mismatch: {failure}");
         }
         bail!(
-            "{} golden file(s) differ from the QEMU run; if the change is intended, \
-             `cargo xtask qemu --overwrite` and review the diff",
+            "{} check(s) failed: the QEMU run differs from a golden file or from the host \
+             twin; a golden change that is intended is `cargo xtask qemu --overwrite` (review \
+             the diff), a host/target difference is a bug",
             failures.len()
         );
     }

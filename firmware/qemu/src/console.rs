@@ -9,7 +9,7 @@ use core::fmt::{self, Write};
 use cortex_m_semihosting::{debug, hio};
 
 /// Longest line the image prints (bytes, newline included).
-const LINE: usize = 256;
+const LINE: usize = 512;
 
 /// The semihosting console and whether anything failed so far.
 pub struct Console {

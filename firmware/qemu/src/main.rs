@@ -6,9 +6,12 @@
 //! - `vectors`: H1's golden vectors (`tests/golden/*.vectors`, embedded at build time) run
 //!   through the firmware `Mlp` on the target and compared bit for bit *on the target* with
 //!   the host's outputs; the section holds the pass/fail counts, and any mismatch fails the run.
-//! - `twin-pd`, `twin-lqr`, `twin-nctc`, `twin-nctc-linear`: the closed loop of `firmware::twin` on the target,
-//!   one row per control period in IEEE bit patterns; the host test `tests/tests/twin.rs`
-//!   runs the same code on x86-64 against the same golden files.
+//! - `twin-pd`, `twin-lqr`, `twin-nctc`, `twin-nctc-linear`: the closed loop of
+//!   `firmware::twin` with the factory controllers on the target, one row per control period
+//!   in IEEE bit patterns; the host test `tests/tests/twin.rs` runs the same code on x86-64
+//!   against the same golden files.
+//! - `trained-LAW-EXPERIMENT` (`## compare`, see [`trained`]): the controllers of a
+//!   `neurocan train` run, compared with `neurocan twin`'s host run of the same files.
 //! - `instructions`: instructions per forward pass, per control step and per node poll
 //!   (sensor frame in, actuator frame out, on the in-memory bus of [`bus`]); see [`icount`]
 //!   for the method and its limits.
@@ -22,6 +25,7 @@
 mod bus;
 mod console;
 mod icount;
+mod trained;
 
 use core::hint::black_box;
 
@@ -160,9 +164,13 @@ fn trace<C: Controller>(
 ) {
     outln!(console, "## golden twin-{}", scenario.name);
     outln!(console, "{}", Header(scenario));
-    twin::run(plant, &Integrator::DEFAULT, controller, scenario, |row| {
+    if twin::run(plant, &Integrator::DEFAULT, controller, scenario, |row| {
         outln!(console, "{row}");
-    });
+    })
+    .is_err()
+    {
+        console.fail();
+    }
 }
 
 /// Print the instructions of one control step of `controller`.
@@ -355,15 +363,19 @@ fn count_node(console: &mut Console, counter: &mut InstructionCounter) {
         console.fail();
         return;
     };
-    let sensor = Message::Sensor(SensorState {
-        alpha: COUNT_STATE.alpha,
-        beta: COUNT_STATE.beta,
-        alpha_rate: COUNT_STATE.alpha_rate,
-        beta_rate: COUNT_STATE.beta_rate,
-        seq: 0,
-    })
-    .encode::<bus::CanFrame>(id);
-    let Ok(sensor) = sensor else {
+    // Two frames with different sequence numbers, alternated: a repeated frame is answered
+    // without a control step (a resend), which is not what is counted here.
+    let frame = |seq| {
+        Message::Sensor(SensorState {
+            alpha: COUNT_STATE.alpha,
+            beta: COUNT_STATE.beta,
+            alpha_rate: COUNT_STATE.alpha_rate,
+            beta_rate: COUNT_STATE.beta_rate,
+            seq,
+        })
+        .encode::<bus::CanFrame>(id)
+    };
+    let (Ok(even), Ok(odd)) = (frame(0), frame(1)) else {
         outln!(console, "node: sensor frame does not encode");
         console.fail();
         return;
@@ -388,16 +400,20 @@ fn count_node(console: &mut Console, counter: &mut InstructionCounter) {
             deliver(&mut node, id, Message::Mode(command));
         }
         let before = node.can_mut().transmitted;
+        let before_duplicates = node.duplicate_sensor_frames();
+        let mut flip = false;
         let count = counter.measure(1000, || {
-            node.can_mut().pending = Some(sensor);
+            flip = !flip;
+            node.can_mut().pending = Some(if flip { odd } else { even });
             node.poll();
         });
+        let stepped = node.duplicate_sensor_frames() == before_duplicates;
         let _ = node.can_mut().take_sent();
         let answered = node.can_mut().transmitted.wrapping_sub(before);
         let running = node.mode() == NodeMode::Running && node.controller() == controller;
         let fallback = node.last_output().flags.fallback;
         match count {
-            Ok(n) if running && answered == 1000 && !fallback => outln!(
+            Ok(n) if running && stepped && answered == 1000 && !fallback => outln!(
                 console,
                 "node ({controller:?}): sensor frame -> control step -> actuator frame: \
                  {n} instructions per poll ({} us at 168 MHz, one cycle per instruction)",
@@ -406,8 +422,8 @@ fn count_node(console: &mut Console, counter: &mut InstructionCounter) {
             Ok(_) => {
                 outln!(
                     console,
-                    "node ({controller:?}): not running it, fell back, or not answering \
-                     ({answered} of 1000 answered)"
+                    "node ({controller:?}): not running it, fell back, answered resends, or \
+                     not answering ({answered} of 1000 answered)"
                 );
                 console.fail();
             }
@@ -487,6 +503,8 @@ fn main() -> ! {
             console.fail();
         }
     }
+
+    trained::run(&mut console);
 
     outln!(console, "## report instructions");
     outln!(

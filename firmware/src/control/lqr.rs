@@ -5,48 +5,27 @@
 //! control period); this module only applies them. Also the safe fallback law of
 //! [`super::Nctc`].
 
+pub use neurocan_shared::control::LqrConfig;
+
 use super::{
-    check_gain, check_period, check_torque_limit, non_finite_output, reference_is_finite,
-    saturated_output, ConfigError, Controller, PendulumState, Reference, StepOutput,
+    non_finite_output, reference_is_finite, saturated_output, ConfigError, Controller,
+    PendulumState, Reference, StepOutput,
 };
 
-/// Configuration of [`Lqr`].
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct LqrConfig {
-    /// Gains `K` on `[α, β − β_d, α̇, β̇ − β̇_d]` (the law is `u = −K·x̃`).
-    pub gains: [f32; 4],
-    /// Control period (s) the gains were designed for.
-    pub period: f32,
-    /// Torque saturation (N·m), positive.
-    pub torque_limit: f32,
-}
-
-impl LqrConfig {
-    /// Check every field.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        const NAMES: [&str; 4] = ["k_alpha", "k_beta", "k_alpha_rate", "k_beta_rate"];
-        for (name, gain) in NAMES.iter().zip(self.gains.iter()) {
-            check_gain(name, *gain)?;
-        }
-        check_period(self.period)?;
-        check_torque_limit(self.torque_limit)
-    }
-
-    /// The unsaturated law `−K·x̃`.
-    pub(crate) fn raw_torque(&self, state: &PendulumState, reference: &Reference) -> f32 {
-        let error = [
-            state.alpha,
-            state.beta - reference.beta,
-            state.alpha_rate,
-            state.beta_rate - reference.beta_rate,
-        ];
-        -self
-            .gains
-            .iter()
-            .zip(error.iter())
-            .map(|(k, x)| k * x)
-            .sum::<f32>()
-    }
+/// The unsaturated law `−K·x̃` of `config`.
+pub(crate) fn raw_torque(config: &LqrConfig, state: &PendulumState, reference: &Reference) -> f32 {
+    let error = [
+        state.alpha,
+        state.beta - reference.beta,
+        state.alpha_rate,
+        state.beta_rate - reference.beta_rate,
+    ];
+    -config
+        .gains
+        .iter()
+        .zip(error.iter())
+        .map(|(k, x)| k * x)
+        .sum::<f32>()
 }
 
 /// Four-state feedback controller.
@@ -74,7 +53,7 @@ impl Controller for Lqr {
             return non_finite_output();
         }
         saturated_output(
-            self.config.raw_torque(state, reference),
+            raw_torque(&self.config, state, reference),
             self.config.torque_limit,
         )
     }

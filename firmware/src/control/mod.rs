@@ -13,21 +13,25 @@
 //! - [`lqr`]: state feedback on all four states (gains designed on the host).
 //! - [`nctc`]: neural computed-torque control (`n_CR` then `n_u`), optionally with integral
 //!   action and arm-state feedback, with envelope checks and a safe fallback law.
+//! - [`any`]: [`AnyController`], one of the above built from a [`LawConfig`] (what a
+//!   controller file carries): the type the CAN node and the host experiments both run.
 //!
-//! Every controller is built from a plain configuration struct whose `validate` is checked
-//! by the constructor; a built controller never fails. Each one saturates its torque to
+//! Every controller is built from a plain configuration struct (defined once, in
+//! `neurocan_shared::control`, and re-exported here) whose `validate` is checked by the
+//! constructor; a built controller never fails. Each one saturates its torque to
 //! `±torque_limit` and runs at the fixed period it was configured with (the caller calls
 //! `step` once per period).
 
+pub mod any;
 pub mod lqr;
 pub mod nctc;
 pub mod pd;
 
+pub use any::{AnyController, BuildError, NctcNets};
 pub use lqr::{Lqr, LqrConfig};
-pub use nctc::{InverseNet, Nctc, NctcConfig, SafeLaw};
+pub use nctc::{EnvelopePolicy, InverseNet, Nctc, NctcConfig, SafeLaw};
+pub use neurocan_shared::control::{ConfigError, ControllerId, LawConfig};
 pub use pd::{Pd, PdConfig};
-
-use core::fmt;
 
 /// Measured state of the rotary pendulum.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -95,33 +99,6 @@ pub trait Controller {
     fn reset(&mut self);
 }
 
-/// Why a controller configuration is refused.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[non_exhaustive]
-pub enum ConfigError {
-    /// The control period is not a positive finite number of seconds.
-    Period,
-    /// The torque limit is not a positive finite number of N·m.
-    TorqueLimit,
-    /// A gain (named) is not finite.
-    Gain(&'static str),
-    /// A limit (named) is negative or not a number.
-    Limit(&'static str),
-}
-
-impl fmt::Display for ConfigError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Self::Period => f.write_str("control period must be positive and finite (s)"),
-            Self::TorqueLimit => f.write_str("torque limit must be positive and finite (N·m)"),
-            Self::Gain(name) => write!(f, "gain `{name}` is not finite"),
-            Self::Limit(name) => write!(f, "limit `{name}` must be zero or positive"),
-        }
-    }
-}
-
-impl core::error::Error for ConfigError {}
-
 /// Clip `torque` to `±limit`; the flag says whether it was clipped. A non-finite torque
 /// becomes zero and counts as clipped, so the output is always finite.
 pub fn saturate(torque: f32, limit: f32) -> (f32, bool) {
@@ -162,39 +139,6 @@ pub(crate) fn non_finite_output() -> StepOutput {
     }
 }
 
-pub(crate) fn check_period(period: f32) -> Result<(), ConfigError> {
-    if period.is_finite() && period > 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::Period)
-    }
-}
-
-pub(crate) fn check_torque_limit(limit: f32) -> Result<(), ConfigError> {
-    if limit.is_finite() && limit > 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::TorqueLimit)
-    }
-}
-
-pub(crate) fn check_gain(name: &'static str, gain: f32) -> Result<(), ConfigError> {
-    if gain.is_finite() {
-        Ok(())
-    } else {
-        Err(ConfigError::Gain(name))
-    }
-}
-
-pub(crate) fn check_limit(name: &'static str, limit: f32) -> Result<(), ConfigError> {
-    // `>= 0.0` is false for NaN; +inf is allowed and means "no limit".
-    if limit >= 0.0 {
-        Ok(())
-    } else {
-        Err(ConfigError::Limit(name))
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -206,18 +150,5 @@ mod tests {
         assert_eq!(saturate(-3.0, 1.0), (-1.0, true));
         assert_eq!(saturate(f32::NAN, 1.0), (0.0, true));
         assert_eq!(saturate(f32::INFINITY, 1.0), (0.0, true));
-    }
-
-    #[test]
-    fn config_checks_name_the_field() {
-        assert_eq!(check_period(0.0), Err(ConfigError::Period));
-        assert_eq!(check_period(f32::NAN), Err(ConfigError::Period));
-        assert_eq!(check_torque_limit(-1.0), Err(ConfigError::TorqueLimit));
-        assert_eq!(
-            check_gain("kp", f32::INFINITY),
-            Err(ConfigError::Gain("kp"))
-        );
-        assert_eq!(check_limit("x", f32::NAN), Err(ConfigError::Limit("x")));
-        assert_eq!(check_limit("x", f32::INFINITY), Ok(()));
     }
 }

@@ -17,9 +17,10 @@
 //! that has turned several times must not look like a state outside the envelope. The clipping of
 //! steps 2–3 keeps the acceleration inputs inside the range the nets were trained on (the
 //! host sets the limits from the training data), so an envelope violation means the *state*
-//! left the region the nets know. Then, or when a net output is not finite, the step uses
-//! the configured [`SafeLaw`] instead, raises `envelope_violation` and `fallback`, and
-//! clears the integrator. The integrator also does not accumulate while the torque is
+//! left the region the nets know. Then (with [`EnvelopePolicy::Fallback`], the default), or
+//! when a net output is not finite, the step uses the configured [`SafeLaw`] instead, raises
+//! `envelope_violation` and `fallback`, and clears the integrator; with
+//! [`EnvelopePolicy::FlagOnly`] the nets keep running and only `envelope_violation` is set. The integrator also does not accumulate while the torque is
 //! saturated (anti-windup) and is clamped to `±integral_limit`.
 //!
 //! With arm feedback, the arm follows a reference `α_d, α̇_d` that the controller generates
@@ -35,11 +36,12 @@
 
 use nalgebra::SVector;
 
-use super::lqr::LqrConfig;
+pub use neurocan_shared::control::{EnvelopePolicy, NctcConfig, SafeLaw};
+
+use super::lqr;
 use super::{
-    check_gain, check_limit, check_period, check_torque_limit, non_finite_output,
-    reference_is_finite, saturate, ConfigError, Controller, PendulumState, Reference, StepFlags,
-    StepOutput,
+    non_finite_output, reference_is_finite, saturate, ConfigError, Controller, PendulumState,
+    Reference, StepFlags, StepOutput,
 };
 use crate::nn::Mlp;
 
@@ -50,67 +52,6 @@ pub const ARM_REFERENCE_LEAK: f32 = 0.2;
 /// The inverse nets `n_CR` and `n_u`: inputs `[wanted acceleration, α, β, α̇, β̇]`, one
 /// output, `H` hidden units (thesis: 20).
 pub type InverseNet<const H: usize = 20> = Mlp<5, H, 1>;
-
-/// The law that replaces NCTC when a net's input leaves its training envelope.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum SafeLaw {
-    /// Zero torque.
-    ZeroTorque,
-    /// Four-state feedback with these gains (its period and limit are ignored: the NCTC's
-    /// own apply).
-    Lqr(LqrConfig),
-}
-
-/// Configuration of [`Nctc`].
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct NctcConfig {
-    /// Gain `L0` on `e` (1/s²).
-    pub l0: f32,
-    /// Gain `L1` on `ė` (1/s).
-    pub l1: f32,
-    /// Integral gain `K_i` on `∫e` (1/s³); zero for plain NCTC.
-    pub ki: f32,
-    /// Clamp on `|∫e|` (rad·s); +inf for none.
-    pub integral_limit: f32,
-    /// Arm-state feedback `[k_α, k_α̇]` subtracted from `a` (1/s², 1/s); zero for the
-    /// thesis' NCTC. The host designs them with LQR on the feedback-linearised system.
-    pub arm_gains: [f32; 2],
-    /// Clip on `|a|` (rad/s²): the pendulum accelerations `n_CR` was trained on.
-    pub pendulum_accel_limit: f32,
-    /// Clip on `|α̈_w|` (rad/s²): the arm accelerations `n_u` was trained on.
-    pub arm_accel_limit: f32,
-    /// Control period (s).
-    pub period: f32,
-    /// Torque saturation (N·m), positive.
-    pub torque_limit: f32,
-    /// Law used when a net's input leaves its envelope.
-    pub fallback: SafeLaw,
-}
-
-impl NctcConfig {
-    /// Check every field.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        check_gain("l0", self.l0)?;
-        check_gain("l1", self.l1)?;
-        check_gain("ki", self.ki)?;
-        check_gain("k_alpha", self.arm_gains[0])?;
-        check_gain("k_alpha_rate", self.arm_gains[1])?;
-        check_limit("integral_limit", self.integral_limit)?;
-        check_limit("pendulum_accel_limit", self.pendulum_accel_limit)?;
-        check_limit("arm_accel_limit", self.arm_accel_limit)?;
-        check_period(self.period)?;
-        check_torque_limit(self.torque_limit)?;
-        match &self.fallback {
-            SafeLaw::ZeroTorque => Ok(()),
-            SafeLaw::Lqr(lqr) => LqrConfig {
-                period: self.period,
-                torque_limit: self.torque_limit,
-                ..*lqr
-            }
-            .validate(),
-        }
-    }
-}
 
 /// The neural computed-torque controller.
 #[derive(Clone, Debug, PartialEq)]
@@ -161,7 +102,7 @@ impl<const H: usize> Nctc<H> {
     }
 
     fn arm_feedback(&self) -> bool {
-        self.config.arm_gains != [0.0, 0.0]
+        self.config.has_arm_feedback()
     }
 
     /// Multiply-adds in one step without arm feedback: both nets' forward passes plus the
@@ -203,7 +144,7 @@ impl<const H: usize> Nctc<H> {
         self.integral = 0.0;
         let raw = match &self.config.fallback {
             SafeLaw::ZeroTorque => 0.0,
-            SafeLaw::Lqr(lqr) => lqr.raw_torque(state, reference),
+            SafeLaw::Lqr(gains) => lqr::raw_torque(gains, state, reference),
         };
         let (torque, saturated) = saturate(raw, self.config.torque_limit);
         StepOutput {
@@ -242,8 +183,10 @@ impl<const H: usize> Controller for Nctc<H> {
         let wanted = wanted.clamp(-c.pendulum_accel_limit, c.pendulum_accel_limit);
         let [alpha, beta, alpha_rate, beta_rate] = state.to_array();
         let alpha = wrap_angle(alpha);
+        let fall_back = c.envelope_policy == EnvelopePolicy::Fallback;
         let x_cr = SVector::<f32, 5>::from([wanted, alpha, beta, alpha_rate, beta_rate]);
-        if self.n_cr.envelope_violation(&x_cr).is_some() {
+        let mut outside = self.n_cr.envelope_violation(&x_cr).is_some();
+        if outside && fall_back {
             return self.fallback(state, reference);
         }
         let arm_accel = self.n_cr.predict(&x_cr).x;
@@ -252,7 +195,8 @@ impl<const H: usize> Controller for Nctc<H> {
         }
         let arm_accel = arm_accel.clamp(-c.arm_accel_limit, c.arm_accel_limit);
         let x_u = SVector::<f32, 5>::from([arm_accel, alpha, beta, alpha_rate, beta_rate]);
-        if self.n_u.envelope_violation(&x_u).is_some() {
+        outside |= self.n_u.envelope_violation(&x_u).is_some();
+        if outside && fall_back {
             return self.fallback(state, reference);
         }
         let raw = self.n_u.predict(&x_u).x;
@@ -270,6 +214,7 @@ impl<const H: usize> Controller for Nctc<H> {
             torque,
             flags: StepFlags {
                 saturated,
+                envelope_violation: outside,
                 ..StepFlags::default()
             },
         }
@@ -295,6 +240,7 @@ mod tests {
     use neurocan_shared::model::{decode, Activation, Interval, ModelFile};
 
     use super::*;
+    use crate::control::LqrConfig;
 
     /// A 5-20-1 tanh net computing `≈ Σ coeffs·x` (one hidden unit with a tiny weight,
     /// the output weight undoing it), with the given envelope on every input.
@@ -333,6 +279,7 @@ mod tests {
             period: 0.01,
             torque_limit: 1.0,
             fallback,
+            envelope_policy: EnvelopePolicy::Fallback,
         }
     }
 
@@ -459,6 +406,32 @@ mod tests {
         let mut plain = nctc(0.0, SafeLaw::ZeroTorque);
         plain.step(&PendulumState::default(), &r);
         assert_eq!(plain.arm_reference(), [0.0, 0.0]);
+    }
+
+    #[test]
+    fn flag_only_policy_keeps_the_nets_running_outside_the_envelope() {
+        let mut cfg = config(1.0, LQR);
+        cfg.envelope_policy = EnvelopePolicy::FlagOnly;
+        let mut c = Nctc::new(
+            cfg,
+            linear_net([-0.5, 0.0, 0.0, 0.0, 0.0], 200.0),
+            linear_net([0.01, 0.0, 0.0, 0.0, 0.0], 200.0),
+        )
+        .unwrap();
+        let outside = PendulumState {
+            beta: 0.1,
+            alpha_rate: 300.0,
+            ..PendulumState::default()
+        };
+        let out = c.step(&outside, &Reference::default());
+        assert!(out.flags.envelope_violation && !out.flags.fallback);
+        // The NCTC law, not LQR's −0.2: a = 10·(−0.1) + ki·∫e, α̈ = −0.5 a, u = 0.01 α̈.
+        let wanted = 10.0 * -0.1 + 1.0 * (-0.1 * 0.01);
+        assert!(
+            (out.torque - 0.01 * -0.5 * wanted).abs() < 1e-5,
+            "{}",
+            out.torque
+        );
     }
 
     #[test]

@@ -5,33 +5,12 @@
 //! the thesis observed). The gains are signed: which sign stabilises depends on how a
 //! positive torque accelerates the pendulum in the plant's convention; the host picks them.
 
+pub use neurocan_shared::control::PdConfig;
+
 use super::{
-    check_gain, check_period, check_torque_limit, non_finite_output, reference_is_finite,
-    saturated_output, ConfigError, Controller, PendulumState, Reference, StepOutput,
+    non_finite_output, reference_is_finite, saturated_output, ConfigError, Controller,
+    PendulumState, Reference, StepOutput,
 };
-
-/// Configuration of [`Pd`].
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PdConfig {
-    /// Proportional gain on `e = β_d − β` (N·m/rad, signed).
-    pub kp: f32,
-    /// Derivative gain on `ė = β̇_d − β̇` (N·m·s/rad, signed).
-    pub kd: f32,
-    /// Control period (s).
-    pub period: f32,
-    /// Torque saturation (N·m), positive.
-    pub torque_limit: f32,
-}
-
-impl PdConfig {
-    /// Check every field.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        check_gain("kp", self.kp)?;
-        check_gain("kd", self.kd)?;
-        check_period(self.period)?;
-        check_torque_limit(self.torque_limit)
-    }
-}
 
 /// PD controller on the pendulum angle.
 #[derive(Clone, Debug, PartialEq)]

@@ -6,11 +6,13 @@
 //!
 //! Call [`Node::poll`] often (from the main loop or a CAN interrupt's task). Each call reads
 //! every pending frame, then runs the timers. A sensor frame runs one control step and is
-//! answered at once by an actuator frame with the same sequence number; telemetry (status,
-//! counters, model info) and the heartbeat go out at their fixed periods. Nothing here
-//! allocates, blocks or panics, whatever arrives:
+//! answered at once by an actuator frame with the same sequence number; the same sensor
+//! frame again (a resend after a lost answer) gets the same answer without a second step, so
+//! a retransmission never advances the controller's state. Telemetry (status, counters,
+//! model info) and the heartbeat go out at their fixed periods. Nothing here allocates,
+//! blocks or panics, whatever arrives:
 //!
-//! - **Modes.** `Idle` and `Armed` send zero torque; `Running` runs the selected controller;
+//! - **Modes.** `Idle` and `Armed` send zero torque; `Running` runs the selected law;
 //!   `Stopped` (stop command) and `Fault` (watchdog, bus-off) send zero torque and stay until
 //!   an arm command. Every mode command is acknowledged by an immediate status frame.
 //! - **Watchdog.** Armed or running, once the first sensor frame after the arm command has
@@ -18,14 +20,27 @@
 //!   trips it: mode `Fault`, fault flag set, and a zero-torque actuator frame with the
 //!   watchdog flag is sent at once. (Before the plant's first frame there is nothing to
 //!   watch: an armed node may wait for its plant as long as it takes.)
-//! - **Models.** Two slots per NCTC net ([`ModelRole`]). An upload (begin, ISO-TP data)
-//!   goes to the inactive slot of its role and is checked completely (length, file CRC,
-//!   model decode, kind and shape `Mlp<5, 20, 1>`); commit makes every staged net active in
-//!   one step between two control steps; a failed or aborted upload leaves the active nets
-//!   and the running controller untouched. The node runs PD until NCTC nets are committed.
+//! - **Files.** Two slots per role ([`ModelRole`]): the NCTC nets `n_u` and `n_CR`, and the
+//!   controller file. An upload (begin, ISO-TP data) goes to the inactive slot of its role
+//!   and is checked completely (length, file CRC, decode, kind fits the role, net shape
+//!   `Mlp<5, 20, 1>` or the controller's configuration) before it is staged. Commit makes
+//!   every staged file active in one step between two control steps, and only if every net
+//!   CRC the resulting controller names is the resulting net of its role; otherwise it is
+//!   refused ([`TransferResult::NetMismatch`]) and nothing changes. A commit that would
+//!   change the law of the running controller is refused too ([`TransferResult::Busy`]).
+//!   A failed or aborted upload leaves the active files and the running controller
+//!   untouched.
+//! - **Laws.** Until a controller file is committed the node offers its factory laws
+//!   ([`NodeConfig::pd`], [`NodeConfig::lqr`], [`NodeConfig::nctc`] once both nets are
+//!   there); after that it runs the committed controller's law and refuses to run any other
+//!   (fault flag `CONTROLLER_UNAVAILABLE`).
+//! - **Sensor.** The arm angle arrives wrapped to (−π, π]; [`sensor::SensorDecoder`] counts
+//!   its turns (reset by the arm command).
 //! - **Bad input.** Frames with unknown ids, wrong DLCs or invalid fields, "not available"
 //!   sensor values, receive and transmit errors, error-passive and bus-off are counted and
 //!   reported in telemetry; bus-off also faults the loop.
+
+pub mod sensor;
 
 use core::fmt;
 
@@ -36,13 +51,17 @@ use neurocan_shared::can::{
     IsoTpBytes, Message, ModeCommand, ModelInfo, ModelRole, NodeId, NodeMode, ReferenceSetpoint,
     SensorState, Status, TransferControl, TransferOp, TransferResult, TransferStatus,
 };
+use neurocan_shared::model::controller::{decode_controller, NetCrcs};
 use neurocan_shared::model::{self, DecodeError};
 
-use crate::control::lqr::{Lqr, LqrConfig};
-use crate::control::nctc::{InverseNet, Nctc, NctcConfig};
-use crate::control::pd::{Pd, PdConfig};
-use crate::control::{ConfigError, Controller, PendulumState, Reference, StepOutput};
+use crate::control::lqr::LqrConfig;
+use crate::control::nctc::{InverseNet, NctcConfig};
+use crate::control::pd::PdConfig;
+use crate::control::{
+    AnyController, ConfigError, Controller, LawConfig, NctcNets, Reference, StepOutput,
+};
 use crate::twin;
+use sensor::SensorDecoder;
 
 /// Hidden units of the NCTC nets the node accepts.
 pub const NCTC_HIDDEN: usize = 20;
@@ -89,17 +108,18 @@ pub struct NodeConfig {
     pub heartbeat_period_us: u32,
     /// ISO-TP receiver settings of the model transfer.
     pub isotp: isotp::Config,
-    /// PD law (the default controller).
+    /// Factory PD law (until a controller file is committed).
     pub pd: PdConfig,
-    /// LQR law.
+    /// Factory LQR law (until a controller file is committed).
     pub lqr: LqrConfig,
-    /// NCTC law (runs once both nets are committed).
+    /// Factory NCTC law (until a controller file is committed; runs once both nets are).
     pub nctc: NctcConfig,
 }
 
 impl NodeConfig {
-    /// The twin's controllers at 100 Hz, watchdog after 5 periods, telemetry at 10 Hz,
-    /// heartbeat at 1 Hz, ISO-TP blocks of 8 frames with no separation time.
+    /// The twin's factory controllers (for `twin::PLANT`) at 100 Hz, watchdog after 5
+    /// periods, telemetry at 10 Hz, heartbeat at 1 Hz, ISO-TP blocks of 8 frames with no
+    /// separation time.
     pub const fn new(node: NodeId) -> Self {
         Self {
             node,
@@ -145,15 +165,15 @@ impl fmt::Display for NodeError {
 
 impl core::error::Error for NodeError {}
 
-/// Two slots for one net: the active one and the one uploads go to.
+/// Two slots for one role: the active one and the one uploads go to.
 #[derive(Clone, Debug)]
-struct SlotPair {
-    slots: [Option<InverseNet<NCTC_HIDDEN>>; 2],
+struct SlotPair<T> {
+    slots: [Option<T>; 2],
     active: u8,
     staged: bool,
 }
 
-impl SlotPair {
+impl<T> SlotPair<T> {
     const fn new() -> Self {
         Self {
             slots: [None, None],
@@ -162,13 +182,19 @@ impl SlotPair {
         }
     }
 
-    fn active(&self) -> Option<&InverseNet<NCTC_HIDDEN>> {
+    fn active(&self) -> Option<&T> {
         self.slots
             .get(usize::from(self.active & 1))
             .and_then(Option::as_ref)
     }
 
-    fn inactive_mut(&mut self) -> &mut Option<InverseNet<NCTC_HIDDEN>> {
+    fn inactive(&self) -> Option<&T> {
+        self.slots
+            .get(usize::from((self.active & 1) ^ 1))
+            .and_then(Option::as_ref)
+    }
+
+    fn inactive_mut(&mut self) -> &mut Option<T> {
         let index = usize::from((self.active & 1) ^ 1);
         let [first, second] = &mut self.slots;
         if index == 0 {
@@ -177,6 +203,31 @@ impl SlotPair {
             second
         }
     }
+
+    /// What would be active after a commit: the staged one if there is one.
+    fn after_commit(&self) -> Option<&T> {
+        if self.staged {
+            self.inactive()
+        } else {
+            self.active()
+        }
+    }
+
+    fn commit(&mut self) {
+        if self.staged {
+            self.active ^= 1;
+            self.staged = false;
+        }
+    }
+}
+
+/// A committed or staged controller file: its law and configuration, the nets it names,
+/// and its file CRC.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct ControllerRecord {
+    law: LawConfig,
+    nets: NetCrcs,
+    crc: u32,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -196,6 +247,8 @@ fn bump(counter: &mut u16) {
 /// Map a model decode error to the code the host shows.
 pub fn transfer_result(error: DecodeError) -> TransferResult {
     match error {
+        DecodeError::NotANetwork | DecodeError::NotAController { .. } => TransferResult::WrongRole,
+        DecodeError::BadController(_) => TransferResult::BadController,
         DecodeError::Truncated { .. } => TransferResult::Truncated,
         DecodeError::BadMagic
         | DecodeError::UnsupportedVersion { .. }
@@ -230,10 +283,15 @@ where
     mode: NodeMode,
     controller: ControllerId,
     faults: FaultFlags,
-    pd: Pd,
-    lqr: Lqr,
-    nctc: Option<Nctc<NCTC_HIDDEN>>,
-    nets: [SlotPair; ModelRole::COUNT],
+    /// The selected law, built; `None` until a run command.
+    running: Option<AnyController>,
+    n_u: SlotPair<InverseNet<NCTC_HIDDEN>>,
+    n_cr: SlotPair<InverseNet<NCTC_HIDDEN>>,
+    controller_file: SlotPair<ControllerRecord>,
+    decoder: SensorDecoder,
+    /// The last sensor frame answered and the answer, for resends.
+    last_answer: Option<(SensorState, ActuatorCommand)>,
+    duplicate_sensor_frames: u32,
     transfer: Transfer,
     rx: isotp::Receiver<BUF>,
     reference: Reference,
@@ -261,8 +319,8 @@ where
         if config.period_us == 0 {
             return Err(NodeError::Period);
         }
-        let pd = Pd::new(config.pd).map_err(NodeError::Controller)?;
-        let lqr = Lqr::new(config.lqr).map_err(NodeError::Controller)?;
+        config.pd.validate().map_err(NodeError::Controller)?;
+        config.lqr.validate().map_err(NodeError::Controller)?;
         config.nctc.validate().map_err(NodeError::Controller)?;
         let now = clock.now_us();
         Ok(Self {
@@ -272,10 +330,13 @@ where
             mode: NodeMode::Idle,
             controller: ControllerId::Pd,
             faults: FaultFlags::default(),
-            pd,
-            lqr,
-            nctc: None,
-            nets: [SlotPair::new(), SlotPair::new()],
+            running: None,
+            n_u: SlotPair::new(),
+            n_cr: SlotPair::new(),
+            controller_file: SlotPair::new(),
+            decoder: SensorDecoder::new(),
+            last_answer: None,
+            duplicate_sensor_frames: 0,
             transfer: Transfer::Idle,
             rx: isotp::Receiver::new(config.isotp),
             reference: Reference::default(),
@@ -328,14 +389,32 @@ where
         self.last_output
     }
 
-    /// The file CRC of the active net of `role`, if any.
+    /// The file CRC of the active file of `role` (a net or the controller file), if any.
     pub fn active_crc(&self, role: ModelRole) -> Option<u32> {
-        self.pair(role).active().map(InverseNet::model_crc)
+        match role {
+            ModelRole::InverseDynamics => self.n_u.active().map(InverseNet::model_crc),
+            ModelRole::ComputedReference => self.n_cr.active().map(InverseNet::model_crc),
+            ModelRole::Controller => self.controller_file.active().map(|c| c.crc),
+        }
     }
 
-    /// Whether a net is staged for `role`.
+    /// Whether a file is staged for `role`.
     pub fn staged(&self, role: ModelRole) -> bool {
-        self.pair(role).staged
+        match role {
+            ModelRole::InverseDynamics => self.n_u.staged,
+            ModelRole::ComputedReference => self.n_cr.staged,
+            ModelRole::Controller => self.controller_file.staged,
+        }
+    }
+
+    /// The law of the committed controller file (`None`: the factory laws are offered).
+    pub fn active_law(&self) -> Option<ControllerId> {
+        self.controller_file.active().map(|c| c.law.id())
+    }
+
+    /// Sensor frames answered again without a control step (resends of the last frame).
+    pub fn duplicate_sensor_frames(&self) -> u32 {
+        self.duplicate_sensor_frames
     }
 
     /// The driver, e.g. to inspect a test bus.
@@ -343,19 +422,11 @@ where
         &mut self.can
     }
 
-    fn pair(&self, role: ModelRole) -> &SlotPair {
-        let [n_u, n_cr] = &self.nets;
+    fn slot_info(&self, role: ModelRole) -> (bool, u8) {
         match role {
-            ModelRole::InverseDynamics => n_u,
-            ModelRole::ComputedReference => n_cr,
-        }
-    }
-
-    fn pair_mut(&mut self, role: ModelRole) -> &mut SlotPair {
-        let [n_u, n_cr] = &mut self.nets;
-        match role {
-            ModelRole::InverseDynamics => n_u,
-            ModelRole::ComputedReference => n_cr,
+            ModelRole::InverseDynamics => (self.n_u.staged, self.n_u.active),
+            ModelRole::ComputedReference => (self.n_cr.staged, self.n_cr.active),
+            ModelRole::Controller => (self.controller_file.staged, self.controller_file.active),
         }
     }
 
@@ -363,14 +434,40 @@ where
         ModelRole::ALL
             .into_iter()
             .filter(|r| {
-                let pair = self.pair(*r);
                 if staged {
-                    pair.staged
+                    self.staged(*r)
                 } else {
-                    pair.active().is_some()
+                    self.active_crc(*r).is_some()
                 }
             })
             .fold(0, |mask, r| mask | r.bit())
+    }
+
+    /// The configuration of law `id` this node would run now: the committed controller
+    /// file's if there is one (and it is of that law), else the factory law.
+    fn law_config(&self, id: ControllerId) -> Option<LawConfig> {
+        match self.controller_file.active() {
+            Some(record) => (record.law.id() == id).then_some(record.law),
+            None => match id {
+                ControllerId::Pd => Some(LawConfig::Pd(self.config.pd)),
+                ControllerId::Lqr => Some(LawConfig::Lqr(self.config.lqr)),
+                ControllerId::Nctc => Some(LawConfig::Nctc(self.config.nctc)),
+                ControllerId::NctcIntegral | ControllerId::NctcArm => None,
+            },
+        }
+    }
+
+    /// Law `id` built with the active nets, or `None` if the node cannot run it.
+    fn build(&self, id: ControllerId) -> Option<AnyController> {
+        let law = self.law_config(id)?;
+        let nets = match (self.n_cr.active(), self.n_u.active()) {
+            (Some(n_cr), Some(n_u)) if id.needs_nets() => Some(NctcNets {
+                n_cr: n_cr.clone(),
+                n_u: n_u.clone(),
+            }),
+            _ => None,
+        };
+        AnyController::new(&law, nets).ok()
     }
 
     /// Read every pending frame (up to [`MAX_FRAMES_PER_POLL`]), then run the timers.
@@ -467,11 +564,11 @@ where
     }
 
     fn reset_controllers(&mut self) {
-        self.pd.reset();
-        self.lqr.reset();
-        if let Some(nctc) = self.nctc.as_mut() {
-            nctc.reset();
+        if let Some(running) = self.running.as_mut() {
+            running.reset();
         }
+        self.decoder.reset();
+        self.last_answer = None;
     }
 
     fn on_mode(&mut self, command: ModeCommand) {
@@ -491,15 +588,17 @@ where
             }
             ModeCommand::Run(controller) => {
                 if matches!(self.mode, NodeMode::Armed | NodeMode::Running) {
-                    if controller == ControllerId::Nctc && self.nctc.is_none() {
-                        self.faults.0 |= FaultFlags::CONTROLLER_UNAVAILABLE;
-                    } else {
-                        if self.mode == NodeMode::Armed {
-                            self.last_sensor_us = now;
+                    match self.build(controller) {
+                        None => self.faults.0 |= FaultFlags::CONTROLLER_UNAVAILABLE,
+                        Some(built) => {
+                            if self.mode == NodeMode::Armed {
+                                self.last_sensor_us = now;
+                            }
+                            self.running = Some(built);
+                            self.controller = controller;
+                            self.mode = NodeMode::Running;
+                            self.reset_controllers();
                         }
-                        self.controller = controller;
-                        self.mode = NodeMode::Running;
-                        self.reset_controllers();
                     }
                 }
             }
@@ -532,12 +631,14 @@ where
         self.last_sensor_us = started;
         self.last_seq = sensor.seq;
         self.watchdog_live = matches!(self.mode, NodeMode::Armed | NodeMode::Running);
-        let state = PendulumState {
-            alpha: sensor.alpha,
-            beta: sensor.beta,
-            alpha_rate: sensor.alpha_rate,
-            beta_rate: sensor.beta_rate,
-        };
+        if let Some((last, answer)) = self.last_answer {
+            if same_sensor_frame(&last, &sensor) {
+                self.duplicate_sensor_frames = self.duplicate_sensor_frames.saturating_add(1);
+                self.send(Message::Actuator(answer));
+                return;
+            }
+        }
+        let state = self.decoder.state(&sensor);
         let finite = state.is_finite();
         if !finite {
             bump(&mut self.counters.non_finite_inputs);
@@ -545,14 +646,9 @@ where
         }
         let mut out = StepOutput::default();
         if self.mode == NodeMode::Running {
-            out = match self.controller {
-                ControllerId::Pd => self.pd.step(&state, &self.reference),
-                ControllerId::Lqr => self.lqr.step(&state, &self.reference),
-                ControllerId::Nctc => match self.nctc.as_mut() {
-                    Some(nctc) => nctc.step(&state, &self.reference),
-                    None => StepOutput::default(),
-                },
-            };
+            if let Some(running) = self.running.as_mut() {
+                out = running.step(&state, &self.reference);
+            }
             if !out.torque.is_finite() {
                 out.torque = 0.0;
                 out.flags.non_finite_input = true;
@@ -564,7 +660,7 @@ where
         out.flags.non_finite_input |= !finite;
         self.last_output = out;
         let stopped = matches!(self.mode, NodeMode::Stopped | NodeMode::Fault);
-        self.send(Message::Actuator(ActuatorCommand {
+        let answer = ActuatorCommand {
             torque: out.torque,
             seq: sensor.seq,
             flags: ActuatorFlags {
@@ -577,7 +673,9 @@ where
             },
             controller: self.controller,
             mode: self.mode,
-        }));
+        };
+        self.last_answer = Some((sensor, answer));
+        self.send(Message::Actuator(answer));
         let elapsed = self.clock.now_us().saturating_sub(started);
         if elapsed > u64::from(self.config.period_us) {
             bump(&mut self.status.overruns);
@@ -620,39 +718,62 @@ where
             }
             TransferControl::Commit => {
                 let staged = self.role_mask(true);
-                if staged == 0 {
-                    self.transfer_status(TransferOp::Commit, 0, TransferResult::NoTransfer, 0);
-                    return;
-                }
-                self.commit();
-                self.transfer_status(TransferOp::Commit, staged, TransferResult::Ok, 0);
+                let result = self.commit();
+                self.transfer_status(TransferOp::Commit, staged, result, 0);
             }
             TransferControl::Abort => {
                 self.rx.reset();
                 self.transfer = Transfer::Idle;
-                for pair in &mut self.nets {
-                    pair.staged = false;
-                }
+                self.n_u.staged = false;
+                self.n_cr.staged = false;
+                self.controller_file.staged = false;
                 self.transfer_status(TransferOp::Abort, 0, TransferResult::Ok, 0);
             }
         }
     }
 
-    /// Make every staged net active and rebuild the NCTC from the active nets.
-    fn commit(&mut self) {
-        for pair in &mut self.nets {
-            if pair.staged {
-                pair.active ^= 1;
-                pair.staged = false;
+    /// Make every staged file active, if the result is a consistent set (see the module
+    /// doc), and rebuild the running law from it.
+    fn commit(&mut self) -> TransferResult {
+        if self.role_mask(true) == 0 {
+            return TransferResult::NoTransfer;
+        }
+        let controller = self.controller_file.after_commit().copied();
+        if let Some(record) = &controller {
+            let nets = [
+                (record.nets.n_u, self.n_u.after_commit()),
+                (record.nets.n_cr, self.n_cr.after_commit()),
+            ];
+            for (named, net) in nets {
+                if let Some(crc) = named {
+                    if net.map(InverseNet::model_crc) != Some(crc) {
+                        return TransferResult::NetMismatch;
+                    }
+                }
+            }
+            if self.mode == NodeMode::Running && record.law.id() != self.controller {
+                return TransferResult::Busy;
             }
         }
-        let n_u = self.pair(ModelRole::InverseDynamics).active().cloned();
-        let n_cr = self.pair(ModelRole::ComputedReference).active().cloned();
-        if let (Some(n_u), Some(n_cr)) = (n_u, n_cr) {
-            // The configuration was validated in `new`, so this cannot fail; if it did, the
-            // NCTC stays unavailable and a run command says so.
-            self.nctc = Nctc::new(self.config.nctc, n_cr, n_u).ok();
+        self.n_u.commit();
+        self.n_cr.commit();
+        self.controller_file.commit();
+        if self.mode == NodeMode::Running {
+            // The law is unchanged (checked above) and its files are consistent, so it
+            // builds; a running node that could not rebuild would stop rather than run on.
+            match self.build(self.controller) {
+                Some(mut built) => {
+                    built.reset();
+                    self.running = Some(built);
+                }
+                None => {
+                    self.running = None;
+                    self.mode = NodeMode::Stopped;
+                    self.faults.0 |= FaultFlags::CONTROLLER_UNAVAILABLE;
+                }
+            }
         }
+        TransferResult::Ok
     }
 
     fn on_isotp(&mut self, bytes: IsoTpBytes) {
@@ -710,6 +831,23 @@ where
         let Some(bytes) = self.rx.message() else {
             return TransferResult::NoTransfer;
         };
+        if role == ModelRole::Controller {
+            let view = match decode_controller(bytes) {
+                Ok(view) => view,
+                Err(e) => return transfer_result(e),
+            };
+            if view.crc != file_crc {
+                return TransferResult::CrcMismatch;
+            }
+            let record = ControllerRecord {
+                law: view.header.law,
+                nets: view.header.nets,
+                crc: view.crc,
+            };
+            *self.controller_file.inactive_mut() = Some(record);
+            self.controller_file.staged = true;
+            return TransferResult::Ok;
+        }
         let view = match model::decode(bytes) {
             Ok(view) => view,
             Err(e) => return transfer_result(e),
@@ -721,7 +859,11 @@ where
             Ok(net) => net,
             Err(e) => return transfer_result(e.0),
         };
-        let pair = self.pair_mut(role);
+        let pair = if role == ModelRole::InverseDynamics {
+            &mut self.n_u
+        } else {
+            &mut self.n_cr
+        };
         *pair.inactive_mut() = Some(net);
         pair.staged = true;
         TransferResult::Ok
@@ -758,12 +900,16 @@ where
             self.send_status();
             self.send(Message::Counters(self.counters));
             for role in ModelRole::ALL {
-                let pair = self.pair(role);
+                let (staged, slot) = self.slot_info(role);
                 let info = ModelInfo {
                     role,
-                    active_crc: pair.active().map(InverseNet::model_crc),
-                    staged: pair.staged,
-                    active_slot: pair.active & 1,
+                    active_crc: self.active_crc(role),
+                    staged,
+                    active_slot: slot & 1,
+                    law: match role {
+                        ModelRole::Controller => self.active_law(),
+                        _ => None,
+                    },
                 };
                 self.send(Message::ModelInfo(info));
             }
@@ -780,6 +926,15 @@ where
             self.send(Message::Heartbeat(heartbeat));
         }
     }
+}
+
+/// Whether `b` is the very sensor frame `a` (same sequence number and the same bits).
+fn same_sensor_frame(a: &SensorState, b: &SensorState) -> bool {
+    a.seq == b.seq
+        && a.alpha.to_bits() == b.alpha.to_bits()
+        && a.beta.to_bits() == b.beta.to_bits()
+        && a.alpha_rate.to_bits() == b.alpha_rate.to_bits()
+        && a.beta_rate.to_bits() == b.beta_rate.to_bits()
 }
 
 #[cfg(test)]

@@ -13,6 +13,8 @@ use neurocan_shared::model::ModelFile;
 use proptest::prelude::*;
 
 use super::*;
+use crate::control::{EnvelopePolicy, LawConfig, Lqr, Nctc, Pd, PendulumState, SafeLaw};
+use neurocan_shared::model::controller::{ControllerFile, NetCrcs};
 
 #[derive(Debug)]
 struct MockError(Option<BusState>);
@@ -155,19 +157,76 @@ fn a_sensor_frame_runs_one_pd_step() {
     deliver(&mut node, sensor(0.1, 4));
     let out = actuators(&sent(&mut node));
     let mut pd = Pd::new(twin::PD).unwrap();
+    // The law on the state as the frame carries it (β on a 0.0005 rad grid).
     let state = PendulumState {
-        beta: 0.1,
+        beta: decoded_beta(0.1),
         ..Default::default()
     };
     let expected = pd.step(&state, &Reference::default()).torque;
     assert_eq!(out.len(), 1);
     assert_eq!(out[0].seq, 4);
-    assert!(
-        (out[0].torque - expected).abs() <= 0.0005,
-        "{} vs {expected}",
-        out[0].torque
+    assert_eq!(
+        out[0].torque, expected,
+        "the actuator frame carries the f32 bits"
     );
     assert_eq!(out[0].mode, NodeMode::Running);
+}
+
+fn decoded_beta(beta: f32) -> f32 {
+    let frame: RawFrame = sensor(beta, 0).encode(NODE).unwrap();
+    match Message::decode_frame(&frame).unwrap().1 {
+        Message::Sensor(s) => s.beta,
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn a_resent_sensor_frame_gets_the_same_answer_without_a_second_step() {
+    let (mut node, _) = node();
+    run_pd(&mut node);
+    deliver(&mut node, sensor(0.1, 4));
+    deliver(&mut node, sensor(0.1, 4));
+    let out = actuators(&sent(&mut node));
+    assert_eq!(out.len(), 2);
+    assert_eq!(out[0], out[1]);
+    assert_eq!(node.duplicate_sensor_frames(), 1);
+    // The next frame (another seq, or the same seq with other values) is a new step.
+    deliver(&mut node, sensor(0.1, 5));
+    deliver(&mut node, sensor(0.2, 5));
+    assert_eq!(actuators(&sent(&mut node)).len(), 2);
+    assert_eq!(node.duplicate_sensor_frames(), 1);
+}
+
+#[test]
+fn the_arm_angle_is_counted_across_turns() {
+    // LQR sees the arm angle; a frame pair across ±π must not look like a 2π jump.
+    let (mut node, _) = node();
+    deliver(&mut node, Message::Mode(ModeCommand::Arm));
+    deliver(
+        &mut node,
+        Message::Mode(ModeCommand::Run(ControllerId::Lqr)),
+    );
+    sent(&mut node);
+    let arm = |alpha: f32, seq| {
+        Message::Sensor(SensorState {
+            alpha,
+            beta: 0.0,
+            alpha_rate: 0.0,
+            beta_rate: 0.0,
+            seq,
+        })
+    };
+    deliver(&mut node, arm(3.1, 0));
+    deliver(&mut node, arm(-3.1, 1));
+    let out = actuators(&sent(&mut node));
+    let k_alpha = twin::LQR.gains[0];
+    // u = −k_α·α with α ≈ 3.1 and then α ≈ 2π − 3.1 ≈ 3.18: close, not of opposite sign.
+    assert!(
+        (out[1].torque - -k_alpha * (core::f32::consts::TAU - 3.1)).abs() < 0.01,
+        "{:?}",
+        out
+    );
+    assert!((out[0].torque - -k_alpha * 3.1).abs() < 0.01);
 }
 
 #[test]
@@ -484,6 +543,202 @@ fn stop_is_latched_and_sends_zero_torque_at_once() {
         .any(|m| matches!(m, Message::Status(s) if s.mode == NodeMode::Stopped)));
     deliver(&mut node, Message::Mode(ModeCommand::Idle));
     assert_eq!(node.mode(), NodeMode::Stopped, "idle does not clear a stop");
+}
+
+fn nctc_law(id: ControllerId) -> LawConfig {
+    let mut c = twin::NCTC;
+    match id {
+        ControllerId::NctcIntegral => c.ki = 5.0,
+        ControllerId::NctcArm => c.arm_gains = [1.0, 2.0],
+        _ => {}
+    }
+    c.envelope_policy = EnvelopePolicy::Fallback;
+    c.fallback = SafeLaw::ZeroTorque;
+    LawConfig::nctc_law(id, c).unwrap()
+}
+
+fn controller_file(law: LawConfig, n_u: Option<u32>, n_cr: Option<u32>) -> Vec<u8> {
+    ControllerFile::new("test", "", law, NetCrcs { n_u, n_cr })
+        .to_bytes()
+        .unwrap()
+}
+
+fn send_file(
+    node: &mut TestNode,
+    clock: &TestClock,
+    role: ModelRole,
+    file: &[u8],
+) -> TransferResult {
+    let out = upload(node, clock, role, file, file.len() as u16, crc_of(file));
+    transfer_statuses(&out).last().unwrap().result
+}
+
+fn commit(node: &mut TestNode) -> TransferResult {
+    deliver(node, Message::TransferControl(TransferControl::Commit));
+    let status = transfer_statuses(&sent(node));
+    status.last().unwrap().result
+}
+
+#[test]
+fn a_controller_file_replaces_the_factory_laws_with_its_own() {
+    let (mut node, clock) = node();
+    let (n_u, n_cr) = (net_file("n_u", 20), net_file("n_cr", 20));
+    let law = nctc_law(ControllerId::NctcIntegral);
+    let file = controller_file(law, Some(crc_of(&n_u)), Some(crc_of(&n_cr)));
+    assert_eq!(
+        send_file(&mut node, &clock, ModelRole::InverseDynamics, &n_u),
+        TransferResult::Ok
+    );
+    assert_eq!(
+        send_file(&mut node, &clock, ModelRole::ComputedReference, &n_cr),
+        TransferResult::Ok
+    );
+    assert_eq!(
+        send_file(&mut node, &clock, ModelRole::Controller, &file),
+        TransferResult::Ok
+    );
+    assert_eq!(node.active_law(), None, "staged, not active");
+    assert_eq!(commit(&mut node), TransferResult::Ok);
+    assert_eq!(node.active_law(), Some(ControllerId::NctcIntegral));
+    assert_eq!(node.active_crc(ModelRole::Controller), Some(crc_of(&file)));
+    // Only the committed law runs now; the factory PD is gone.
+    deliver(&mut node, Message::Mode(ModeCommand::Arm));
+    deliver(&mut node, Message::Mode(ModeCommand::Run(ControllerId::Pd)));
+    assert_eq!(node.mode(), NodeMode::Armed);
+    assert!(node.status().faults.has(FaultFlags::CONTROLLER_UNAVAILABLE));
+    deliver(&mut node, Message::Mode(ModeCommand::Arm));
+    deliver(
+        &mut node,
+        Message::Mode(ModeCommand::Run(ControllerId::NctcIntegral)),
+    );
+    assert_eq!(
+        (node.mode(), node.controller()),
+        (NodeMode::Running, ControllerId::NctcIntegral)
+    );
+    // The node runs exactly the law of the file: the same steps as AnyController built
+    // from the same file and nets.
+    sent(&mut node);
+    let view = decode_controller(&file).unwrap();
+    let net = |b: &[u8]| InverseNet::from_model(&model::decode(b).unwrap()).unwrap();
+    let mut reference = AnyController::from_file(
+        &view,
+        Some(NctcNets {
+            n_cr: net(&n_cr),
+            n_u: net(&n_u),
+        }),
+    )
+    .unwrap();
+    for (k, beta) in [0.01f32, 0.02, -0.01].into_iter().enumerate() {
+        deliver(&mut node, sensor(beta, k as u8));
+        let state = PendulumState {
+            beta: decoded_beta(beta),
+            ..Default::default()
+        };
+        let expected = reference.step(&state, &Reference::default());
+        assert_eq!(
+            actuators(&sent(&mut node))[0].torque,
+            expected.torque,
+            "step {k}"
+        );
+    }
+    // Telemetry names the law and the file.
+    let info = ModelInfo {
+        role: ModelRole::Controller,
+        active_crc: Some(crc_of(&file)),
+        staged: false,
+        active_slot: 1,
+        law: Some(ControllerId::NctcIntegral),
+    };
+    clock.now.set(clock.now.get() + 2_000_000_000);
+    node.poll();
+    assert!(sent(&mut node).contains(&Message::ModelInfo(info)));
+}
+
+#[test]
+fn commit_refuses_a_controller_whose_nets_are_not_there_and_keeps_running() {
+    let (mut node, clock) = node();
+    let (n_u, n_cr) = (net_file("n_u", 20), net_file("n_cr", 20));
+    run_pd(&mut node);
+    // A controller naming nets the node does not have.
+    let file = controller_file(nctc_law(ControllerId::Nctc), Some(1), Some(2));
+    assert_eq!(
+        send_file(&mut node, &clock, ModelRole::Controller, &file),
+        TransferResult::Ok
+    );
+    assert_eq!(commit(&mut node), TransferResult::NetMismatch);
+    assert_eq!(node.active_law(), None);
+    assert!(
+        node.staged(ModelRole::Controller),
+        "still staged, for the nets to follow"
+    );
+    assert_eq!(
+        (node.mode(), node.controller()),
+        (NodeMode::Running, ControllerId::Pd)
+    );
+    // The right nets make it consistent, but it would change the running law: Busy.
+    let file = controller_file(
+        nctc_law(ControllerId::Nctc),
+        Some(crc_of(&n_u)),
+        Some(crc_of(&n_cr)),
+    );
+    send_file(&mut node, &clock, ModelRole::InverseDynamics, &n_u);
+    send_file(&mut node, &clock, ModelRole::ComputedReference, &n_cr);
+    send_file(&mut node, &clock, ModelRole::Controller, &file);
+    assert_eq!(commit(&mut node), TransferResult::Busy);
+    assert_eq!(
+        node.active_crc(ModelRole::InverseDynamics),
+        None,
+        "nothing swapped"
+    );
+    deliver(&mut node, Message::Mode(ModeCommand::Stop));
+    assert_eq!(commit(&mut node), TransferResult::Ok);
+    assert_eq!(node.active_law(), Some(ControllerId::Nctc));
+    // New nets alone would break the committed controller's CRCs.
+    let other = net_file("n_u", 20).into_iter().rev().collect::<Vec<u8>>();
+    let mut n_u2 = net_file("n_u2", 20);
+    if n_u2 == other {
+        n_u2.push(0);
+    }
+    send_file(&mut node, &clock, ModelRole::InverseDynamics, &n_u2);
+    assert_eq!(commit(&mut node), TransferResult::NetMismatch);
+    assert_eq!(
+        node.active_crc(ModelRole::InverseDynamics),
+        Some(crc_of(&n_u))
+    );
+}
+
+#[test]
+fn a_file_sent_as_the_wrong_role_is_refused() {
+    let (mut node, clock) = node();
+    let n_u = net_file("n_u", 20);
+    let lqr = controller_file(LawConfig::Lqr(twin::LQR), None, None);
+    assert_eq!(
+        send_file(&mut node, &clock, ModelRole::Controller, &n_u),
+        TransferResult::WrongRole
+    );
+    assert_eq!(
+        send_file(&mut node, &clock, ModelRole::InverseDynamics, &lqr),
+        TransferResult::WrongRole
+    );
+    assert_eq!(
+        send_file(&mut node, &clock, ModelRole::Controller, &lqr),
+        TransferResult::Ok
+    );
+    assert_eq!(commit(&mut node), TransferResult::Ok);
+    deliver(&mut node, Message::Mode(ModeCommand::Arm));
+    deliver(
+        &mut node,
+        Message::Mode(ModeCommand::Run(ControllerId::Lqr)),
+    );
+    assert_eq!(node.controller(), ControllerId::Lqr);
+    let _ = (
+        Lqr::new(twin::LQR),
+        Nctc::new(twin::NCTC, net_from(&n_u), net_from(&n_u)),
+    );
+}
+
+fn net_from(bytes: &[u8]) -> InverseNet {
+    InverseNet::from_model(&model::decode(bytes).unwrap()).unwrap()
 }
 
 proptest! {

@@ -50,6 +50,8 @@ pub struct DbcSignal {
     pub little_endian: bool,
     /// Two's complement.
     pub signed: bool,
+    /// An IEEE-754 single (`SIG_VALTYPE_ … : 1`).
+    pub ieee: bool,
     /// Scale.
     pub factor: f64,
     /// Offset.
@@ -86,6 +88,10 @@ impl DbcSignal {
 
     /// The physical value of the signal in `data`.
     pub fn physical(&self, data: &[u8]) -> f64 {
+        if self.ieee {
+            let bits = (self.raw(data) as u64 & u64::from(u32::MAX)) as u32;
+            return f64::from(f32::from_bits(bits)) * self.factor + self.offset;
+        }
         self.raw(data) as f64 * self.factor + self.offset
     }
 }
@@ -186,6 +192,8 @@ impl Database {
                             size: *s.signal_size(),
                             little_endian: *s.byte_order() == ByteOrder::LittleEndian,
                             signed: *s.value_type() == ValueType::Signed,
+                            ieee: dbc.extended_value_type_for_signal(*m.message_id(), s.name())
+                                == Some(&can_dbc::SignalExtendedValueType::IEEEfloat32Bit),
                             factor: *s.factor(),
                             offset: *s.offset(),
                             min: *s.min(),
@@ -263,11 +271,20 @@ impl Database {
                         d.signed, s.signed
                     ));
                 }
+                if d.ieee != s.ieee {
+                    problems.push(format!(
+                        "{here}: DBC IEEE float {}, Rust {}",
+                        d.ieee, s.ieee
+                    ));
+                }
                 if d.factor != s.factor || d.offset != s.offset {
                     problems.push(format!(
                         "{here}: DBC scaling ({},{}), Rust ({},{})",
                         d.factor, d.offset, s.factor, s.offset
                     ));
+                }
+                if s.ieee {
+                    continue;
                 }
                 let low = s.raw_min() as f64 * s.factor + s.offset;
                 if d.min < low - 1e-9 * low.abs().max(1.0) {
@@ -330,8 +347,9 @@ impl Database {
                 }
                 let value = s.physical(&line.data);
                 // The NaN code (most negative raw value) is allowed below the range.
-                let not_available = s.signed && raw == -(1i64 << (s.size - 1));
-                if !not_available && (value < s.min - 1e-9 || value > s.max + 1e-9) {
+                let not_available = !s.ieee && s.signed && raw == -(1i64 << (s.size - 1));
+                let inside = value >= s.min - 1e-9 && value <= s.max + 1e-9;
+                if !not_available && !inside {
                     problems.push(format!(
                         "{at}: {}.{} = {value} outside [{}, {}]",
                         m.name, s.name, s.min, s.max

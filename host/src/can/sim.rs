@@ -1,19 +1,25 @@
-//! The closed-loop setpoint scenario over a bus, and the firmware node on a thread of the
-//! in-process bus: the same scenario code runs on vcan in the QEMU guest and in-process in
-//! `cargo test`, so their metrics can be compared.
+//! Deployed controllers over a bus: upload and commit the files of a deployment, run one of
+//! its experiments with the plant node in lockstep, and turn the run into the report's
+//! metrics. The same code runs on vcan in the QEMU guest and on the in-process bus in
+//! `cargo test` and `neurocan scenario`, so their torques and metrics can be compared bit for
+//! bit with each other and with the report.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use neurocan_firmware::control::StepFlags;
 use neurocan_firmware::node::{Node, NodeConfig, NodeError};
+use neurocan_firmware::twin::Scenario;
 use neurocan_shared::can::{ControllerId, ModeCommand, ModelRole, NodeId};
-use neurocan_shared::plant::{FurutaPendulum, Integrator};
+use neurocan_shared::plant::{Dynamics, Integrator};
 
 use super::bus::Endpoint;
 use super::tools::{self, PlantOptions, PlantRun, ToolError, UploadReport};
 use super::{CanLink, StdClock};
+use crate::control::deploy::DeployedController;
+use crate::control::sim::Trace;
 
 /// The firmware node running on its own thread, polling an in-process endpoint.
 pub struct NodeThread {
@@ -47,62 +53,86 @@ impl NodeThread {
     }
 }
 
-/// The nets a scenario uploads before it runs NCTC.
-#[derive(Clone, Debug)]
-pub struct NetFiles {
-    /// Inverse dynamics net file.
-    pub n_u: Vec<u8>,
-    /// Computed reference net file.
-    pub n_cr: Vec<u8>,
-}
-
-/// What a scenario did.
-#[derive(Clone, Debug)]
-pub struct ScenarioRun {
-    /// The uploads (n_u, n_cr), if nets were given.
-    pub uploads: Vec<UploadReport>,
-    /// The closed-loop run.
-    pub run: PlantRun,
-}
-
-/// Arm the node, upload and commit `nets` if given, run `controller` against the plant in
-/// lockstep from `options.initial`, then stop the node.
-pub fn setpoint_scenario(
+/// Upload the files of `controller` (its nets first, if it runs nets) and commit them.
+pub fn deploy(
     link: &mut impl CanLink,
     node: NodeId,
-    plant: &FurutaPendulum,
-    controller: ControllerId,
-    nets: Option<&NetFiles>,
-    options: &PlantOptions,
-) -> Result<ScenarioRun, ToolError> {
+    controller: &DeployedController,
+) -> Result<Vec<UploadReport>, ToolError> {
     let mut uploads = Vec::new();
-    if let Some(nets) = nets {
+    if let Some((n_u, n_cr)) = &controller.nets {
         uploads.push(tools::upload(
             link,
             node,
             ModelRole::InverseDynamics,
-            &nets.n_u,
+            n_u,
             |_, _| {},
         )?);
         uploads.push(tools::upload(
             link,
             node,
             ModelRole::ComputedReference,
-            &nets.n_cr,
+            n_cr,
             |_, _| {},
         )?);
-        tools::commit(link, node)?;
     }
-    tools::mode(link, node, ModeCommand::Arm)?;
-    tools::mode(link, node, ModeCommand::Run(controller))?;
-    let run = tools::run_plant(
+    uploads.push(tools::upload(
         link,
         node,
-        plant,
-        &Integrator::DEFAULT,
-        options,
-        |_, _, _| {},
-    )?;
+        ModelRole::Controller,
+        &controller.controller,
+        |_, _| {},
+    )?);
+    tools::commit(link, node)?;
+    Ok(uploads)
+}
+
+/// Arm the node, run `law`, run the plant through `scenario` in lockstep, stop the node.
+pub fn run_scenario<D: Dynamics<4>>(
+    link: &mut impl CanLink,
+    node: NodeId,
+    law: ControllerId,
+    plant: &D,
+    integrator: &Integrator,
+    scenario: &Scenario,
+    reply_timeout: Duration,
+) -> Result<PlantRun, ToolError> {
+    tools::mode(link, node, ModeCommand::Arm)?;
+    tools::mode(link, node, ModeCommand::Run(law))?;
+    let options = PlantOptions {
+        reply_timeout,
+        ..PlantOptions::for_scenario(scenario)
+    };
+    let run = tools::run_plant(link, node, plant, integrator, &options, |_, _, _| {});
     tools::mode(link, node, ModeCommand::Stop)?;
-    Ok(ScenarioRun { uploads, run })
+    run
+}
+
+/// The run as the report's [`Trace`] (time, true state, the scenario's reference, torque and
+/// the flags the actuator frames carried), for [`crate::control::metrics::metrics`].
+pub fn trace_of(run: &PlantRun, scenario: &Scenario, period: f64) -> Trace {
+    let mut trace = Trace {
+        finite: run.states.iter().flatten().all(|v| v.is_finite()),
+        ..Trace::default()
+    };
+    for (k, ((state, torque), command)) in run
+        .states
+        .iter()
+        .zip(&run.torques)
+        .zip(&run.commands)
+        .enumerate()
+    {
+        let t = k as f64 * period;
+        trace.time.push(t);
+        trace.state.push(*state);
+        trace.reference.push(scenario.reference.at(t));
+        trace.torque.push(f64::from(*torque));
+        trace.flags.push(StepFlags {
+            saturated: command.flags.saturated,
+            envelope_violation: command.flags.envelope_violation,
+            fallback: command.flags.fallback,
+            non_finite_input: command.flags.non_finite_input,
+        });
+    }
+    trace
 }

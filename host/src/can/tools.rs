@@ -8,11 +8,12 @@
 use std::time::{Duration, Instant};
 
 use embedded_can::Frame;
+use neurocan_firmware::twin::{reference_through_frame, ReferenceSignal};
 use neurocan_shared::can::isotp::{self, IsoTpError, Sender};
 use neurocan_shared::can::{
-    ActuatorCommand, ControllerId, Counters, EncodeError, FaultFlags, Heartbeat, IsoTpBytes,
-    Message, ModeCommand, ModelInfo, ModelRole, NodeId, NodeMode, RawFrame, ReferenceSetpoint,
-    SensorState, Status, TransferControl, TransferOp, TransferResult, TransferStatus,
+    ActuatorCommand, Counters, EncodeError, FaultFlags, Heartbeat, IsoTpBytes, Message,
+    ModeCommand, ModelInfo, ModelRole, NodeId, NodeMode, RawFrame, ReferenceSetpoint, SensorState,
+    Status, TransferControl, TransferOp, TransferResult, TransferStatus,
 };
 use neurocan_shared::plant::{Dynamics, Integrator};
 
@@ -386,8 +387,9 @@ pub struct PlantOptions {
     pub lockstep: bool,
     /// Initial state `[α, β, α̇, β̇]`.
     pub initial: [f64; 4],
-    /// A reference to send before the run.
-    pub reference: Option<ReferenceSetpoint>,
+    /// The reference: sent once before the run when it is constant, before every sensor
+    /// frame when it varies (`None`: none sent, the node keeps its own).
+    pub reference: Option<ReferenceSignal>,
     /// Lockstep: how long to wait for the actuator frame before resending the sensor frame.
     /// Keep it below the node's watchdog bound, or a lost frame trips the watchdog.
     pub reply_timeout: Duration,
@@ -408,6 +410,18 @@ impl Default for PlantOptions {
     }
 }
 
+impl PlantOptions {
+    /// Lockstep options that run `scenario` (its initial state, reference and length).
+    pub fn for_scenario(scenario: &neurocan_firmware::twin::Scenario) -> Self {
+        Self {
+            steps: scenario.steps,
+            initial: scenario.initial,
+            reference: Some(scenario.reference),
+            ..Self::default()
+        }
+    }
+}
+
 /// One run of the plant node.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct PlantRun {
@@ -424,6 +438,8 @@ pub struct PlantRun {
     pub stale: u32,
     /// Sensor values sent as "not available" because they left the signal's range.
     pub out_of_range: u32,
+    /// Real time: sensor frame sent to actuator frame received, per answered period.
+    pub latencies: Vec<Duration>,
     /// Wall time of the run.
     pub elapsed: Duration,
 }
@@ -469,30 +485,22 @@ impl PlantRun {
     }
 }
 
-/// The sensor frame for plant state `x`: β wrapped to (−π, π], a value outside its signal's
-/// range sent as "not available". Returns the frame and whether a value was out of range.
-pub fn sensor_message(x: &[f64; 4], seq: u8) -> (SensorState, bool) {
-    let beta = libm::remainder(x[1], 2.0 * std::f64::consts::PI);
-    let mut clipped = false;
-    let mut fit = |v: f64, limit: f64| {
-        if v.is_finite() && v.abs() < limit {
-            v as f32
-        } else {
-            clipped = true;
-            f32::NAN
-        }
-    };
-    let state = SensorState {
-        alpha: fit(x[0], 16.38),
-        beta: fit(beta, 4.09),
-        alpha_rate: fit(x[2], 81.9),
-        beta_rate: fit(x[3], 81.9),
-        seq,
-    };
-    (state, clipped)
+/// The reference frame for `signal` at time `t`.
+fn reference_message(signal: &ReferenceSignal, t: f64) -> Result<ReferenceSetpoint, ToolError> {
+    let r = signal.at(t);
+    // The same check the twin loop makes: the values must fit the frame.
+    reference_through_frame(&r).ok_or(ToolError::Encode(EncodeError::OutOfRange {
+        signal: "Reference",
+    }))?;
+    Ok(ReferenceSetpoint {
+        beta: r.beta as f32,
+        beta_rate: r.beta_rate as f32,
+        beta_accel: r.beta_accel as f32,
+    })
 }
 
-/// Run the plant as a bus node for `node`: publish the sensor state, apply the torque.
+/// Run the plant as a bus node for `node`: publish the sensor state (the frame of
+/// `SensorState::from_plant_state`, as the twin loop sends it), apply the torque.
 /// `on_step` sees every period (for a live display).
 pub fn run_plant<D: Dynamics<4>>(
     link: &mut impl CanLink,
@@ -504,16 +512,21 @@ pub fn run_plant<D: Dynamics<4>>(
 ) -> Result<PlantRun, ToolError> {
     let start = Instant::now();
     let mut run = PlantRun::default();
-    if let Some(r) = options.reference {
-        send(link, node, Message::Reference(r))?;
+    let period_s = integrator.sample_period();
+    if let Some(r) = options.reference.filter(|r| !r.varies()) {
+        send(link, node, Message::Reference(reference_message(&r, 0.0)?))?;
     }
-    let period = Duration::from_secs_f64(integrator.sample_period());
+    let period = Duration::from_secs_f64(period_s);
     let mut state = options.initial;
     let mut held = ActuatorCommand::default();
     let mut next_tick = Instant::now();
     for step in 0..options.steps {
         let seq = step as u8;
-        let (sensor, clipped) = sensor_message(&state, seq);
+        if let Some(r) = options.reference.filter(ReferenceSignal::varies) {
+            let t = f64::from(step) * period_s;
+            send(link, node, Message::Reference(reference_message(&r, t)?))?;
+        }
+        let (sensor, clipped) = SensorState::from_plant_state(&state, seq);
         run.out_of_range += u32::from(clipped);
         let answer = if options.lockstep {
             let mut answer = None;
@@ -540,6 +553,7 @@ pub fn run_plant<D: Dynamics<4>>(
                 timeout: options.reply_timeout * (options.retries + 1),
             })?
         } else {
+            let sent_at = Instant::now();
             send(link, node, Message::Sensor(sensor))?;
             next_tick += period;
             let mut fresh = None;
@@ -551,9 +565,10 @@ pub fn run_plant<D: Dynamics<4>>(
                 let Some(frame) = link.recv(left)? else { break };
                 if let Ok((from, Message::Actuator(a))) = Message::decode_frame(&frame) {
                     if from == node {
-                        if a.seq == seq {
+                        if a.seq == seq && fresh.is_none() {
+                            run.latencies.push(sent_at.elapsed());
                             fresh = Some(a);
-                        } else {
+                        } else if a.seq != seq {
                             run.stale += 1;
                         }
                     }
@@ -589,9 +604,4 @@ pub fn describe(frame: &RawFrame) -> String {
         Ok((node, message)) => format!("{id} [{}] {data:<24} {node}: {message:?}", frame.dlc()),
         Err(e) => format!("{id} [{}] {data:<24} not NeuroCAN: {e}", frame.dlc()),
     }
-}
-
-/// The controller named `name` (`pd`, `nctc`, `lqr`).
-pub fn controller_by_name(name: &str) -> Option<ControllerId> {
-    ControllerId::ALL.into_iter().find(|c| c.name() == name)
 }

@@ -1,24 +1,32 @@
-//! `neurocan upload|commit|abort|mode|status|monitor|record|plant|nets|check-log|scenario`:
-//! the CAN tools on a SocketCAN interface (and the setpoint scenario in-process).
+//! `neurocan upload|commit|abort|mode|status|monitor|record|plant|deploy|nets|check-log|
+//! scenario|twin`: the CAN tools on a SocketCAN interface, the in-process scenario and the
+//! host twin of a deployment.
 //!
-//! Closed-loop runs print one `METRICS key=value …` line, which `cargo xtask hil` compares
-//! between the vcan guest and the in-process run.
+//! Closed-loop runs print one `METRICS key=value …` line (numbers in full precision, and the
+//! CRC-32 of the torque sequence's bits), which `cargo xtask hil` compares between the vcan
+//! guest, the in-process run and the report.
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
+use clap::builder::{PossibleValuesParser, TypedValueParser};
 use clap::{Args, Subcommand};
+use neurocan_firmware::control::AnyController;
 use neurocan_firmware::node::NodeConfig;
-use neurocan_firmware::twin;
-use neurocan_shared::can::{ModeCommand, ModelRole, NodeId, ReferenceSetpoint};
-use neurocan_shared::plant::{furuta_set, FurutaPendulum, Integrator};
+use neurocan_firmware::twin::{self, Header};
+use neurocan_shared::can::{ControllerId, ModeCommand, ModelRole, NodeId};
+use neurocan_shared::model::{self, controller::decode_controller, NetworkKind};
+use neurocan_shared::plant::{furuta_set, FurutaPendulum};
 
 use crate::can::bus::Bus;
 use crate::can::dbc::{default_path, Database};
-use crate::can::sim::{setpoint_scenario, spawn_node, NetFiles};
-use crate::can::tools::{self, controller_by_name, PlantOptions, PlantRun};
+use crate::can::sim::{deploy, run_scenario, spawn_node, trace_of};
+use crate::can::tools::{self, PlantOptions, PlantRun};
 use crate::can::{log, nets, CanLink, SocketLink};
+use crate::control::deploy::{DeployedController, Deployment};
+use crate::control::experiment::{Experiment, Plant};
+use crate::control::metrics::{metrics, Metrics};
 
 /// Interface and node, common to every CAN tool.
 #[derive(Debug, Args, Clone)]
@@ -37,84 +45,169 @@ impl Target {
     }
 
     fn open(&self) -> Result<(SocketLink, NodeId)> {
-        Ok((SocketLink::open(&self.interface)?, self.node()?))
+        let node = self.node()?;
+        Ok((SocketLink::open(&self.interface)?, node))
     }
 }
 
-/// How the plant runs.
+fn law_parser() -> impl TypedValueParser<Value = ControllerId> {
+    PossibleValuesParser::new(ControllerId::ALL.map(ControllerId::name))
+        .map(|name| ControllerId::from_name(&name).unwrap_or_default())
+}
+
+fn experiment_parser() -> impl TypedValueParser<Value = Experiment> {
+    PossibleValuesParser::new(Experiment::ALL.map(Experiment::name))
+        .map(|name| Experiment::from_name(&name).unwrap_or(Experiment::Setpoint))
+}
+
+fn role_parser() -> impl TypedValueParser<Value = ModelRole> {
+    PossibleValuesParser::new(ModelRole::ALL.map(ModelRole::name)).map(|name| {
+        ModelRole::ALL
+            .into_iter()
+            .find(|r| r.name() == name)
+            .unwrap_or(ModelRole::Controller)
+    })
+}
+
+/// Where the plant node's plant and experiment come from.
 #[derive(Debug, Args, Clone)]
 pub struct PlantArgs {
-    /// Control periods to run.
-    #[arg(long, default_value_t = 300)]
-    steps: u32,
-    /// Real time (one sensor frame per 10 ms) instead of lockstep.
+    /// A folder written by `neurocan train`: its plant, integrator and experiments.
+    #[arg(long, conflicts_with_all = ["config", "plant"])]
+    dir: Option<PathBuf>,
+    /// A training config: the plant, integrator and experiments it defines.
+    #[arg(long, conflicts_with = "plant")]
+    config: Option<PathBuf>,
+    /// Which experiment of --dir or --config to run.
+    #[arg(long, value_parser = experiment_parser())]
+    experiment: Option<Experiment>,
+    /// Without --dir or --config: a built-in Furuta parameter set, a 0.1 rad tilt, 300
+    /// periods (the factory controllers' plant by default).
+    #[arg(long, default_value = twin::PLANT_NAME)]
+    plant: String,
+    /// Control periods to run (default: the experiment's).
+    #[arg(long)]
+    steps: Option<u32>,
+    /// Real time (one sensor frame per period) instead of lockstep.
     #[arg(long)]
     realtime: bool,
-    /// Initial pendulum angle β (rad).
-    #[arg(long, default_value_t = 0.1)]
-    initial_beta: f64,
-    /// Reference angle β_d (rad) sent before the run.
-    #[arg(long)]
-    reference: Option<f32>,
-    /// Plant: `twin` (the plant the node's built-in gains are designed for) or a built-in
-    /// Furuta parameter set.
-    #[arg(long, default_value = TWIN_PLANT)]
-    plant: String,
+}
+
+/// A plant, its integrator and the run options.
+struct PlantSetup {
+    plant: Plant,
+    options: PlantOptions,
+    scenario: Option<twin::Scenario>,
 }
 
 impl PlantArgs {
-    fn plant(&self) -> Result<FurutaPendulum> {
-        plant_model(&self.plant)
-    }
-
-    fn options(&self) -> PlantOptions {
-        PlantOptions {
-            steps: self.steps,
-            lockstep: !self.realtime,
-            initial: [0.0, self.initial_beta, 0.0, 0.0],
-            reference: self.reference.map(|beta| ReferenceSetpoint {
-                beta,
-                ..Default::default()
-            }),
-            ..PlantOptions::default()
+    fn setup(&self) -> Result<PlantSetup> {
+        let (plant, scenario) = match (&self.dir, &self.config) {
+            (Some(dir), _) => {
+                let d = Deployment::load(dir)?;
+                let experiment = self.experiment.context("--dir needs --experiment")?;
+                (
+                    d.plant().map_err(anyhow::Error::msg)?,
+                    Some(d.scenario(experiment)),
+                )
+            }
+            (None, Some(path)) => {
+                let config = crate::pipeline::ExperimentConfig::from_file(path)?;
+                let params = config
+                    .plant
+                    .params
+                    .as_ref()
+                    .map(|p| config.base_dir.join(p));
+                let (pendulum, _) =
+                    crate::plant::furuta(Some(&config.plant.name), params.as_deref())?;
+                let pendulum = FurutaPendulum::new(*pendulum.params())
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+                let settings =
+                    crate::control::pipeline_stage::experiment_settings(&config, &pendulum)?;
+                let experiment = self.experiment.context("--config needs --experiment")?;
+                let case = crate::control::experiment::Case::nominal();
+                let plant = Plant::new(
+                    *pendulum.params(),
+                    settings.period,
+                    settings.substeps,
+                    "nominal",
+                )?;
+                (plant, Some(experiment.scenario(&settings, &case)))
+            }
+            (None, None) => {
+                let params = furuta_set(&self.plant)
+                    .with_context(|| {
+                        format!("--plant {}: not a built-in parameter set", self.plant)
+                    })?
+                    .params;
+                (Plant::new(params, 0.01, 10, "nominal")?, None)
+            }
+        };
+        let mut options = match &scenario {
+            Some(s) => PlantOptions::for_scenario(s),
+            None => PlantOptions::default(),
+        };
+        if let Some(steps) = self.steps {
+            options.steps = steps;
         }
+        options.lockstep = !self.realtime;
+        Ok(PlantSetup {
+            plant,
+            options,
+            scenario,
+        })
     }
 }
 
 /// The CAN subcommands.
 #[derive(Debug, Subcommand)]
 pub enum CanCommand {
-    /// Upload a model file into the node's inactive slot for a role (n_u or n_cr).
+    /// Upload a model or controller file into the node's inactive slot of its role.
+    ///
+    /// The role follows from the file: a controller file is the controller; a net named
+    /// n_u or n_cr (as `neurocan train` writes them) is that net. --role must agree.
     Upload {
         #[command(flatten)]
         target: Target,
-        /// Which net: n_u (inverse dynamics) or n_cr (computed reference).
-        #[arg(long)]
-        role: String,
-        /// The model file.
+        /// The role (default: from the file).
+        #[arg(long, value_parser = role_parser())]
+        role: Option<ModelRole>,
+        /// The model or controller file.
         file: PathBuf,
         /// Flip the bits of this byte before sending (fault test: the node must refuse).
         #[arg(long)]
         corrupt_byte: Option<usize>,
     },
-    /// Make every staged net active.
+    /// Make every staged file active (refused if the set would be inconsistent).
     Commit {
         #[command(flatten)]
         target: Target,
     },
-    /// Drop the transfer in progress and every staged net.
+    /// Drop the transfer in progress and every staged file.
     Abort {
         #[command(flatten)]
         target: Target,
     },
-    /// Send a mode command: idle, arm, run-pd, run-nctc, run-lqr, stop.
+    /// Upload a deployed controller's nets and controller file and commit them.
+    Deploy {
+        #[command(flatten)]
+        target: Target,
+        /// A folder written by `neurocan train`.
+        #[arg(long)]
+        dir: PathBuf,
+        /// The law.
+        #[arg(long, value_parser = law_parser())]
+        law: ControllerId,
+    },
+    /// Send a mode command: idle, arm, stop, or run-LAW (run-pd, run-nctc, run-lqr,
+    /// run-nctc-i, run-nctc-arm).
     Mode {
         #[command(flatten)]
         target: Target,
         /// The command.
         command: String,
     },
-    /// Show the node's status, counters, models and heartbeat.
+    /// Show the node's status, counters, files and heartbeat.
     Status {
         #[command(flatten)]
         target: Target,
@@ -147,14 +240,17 @@ pub enum CanCommand {
         target: Target,
         #[command(flatten)]
         plant: PlantArgs,
+        /// Write the torques the plant applied (one f32 bit pattern per line).
+        #[arg(long)]
+        torques: Option<PathBuf>,
     },
-    /// Write NCTC nets built from the plant's linearisation (n_u.ncan, n_cr.ncan).
+    /// Write NCTC nets built from a plant's linearisation (n_u.ncan, n_cr.ncan).
     Nets {
         /// Output directory.
         #[arg(long, short)]
         out: PathBuf,
-        /// Plant: `twin` or a built-in Furuta parameter set.
-        #[arg(long, default_value = TWIN_PLANT)]
+        /// A built-in Furuta parameter set.
+        #[arg(long, default_value = twin::PLANT_NAME)]
         plant: String,
     },
     /// Check a candump -L log against the DBC and the decoder.
@@ -165,39 +261,35 @@ pub enum CanCommand {
         #[arg(long)]
         dbc: Option<PathBuf>,
     },
-    /// The setpoint scenario (upload, commit, arm, run, plant, stop) on the in-process bus.
+    /// Deploy a controller of a `neurocan train` folder on the firmware node over the
+    /// in-process bus and run one experiment in lockstep against the report's plant.
     Scenario {
-        /// Controller: pd, nctc or lqr.
-        #[arg(long, default_value = "pd")]
-        controller: String,
-        /// Upload these two nets (n_u, n_cr) first.
-        #[arg(long, num_args = 2)]
-        nets: Vec<PathBuf>,
-        #[command(flatten)]
-        plant: PlantArgs,
+        /// A folder written by `neurocan train`.
+        #[arg(long, default_value = "out")]
+        dir: PathBuf,
+        /// The law.
+        #[arg(long, value_parser = law_parser())]
+        law: ControllerId,
+        /// The experiment.
+        #[arg(long, value_parser = experiment_parser(), default_value = "setpoint")]
+        experiment: Experiment,
+        /// Fail unless the metrics equal the report's row for this controller.
+        #[arg(long)]
+        check_report: bool,
+        /// Write the torques (one f32 bit pattern per line).
+        #[arg(long)]
+        torques: Option<PathBuf>,
     },
-}
-
-/// The name of the twin's plant, the one the node's built-in gains are designed for.
-const TWIN_PLANT: &str = "twin";
-
-/// The plant called `name`: `twin` or a built-in Furuta set.
-fn plant_model(name: &str) -> Result<FurutaPendulum> {
-    let params = if name == TWIN_PLANT {
-        twin::PLANT
-    } else {
-        furuta_set(name)
-            .with_context(|| format!("--plant {name}: expected {TWIN_PLANT} or a built-in set"))?
-            .params
-    };
-    FurutaPendulum::new(params).map_err(|e| anyhow::anyhow!("plant {name}: {e:?}"))
-}
-
-fn role(name: &str) -> Result<ModelRole> {
-    ModelRole::ALL
-        .into_iter()
-        .find(|r| r.name() == name)
-        .with_context(|| format!("--role {name}: expected n_u or n_cr"))
+    /// The closed loop of every controller of a `neurocan train` folder on the host twin
+    /// (the firmware's loop), printed as the Cortex-M4 image prints it.
+    Twin {
+        /// A folder written by `neurocan train`.
+        #[arg(long, default_value = "out")]
+        dir: PathBuf,
+        /// Also write the Rust module the QEMU image embeds (plant, scenarios, files).
+        #[arg(long)]
+        emit_rust: Option<PathBuf>,
+    },
 }
 
 fn mode_command(name: &str) -> Result<ModeCommand> {
@@ -208,24 +300,115 @@ fn mode_command(name: &str) -> Result<ModeCommand> {
         other => {
             let controller = other
                 .strip_prefix("run-")
-                .and_then(controller_by_name)
+                .and_then(ControllerId::from_name)
                 .with_context(|| {
-                    format!("mode {other}: expected idle, arm, run-pd, run-nctc, run-lqr or stop")
+                    format!(
+                        "mode {other}: expected idle, arm, stop or run-LAW with LAW one of {}",
+                        ControllerId::ALL.map(ControllerId::name).join(", ")
+                    )
                 })?;
             ModeCommand::Run(controller)
         }
     })
 }
 
+/// The role of `file`'s contents: the controller, or the net its name says.
+fn role_of(path: &Path, file: &[u8], asked: Option<ModelRole>) -> Result<ModelRole> {
+    let found = match model::file_kind(file) {
+        Ok(NetworkKind::Controller) => Some(ModelRole::Controller),
+        Ok(_) => model::decode(file).ok().and_then(|view| {
+            ModelRole::NETS
+                .into_iter()
+                .find(|r| r.name() == view.header.name)
+        }),
+        // A damaged file: the node says why; the role must be given.
+        Err(_) => None,
+    };
+    match (found, asked) {
+        (Some(f), Some(a)) if f != a => bail!(
+            "{}: the file is {}, not {} (--role)",
+            path.display(),
+            f.name(),
+            a.name()
+        ),
+        (Some(f), _) => Ok(f),
+        (None, Some(a)) => Ok(a),
+        (None, None) => bail!(
+            "{}: cannot tell the role from the file; give --role {}",
+            path.display(),
+            ModelRole::ALL.map(ModelRole::name).join("|")
+        ),
+    }
+}
+
+/// CRC-32 of the torques' bit patterns, in order: equal CRCs, equal torques.
+fn torques_crc(torques: &[f32]) -> u32 {
+    let bytes: Vec<u8> = torques
+        .iter()
+        .flat_map(|t| t.to_bits().to_le_bytes())
+        .collect();
+    model::FILE_CRC.checksum(&bytes)
+}
+
+fn write_torques(path: &Path, torques: &[f32]) -> Result<()> {
+    let text: String = torques
+        .iter()
+        .map(|t| format!("{:08x}\n", t.to_bits()))
+        .collect();
+    crate::fs::write_atomic(path, text.as_bytes())
+        .with_context(|| format!("{}: cannot write", path.display()))
+}
+
 fn read(path: &PathBuf) -> Result<Vec<u8>> {
     std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))
 }
 
-fn print_metrics(run: &PlantRun) {
+fn print_metrics(run: &PlantRun, metrics: Option<&Metrics>) {
     let m = run.metrics();
+    print!(
+        "METRICS steps={} max_abs_beta={:?} final_abs_beta={:?} rms_beta={:?} rms_torque={:?} \
+         torques_crc={:#010x} lost={} stale={} steps_per_s={:.1}",
+        m.steps,
+        m.max_abs_beta,
+        m.final_abs_beta,
+        m.rms_beta,
+        m.rms_torque,
+        torques_crc(&run.torques),
+        run.lost,
+        run.stale,
+        run.steps_per_second()
+    );
+    if let Some(m) = metrics {
+        print!(
+            " stayed_up={} settling_s={} rms_error_deg={:?} arm_drift={:?} peak_torque={:?}",
+            m.stayed_up,
+            m.settling_time
+                .map_or("never".to_owned(), |t| format!("{t:?}")),
+            m.rms_error_deg,
+            m.arm_drift,
+            m.peak_torque
+        );
+    }
+    println!();
+}
+
+/// `LATENCY` line of a real-time run: sensor frame to actuator frame, and the periods
+/// without a fresh answer (deadline misses).
+fn print_latency(run: &PlantRun) {
+    let mut us: Vec<u128> = run.latencies.iter().map(Duration::as_micros).collect();
+    us.sort_unstable();
+    let at = |q: f64| {
+        us.get(((us.len() as f64 - 1.0) * q).round().max(0.0) as usize)
+            .copied()
+            .unwrap_or(0)
+    };
     println!(
-        "METRICS steps={} max_abs_beta={:.6} final_abs_beta={:.6} rms_beta={:.6} rms_torque={:.6} lost={} stale={} steps_per_s={:.1}",
-        m.steps, m.max_abs_beta, m.final_abs_beta, m.rms_beta, m.rms_torque, run.lost, run.stale, run.steps_per_second()
+        "LATENCY answered={} p50_us={} p99_us={} max_us={} deadline_misses={}",
+        us.len(),
+        at(0.5),
+        at(0.99),
+        us.last().copied().unwrap_or(0),
+        run.lost
     );
 }
 
@@ -250,12 +433,12 @@ pub fn run(command: CanCommand) -> Result<()> {
     match command {
         CanCommand::Upload {
             target,
-            role: name,
+            role,
             file,
             corrupt_byte,
         } => {
-            let (mut link, node) = target.open()?;
             let mut bytes = read(&file)?;
+            let role = role_of(&file, &bytes, role)?;
             if let Some(at) = corrupt_byte {
                 let len = bytes.len();
                 let byte = bytes
@@ -263,22 +446,15 @@ pub fn run(command: CanCommand) -> Result<()> {
                     .with_context(|| format!("--corrupt-byte {at}: the file has {len} bytes"))?;
                 *byte ^= 0xFF;
             }
+            let (mut link, node) = target.open()?;
             let bar = indicatif::ProgressBar::new(bytes.len() as u64);
-            let report = tools::upload(&mut link, node, role(&name)?, &bytes, |sent, _| {
+            let report = tools::upload(&mut link, node, role, &bytes, |sent, _| {
                 bar.set_position(sent as u64)
             });
             bar.finish_and_clear();
             let report =
                 report.with_context(|| format!("upload of {} to {node}", file.display()))?;
-            println!(
-                "UPLOAD file={} bytes={} data_frames={} flow_frames={} crc={:#010x} seconds={:.4}",
-                file.display(),
-                report.bytes,
-                report.data_frames,
-                report.flow_frames,
-                report.file_crc,
-                report.elapsed.as_secs_f64()
-            );
+            print_upload(&file.display().to_string(), role, &report);
         }
         CanCommand::Commit { target } => {
             let (mut link, node) = target.open()?;
@@ -290,9 +466,25 @@ pub fn run(command: CanCommand) -> Result<()> {
             tools::abort(&mut link, node)?;
             println!("ABORT ok");
         }
-        CanCommand::Mode { target, command } => {
+        CanCommand::Deploy { target, dir, law } => {
+            let deployment = Deployment::load(&dir)?;
+            let controller = deployment.controller(&dir, law)?;
             let (mut link, node) = target.open()?;
-            let status = tools::mode(&mut link, node, mode_command(&command)?)?;
+            let uploads = deploy(&mut link, node, &controller)
+                .with_context(|| format!("deploy {} to {node}", law.name()))?;
+            for (u, role) in uploads.iter().zip(deployed_roles(&controller)) {
+                print_upload(&dir.display().to_string(), role, u);
+            }
+            println!(
+                "DEPLOY law={} crc={}",
+                law.name(),
+                controller.entry.file.crc
+            );
+        }
+        CanCommand::Mode { target, command } => {
+            let command = mode_command(&command)?;
+            let (mut link, node) = target.open()?;
+            let status = tools::mode(&mut link, node, command)?;
             println!(
                 "MODE {} controller={} faults={:#04x}",
                 status.mode.name(),
@@ -301,6 +493,9 @@ pub fn run(command: CanCommand) -> Result<()> {
             );
         }
         CanCommand::Status { target, timeout } => {
+            if !(timeout.is_finite() && timeout > 0.0 && timeout <= 3600.0) {
+                bail!("--timeout {timeout}: expected seconds in (0, 3600]");
+            }
             let (mut link, node) = target.open()?;
             let report = tools::status(&mut link, node, Duration::from_secs_f64(timeout))?;
             if let Some(s) = report.status {
@@ -316,15 +511,20 @@ pub fn run(command: CanCommand) -> Result<()> {
                 );
             }
             for info in report.models.iter().flatten() {
+                let law = match (info.role, info.law) {
+                    (ModelRole::Controller, Some(law)) => format!(" law={}", law.name()),
+                    (ModelRole::Controller, None) => " law=factory".to_owned(),
+                    _ => String::new(),
+                };
                 match info.active_crc {
                     Some(crc) => println!(
-                        "MODEL role={} active_crc={crc:#010x} slot={} staged={}",
+                        "MODEL role={} active_crc={crc:#010x} slot={} staged={}{law}",
                         info.role.name(),
                         info.active_slot,
                         info.staged
                     ),
                     None => println!(
-                        "MODEL role={} active=none staged={}",
+                        "MODEL role={} active=none staged={}{law}",
                         info.role.name(),
                         info.staged
                     ),
@@ -358,25 +558,44 @@ pub fn run(command: CanCommand) -> Result<()> {
                 .with_context(|| format!("{}: write failed", out.display()))
             })?;
         }
-        CanCommand::Plant { target, plant } => {
+        CanCommand::Plant {
+            target,
+            plant,
+            torques,
+        } => {
+            let setup = plant.setup()?;
             let (mut link, node) = target.open()?;
             let run = tools::run_plant(
                 &mut link,
                 node,
-                &plant.plant()?,
-                &Integrator::DEFAULT,
-                &plant.options(),
+                &setup.plant.pendulum,
+                &setup.plant.integrator,
+                &setup.options,
                 |_, _, _| {},
             )?;
-            print_metrics(&run);
+            let m = setup
+                .scenario
+                .as_ref()
+                .map(|s| metrics(&trace_of(&run, s, setup.plant.integrator.sample_period())));
+            print_metrics(&run, m.as_ref());
+            if !setup.options.lockstep {
+                print_latency(&run);
+            }
+            if let Some(path) = torques {
+                write_torques(&path, &run.torques)?;
+            }
         }
         CanCommand::Nets { out, plant } => {
-            let (n_u, n_cr) = nets::linear_inverse_nets(&plant_model(&plant)?, &plant);
+            let params = furuta_set(&plant)
+                .with_context(|| format!("--plant {plant}: not a built-in parameter set"))?
+                .params;
+            let pendulum = FurutaPendulum::new(params).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let (n_u, n_cr) = nets::linear_inverse_nets(&pendulum, &plant);
             std::fs::create_dir_all(&out)
                 .with_context(|| format!("{}: cannot create", out.display()))?;
             for (name, file) in [("n_u.ncan", n_u), ("n_cr.ncan", n_cr)] {
                 let path = out.join(name);
-                std::fs::write(&path, file.to_bytes()?)
+                crate::fs::write_atomic(&path, &file.to_bytes()?)
                     .with_context(|| format!("{}: cannot write", path.display()))?;
                 println!("{}", path.display());
             }
@@ -401,46 +620,215 @@ pub fn run(command: CanCommand) -> Result<()> {
             println!("CHECKLOG frames={} ok", lines.len());
         }
         CanCommand::Scenario {
-            controller,
-            nets,
-            plant,
-        } => {
-            let controller = controller_by_name(&controller)
-                .with_context(|| format!("--controller {controller}: expected pd, nctc or lqr"))?;
-            let files = match nets.as_slice() {
-                [n_u, n_cr] => Some(NetFiles {
-                    n_u: read(n_u)?,
-                    n_cr: read(n_cr)?,
-                }),
-                _ => None,
-            };
-            let node = NodeId::new(1).context("node 1")?;
-            let bus = Bus::new(0);
-            let thread = spawn_node(bus.endpoint(), NodeConfig::new(node))
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
-            let mut link = bus.endpoint();
-            let result = setpoint_scenario(
-                &mut link,
-                node,
-                &plant.plant()?,
-                controller,
-                files.as_ref(),
-                &plant.options(),
-            );
-            thread.stop();
-            let result = result?;
-            for u in &result.uploads {
-                println!(
-                    "UPLOAD bytes={} data_frames={} flow_frames={} crc={:#010x} seconds={:.4}",
-                    u.bytes,
-                    u.data_frames,
-                    u.flow_frames,
-                    u.file_crc,
-                    u.elapsed.as_secs_f64()
-                );
-            }
-            print_metrics(&result.run);
-        }
+            dir,
+            law,
+            experiment,
+            check_report,
+            torques,
+        } => scenario(&dir, law, experiment, check_report, torques.as_deref())?,
+        CanCommand::Twin { dir, emit_rust } => twin_traces(&dir, emit_rust.as_deref())?,
     }
     Ok(())
+}
+
+fn deployed_roles(controller: &DeployedController) -> Vec<ModelRole> {
+    let mut roles = Vec::new();
+    if controller.nets.is_some() {
+        roles.extend(ModelRole::NETS);
+    }
+    roles.push(ModelRole::Controller);
+    roles
+}
+
+fn print_upload(file: &str, role: ModelRole, u: &tools::UploadReport) {
+    println!(
+        "UPLOAD file={file} role={} bytes={} data_frames={} flow_frames={} crc={:#010x} seconds={:.4}",
+        role.name(),
+        u.bytes,
+        u.data_frames,
+        u.flow_frames,
+        u.file_crc,
+        u.elapsed.as_secs_f64()
+    );
+}
+
+/// `neurocan scenario`: the deployed controller on the in-process bus.
+fn scenario(
+    dir: &Path,
+    law: ControllerId,
+    experiment: Experiment,
+    check_report: bool,
+    torques: Option<&Path>,
+) -> Result<()> {
+    let deployment = Deployment::load(dir)?;
+    let controller = deployment.controller(dir, law)?;
+    let plant = deployment.plant().map_err(anyhow::Error::msg)?;
+    let scenario = deployment.scenario(experiment);
+    let node = NodeId::new(1).context("node 1")?;
+    let bus = Bus::new(0);
+    let thread =
+        spawn_node(bus.endpoint(), NodeConfig::new(node)).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut link = bus.endpoint();
+    let result = deploy(&mut link, node, &controller).and_then(|uploads| {
+        run_scenario(
+            &mut link,
+            node,
+            law,
+            &plant.pendulum,
+            &plant.integrator,
+            &scenario,
+            // Generous: a late answer is resent (and answered without a second step).
+            Duration::from_millis(100),
+        )
+        .map(|run| (uploads, run))
+    });
+    thread.stop();
+    let (uploads, run) = result?;
+    for (u, role) in uploads.iter().zip(deployed_roles(&controller)) {
+        print_upload(&dir.display().to_string(), role, u);
+    }
+    let m = metrics(&trace_of(&run, &scenario, plant.integrator.sample_period()));
+    print_metrics(&run, Some(&m));
+    if let Some(path) = torques {
+        write_torques(path, &run.torques)?;
+    }
+    if check_report {
+        let row = controller
+            .entry
+            .nominal
+            .iter()
+            .find(|r| r.experiment == experiment)
+            .with_context(|| {
+                format!(
+                    "{}: no {} row for {}",
+                    dir.display(),
+                    experiment.name(),
+                    law.name()
+                )
+            })?;
+        if row.metrics != m {
+            bail!(
+                "{} {}: the in-process run differs from the report's row\n  report:     {:?}\n  in-process: {m:?}",
+                law.name(),
+                experiment.name(),
+                row.metrics
+            );
+        }
+        println!(
+            "REPORT-ROW law={} experiment={} equal",
+            law.name(),
+            experiment.name()
+        );
+    }
+    Ok(())
+}
+
+/// The section name of a trained controller's trace (`trained-LAW-EXPERIMENT`).
+fn trained_section(law: ControllerId, experiment: Experiment) -> String {
+    format!("trained-{}-{}", law.name(), experiment.name())
+}
+
+/// `neurocan twin`: every deployed controller through the firmware loop on the host.
+fn twin_traces(dir: &Path, emit_rust: Option<&Path>) -> Result<()> {
+    let deployment = Deployment::load(dir)?;
+    let plant = deployment.plant().map_err(anyhow::Error::msg)?;
+    for entry in &deployment.controllers {
+        let deployed = deployment.controller(dir, entry.law)?;
+        let mut controller = build_controller(&deployed)?;
+        for experiment in Experiment::ALL {
+            let scenario = deployment.scenario(experiment);
+            println!("## compare {}", trained_section(entry.law, experiment));
+            println!("{}", Header(&scenario));
+            twin::run(
+                &plant.pendulum,
+                &plant.integrator,
+                &mut controller,
+                &scenario,
+                |row| {
+                    println!("{row}");
+                },
+            )?;
+        }
+    }
+    if let Some(path) = emit_rust {
+        let text = rust_module(dir, &deployment, &plant)?;
+        crate::fs::write_atomic(path, text.as_bytes())
+            .with_context(|| format!("{}: cannot write", path.display()))?;
+    }
+    Ok(())
+}
+
+/// The controller of a deployed entry, as the node builds it.
+fn build_controller(deployed: &DeployedController) -> Result<AnyController> {
+    let view = decode_controller(&deployed.controller)?;
+    let nets = match &deployed.nets {
+        Some((n_u, n_cr)) => Some(neurocan_firmware::control::NctcNets {
+            n_cr: twin::inverse_net(n_cr)?,
+            n_u: twin::inverse_net(n_u)?,
+        }),
+        None => None,
+    };
+    Ok(AnyController::from_file(&view, nets)?)
+}
+
+/// The Rust module the QEMU image includes: the deployment's plant, integrator and
+/// scenarios as constants (printed with `Debug`, which writes every `f64` so that it reads
+/// back to the same bits), and its files by absolute path.
+fn rust_module(dir: &Path, deployment: &Deployment, plant: &Plant) -> Result<String> {
+    use std::fmt::Write as _;
+    let dir = dir
+        .canonicalize()
+        .with_context(|| format!("{}: cannot resolve", dir.display()))?;
+    let file = |name: &str| format!("include_bytes!({:?})", dir.join(name).display().to_string());
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "// Written by `neurocan twin --emit-rust` from {}; do not edit.",
+        dir.display()
+    );
+    let _ = writeln!(
+        out,
+        "pub const PLANT: FurutaParams = {:?};",
+        plant.pendulum.params()
+    );
+    let _ = writeln!(
+        out,
+        "pub const ACTUATION: Actuation = Actuation::{:?};",
+        plant.pendulum.actuation()
+    );
+    let _ = writeln!(
+        out,
+        "pub const SAMPLE_PERIOD: f64 = {:?};\npub const SUBSTEPS: u32 = {};",
+        plant.integrator.sample_period(),
+        plant.integrator.substeps()
+    );
+    let _ = writeln!(
+        out,
+        "pub const SCENARIOS: [Scenario; {}] = [",
+        Experiment::ALL.len()
+    );
+    for experiment in Experiment::ALL {
+        let _ = writeln!(out, "    {:?},", deployment.scenario(experiment));
+    }
+    let _ = writeln!(out, "];");
+    let _ = writeln!(
+        out,
+        "pub static N_U: &[u8] = {};",
+        file(&deployment.n_u.file)
+    );
+    let _ = writeln!(
+        out,
+        "pub static N_CR: &[u8] = {};",
+        file(&deployment.n_cr.file)
+    );
+    let _ = writeln!(
+        out,
+        "pub static CONTROLLERS: [(&str, &[u8]); {}] = [",
+        deployment.controllers.len()
+    );
+    for c in &deployment.controllers {
+        let _ = writeln!(out, "    ({:?}, {}),", c.law.name(), file(&c.file.file));
+    }
+    let _ = writeln!(out, "];");
+    Ok(out)
 }

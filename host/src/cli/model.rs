@@ -6,12 +6,15 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Subcommand;
-use neurocan_shared::model::{decode, ModelFile};
+use neurocan_shared::control::{LawConfig, SafeLaw};
+use neurocan_shared::model::controller::{decode_controller, ControllerFile, ControllerView};
+use neurocan_shared::model::{decode, file_kind, ModelFile, NetworkKind};
 
-/// Model file subcommands.
+/// Model file subcommands (network models and controller files alike).
 #[derive(Debug, Subcommand)]
 pub enum ModelCommand {
-    /// Print header, sizes, envelope, provenance and CRC status of a model file.
+    /// Print header, sizes, envelope, provenance and CRC status of a model file (for a
+    /// controller file: its law, every gain and limit, and the nets it names).
     Inspect {
         /// The model file.
         file: PathBuf,
@@ -47,17 +50,30 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
     match cmd {
         ModelCommand::Inspect { file } => {
             let bytes = read(&file)?;
-            let view = decode(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-            print!("{}", describe(&view, bytes.len()));
+            let fail = |e| anyhow::anyhow!("{}: {e}", file.display());
+            if file_kind(&bytes).map_err(fail)? == NetworkKind::Controller {
+                let view = decode_controller(&bytes).map_err(fail)?;
+                print!("{}", describe_controller(&view, bytes.len()));
+            } else {
+                let view = decode(&bytes).map_err(fail)?;
+                print!("{}", describe(&view, bytes.len()));
+            }
             Ok(())
         }
         ModelCommand::Export { file, json: _, out } => {
             let bytes = read(&file)?;
-            let model = ModelFile::from_bytes(&bytes)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-            let text = model.to_json();
+            let fail = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}: {e}", file.display());
+            let text = if file_kind(&bytes).map_err(|e| fail(&e))? == NetworkKind::Controller {
+                ControllerFile::from_bytes(&bytes)
+                    .map_err(|e| fail(&e))?
+                    .to_json()
+            } else {
+                ModelFile::from_bytes(&bytes)
+                    .map_err(|e| fail(&e))?
+                    .to_json()
+            };
             match out {
-                Some(path) => std::fs::write(&path, text + "\n")
+                Some(path) => crate::fs::write_atomic(&path, (text + "\n").as_bytes())
                     .with_context(|| format!("{}: cannot write", path.display()))?,
                 None => println!("{text}"),
             }
@@ -66,23 +82,94 @@ pub fn run(cmd: ModelCommand) -> Result<()> {
         ModelCommand::Import { json, out } => {
             let text = std::fs::read_to_string(&json)
                 .with_context(|| format!("{}: cannot read", json.display()))?;
-            let model = ModelFile::from_json(&text)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", json.display()))?;
-            let bytes = model
-                .to_bytes()
-                .map_err(|e| anyhow::anyhow!("{}: {e}", json.display()))?;
-            // to_bytes validated the model; decoding again checks the bytes themselves.
-            let crc = decode(&bytes)
-                .map_err(|e| {
-                    anyhow::anyhow!("{}: written model does not decode: {e}", json.display())
-                })?
-                .crc;
-            std::fs::write(&out, &bytes)
+            let fail = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}: {e}", json.display());
+            let is_controller = serde_json::from_str::<serde_json::Value>(&text)
+                .map(|v| v["kind"] == "controller")
+                .unwrap_or(false);
+            let (bytes, crc) = if is_controller {
+                let file = ControllerFile::from_json(&text).map_err(|e| fail(&e))?;
+                let bytes = file.to_bytes().map_err(|e| fail(&e))?;
+                // to_bytes validated it; decoding again checks the bytes themselves.
+                let crc = decode_controller(&bytes).map_err(|e| fail(&e))?.crc;
+                (bytes, crc)
+            } else {
+                let model = ModelFile::from_json(&text).map_err(|e| fail(&e))?;
+                let bytes = model.to_bytes().map_err(|e| fail(&e))?;
+                let crc = decode(&bytes).map_err(|e| fail(&e))?.crc;
+                (bytes, crc)
+            };
+            crate::fs::write_atomic(&out, &bytes)
                 .with_context(|| format!("{}: cannot write", out.display()))?;
             println!("{}: {} bytes, CRC {crc:#010x}", out.display(), bytes.len());
             Ok(())
         }
     }
+}
+
+/// A human-readable description of a decoded controller file.
+pub fn describe_controller(view: &ControllerView<'_>, len: usize) -> String {
+    use std::fmt::Write;
+    let h = &view.header;
+    let mut s = String::new();
+    let _ = writeln!(s, "name:        {}", h.name);
+    let _ = writeln!(s, "kind:        {}", h.kind);
+    let _ = writeln!(
+        s,
+        "format:      version {}",
+        neurocan_shared::model::FORMAT_VERSION
+    );
+    let _ = writeln!(s, "size:        {len} bytes");
+    let _ = writeln!(s, "crc:         {:#010x} (ok)", view.crc);
+    let _ = writeln!(
+        s,
+        "law:         {} ({})",
+        h.law.id().name(),
+        h.law.id().label()
+    );
+    let _ = writeln!(s, "period:      {} s", h.law.period());
+    let _ = writeln!(s, "torque:      ±{} N·m", h.law.torque_limit());
+    match &h.law {
+        LawConfig::Pd(c) => {
+            let _ = writeln!(s, "gains:       kp {} kd {}", c.kp, c.kd);
+        }
+        LawConfig::Lqr(c) => {
+            let _ = writeln!(
+                s,
+                "gains:       K {:?} on [alpha, beta, alpha_rate, beta_rate]",
+                c.gains
+            );
+        }
+        LawConfig::Nctc(c) | LawConfig::NctcIntegral(c) | LawConfig::NctcArm(c) => {
+            let _ = writeln!(
+                s,
+                "gains:       l0 {} l1 {} ki {} (|integral| <= {}) arm {:?}",
+                c.l0, c.l1, c.ki, c.integral_limit, c.arm_gains
+            );
+            let _ = writeln!(
+                s,
+                "limits:      |pendulum accel| <= {} |arm accel| <= {} rad/s^2",
+                c.pendulum_accel_limit, c.arm_accel_limit
+            );
+            let safe = match c.fallback {
+                SafeLaw::ZeroTorque => "zero torque".to_owned(),
+                SafeLaw::Lqr(l) => format!("LQR K {:?}", l.gains),
+            };
+            let _ = writeln!(
+                s,
+                "safe law:    {safe} (envelope policy {:?})",
+                c.envelope_policy
+            );
+        }
+    }
+    let crc = |c: Option<u32>| c.map_or("-".to_owned(), |c| format!("{c:#010x}"));
+    let _ = writeln!(
+        s,
+        "nets:        n_u {} n_cr {}",
+        crc(h.nets.n_u),
+        crc(h.nets.n_cr)
+    );
+    let _ = writeln!(s, "provenance:  {}", h.provenance);
+    s
 }
 
 /// A human-readable description of a decoded model.

@@ -9,7 +9,7 @@
 //! (`β̈ = a`, `α̈ = ∂n_CR/∂a · a + ∂n_CR/∂x · x`).
 
 use nalgebra::{SMatrix, SVector};
-use neurocan_firmware::control::{LqrConfig, NctcConfig, PdConfig, SafeLaw};
+use neurocan_firmware::control::{EnvelopePolicy, LqrConfig, NctcConfig, PdConfig, SafeLaw};
 
 use super::lqr::{LinearModel, LqrDesign, LqrError};
 
@@ -117,6 +117,7 @@ pub fn nctc_gains(
         period: period as f32,
         torque_limit: torque_limit as f32,
         fallback,
+        envelope_policy: EnvelopePolicy::Fallback,
     }
 }
 
@@ -179,6 +180,7 @@ pub fn nctc_arm_gains(
         period: period as f32,
         torque_limit: torque_limit as f32,
         fallback,
+        envelope_policy: EnvelopePolicy::Fallback,
     };
     Ok((config, design))
 }

@@ -11,12 +11,17 @@
 //! - Robustness: pendulum mass ±20 % (its inertia scales with it, a rod), both frictions
 //!   ±20 %, Gaussian sensor noise, one sample of measurement delay.
 
-use neurocan_firmware::control::{InverseNet, Lqr, LqrConfig, Nctc, NctcConfig, Pd, PdConfig};
+use neurocan_firmware::control::{
+    AnyController, BuildError, InverseNet, LawConfig, LqrConfig, NctcConfig, NctcNets, PdConfig,
+};
+use neurocan_firmware::twin::{self, LoopError, ReferenceSignal};
 use neurocan_shared::plant::{FurutaParams, FurutaPendulum, Integrator, ParamError, StepError};
 use thiserror::Error;
 
+pub use neurocan_shared::control::ControllerId;
+
 use super::metrics::{metrics, Metrics};
-use super::sim::{run_closed_loop, ReferencePoint, SimConfig, State, Trace};
+use super::sim::{run_closed_loop, State, Trace};
 
 /// Why an experiment cannot run.
 #[derive(Debug, Error)]
@@ -38,7 +43,15 @@ pub enum ExperimentError {
         /// Which.
         controller: &'static str,
         /// Why.
-        source: neurocan_firmware::control::ConfigError,
+        source: BuildError,
+    },
+    /// The closed loop refused the scenario.
+    #[error("{experiment} run: {source}")]
+    Loop {
+        /// Which experiment.
+        experiment: &'static str,
+        /// Why.
+        source: LoopError,
     },
 }
 
@@ -75,13 +88,15 @@ impl Plant {
 }
 
 /// Settings of the experiments (every number the tables depend on).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ExperimentSettings {
     /// Control period (s): the thesis' 10 ms.
     pub period: f64,
     /// RK4 steps per control period.
     pub substeps: u32,
-    /// Torque saturation of every controller (N·m).
+    /// Torque saturation of every controller (N·m); the plant's actuator limit unless the
+    /// config says otherwise.
     pub torque_limit: f64,
     /// Initial pendulum angle of both experiments (deg).
     pub start_deg: f64,
@@ -104,10 +119,7 @@ impl Default for ExperimentSettings {
         Self {
             period: 0.01,
             substeps: 10,
-            // Catching the thesis-lab pendulum (arm friction 2 N·m·s/rad) from 30° takes a peak
-            // of about 26 N·m under an unconstrained LQR and is infeasible below 20 N·m (the
-            // arm friction eats the torque as the arm speeds up); 30 N·m leaves some margin.
-            torque_limit: 30.0,
+            torque_limit: neurocan_shared::plant::furuta::THESIS_LAB.max_torque,
             start_deg: 30.0,
             setpoint_duration: 5.0,
             servo_amplitude_deg: 10.0,
@@ -122,24 +134,30 @@ impl Default for ExperimentSettings {
 }
 
 /// The two experiments.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Scenario {
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Experiment {
     /// From 30° to 0° (Fig. 9).
     Setpoint,
     /// Track a sine (Fig. 10).
     Servo,
 }
 
-impl Scenario {
+impl Experiment {
     /// Both.
-    pub const ALL: [Scenario; 2] = [Scenario::Setpoint, Scenario::Servo];
+    pub const ALL: [Experiment; 2] = [Experiment::Setpoint, Experiment::Servo];
 
-    /// Name for tables.
+    /// Name for tables, files and the command line.
     pub fn name(self) -> &'static str {
         match self {
             Self::Setpoint => "setpoint",
             Self::Servo => "servo",
         }
+    }
+
+    /// The experiment called `name`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|e| e.name() == name)
     }
 
     /// Initial state.
@@ -155,56 +173,28 @@ impl Scenario {
         }
     }
 
-    /// The reference at `t`.
-    pub fn reference(self, s: &ExperimentSettings, t: f64) -> ReferencePoint {
+    /// The reference.
+    pub fn reference(self, s: &ExperimentSettings) -> ReferenceSignal {
         match self {
-            Self::Setpoint => ReferencePoint::default(),
-            Self::Servo => {
-                let a = s.servo_amplitude_deg.to_radians();
-                let w = std::f64::consts::TAU * s.servo_frequency;
-                ReferencePoint {
-                    beta: a * (w * t).sin(),
-                    beta_rate: a * w * (w * t).cos(),
-                    beta_accel: -a * w * w * (w * t).sin(),
-                }
-            }
+            Self::Setpoint => ReferenceSignal::Hold { beta: 0.0 },
+            Self::Servo => ReferenceSignal::Sine {
+                amplitude: s.servo_amplitude_deg.to_radians(),
+                frequency: s.servo_frequency,
+            },
         }
     }
-}
 
-/// The controllers compared.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum ControllerId {
-    /// PD on the pendulum angle (thesis baseline).
-    Pd,
-    /// NCTC (thesis).
-    Nctc,
-    /// NCTC with integral action (thesis).
-    NctcIntegral,
-    /// Four-state LQR.
-    Lqr,
-    /// NCTC with LQR-designed arm-state feedback.
-    NctcArm,
-}
-
-impl ControllerId {
-    /// Every controller, in table order.
-    pub const ALL: [ControllerId; 5] = [
-        ControllerId::Pd,
-        ControllerId::Nctc,
-        ControllerId::NctcIntegral,
-        ControllerId::Lqr,
-        ControllerId::NctcArm,
-    ];
-
-    /// Name for tables and files.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Pd => "PD",
-            Self::Nctc => "NCTC",
-            Self::NctcIntegral => "NCTC+I",
-            Self::Lqr => "LQR",
-            Self::NctcArm => "NCTC+LQR-arm",
+    /// The closed-loop scenario of this experiment under `case`: the one place a scenario
+    /// is made from the settings, for the report, the plant node and the twin alike.
+    pub fn scenario(self, s: &ExperimentSettings, case: &Case) -> twin::Scenario {
+        twin::Scenario {
+            name: self.name(),
+            initial: self.initial_state(s),
+            reference: self.reference(s),
+            steps: (self.duration(s) / s.period).round() as u32,
+            noise_std: if case.noise { s.noise_std } else { [0.0; 4] },
+            delay: case.delay,
+            seed: 7,
         }
     }
 }
@@ -239,8 +229,8 @@ pub struct Case {
     pub friction_factor: f64,
     /// Add sensor noise.
     pub noise: bool,
-    /// One sample of measurement delay.
-    pub delay: bool,
+    /// Samples of measurement delay.
+    pub delay: u8,
 }
 
 impl Case {
@@ -251,7 +241,7 @@ impl Case {
             mass_factor: 1.0,
             friction_factor: 1.0,
             noise: false,
-            delay: false,
+            delay: 0,
         }
     }
 
@@ -288,7 +278,7 @@ impl Case {
             },
             Self {
                 name: "1-sample delay".into(),
-                delay: true,
+                delay: 1,
                 ..n
             },
         ]
@@ -306,13 +296,6 @@ impl Case {
     }
 }
 
-fn built<T>(
-    controller: &'static str,
-    r: Result<T, neurocan_firmware::control::ConfigError>,
-) -> Result<T, ExperimentError> {
-    r.map_err(|source| ExperimentError::Controller { controller, source })
-}
-
 impl ControllerSet {
     /// The NCTC configuration of `id`, if it is an NCTC.
     pub fn nctc_config(&self, id: ControllerId) -> Option<&NctcConfig> {
@@ -324,52 +307,48 @@ impl ControllerSet {
         }
     }
 
-    /// Run controller `id` on `plant` in `scenario` with the measurement options of `case`.
+    /// The law `id` with its designed configuration: what its controller file carries.
+    pub fn law(&self, id: ControllerId) -> LawConfig {
+        match id {
+            ControllerId::Pd => LawConfig::Pd(self.pd),
+            ControllerId::Lqr => LawConfig::Lqr(self.lqr),
+            ControllerId::Nctc => LawConfig::Nctc(self.nctc),
+            ControllerId::NctcIntegral => LawConfig::NctcIntegral(self.nctc_integral),
+            ControllerId::NctcArm => LawConfig::NctcArm(self.nctc_arm),
+        }
+    }
+
+    /// Law `id` built as the node builds it (the firmware's [`AnyController`]).
+    pub fn controller(&self, id: ControllerId) -> Result<AnyController, ExperimentError> {
+        let nets = id.needs_nets().then(|| NctcNets {
+            n_cr: self.n_cr.clone(),
+            n_u: self.n_u.clone(),
+        });
+        AnyController::new(&self.law(id), nets).map_err(|source| ExperimentError::Controller {
+            controller: id.label(),
+            source,
+        })
+    }
+
+    /// Run controller `id` on `plant` in `experiment` with the measurement options of `case`.
     pub fn run(
         &self,
         id: ControllerId,
         plant: &Plant,
-        scenario: Scenario,
+        experiment: Experiment,
         case: &Case,
         settings: &ExperimentSettings,
     ) -> Result<Trace, ExperimentError> {
-        let config = SimConfig {
-            period: settings.period,
-            duration: scenario.duration(settings),
-            noise_std: if case.noise {
-                settings.noise_std
-            } else {
-                [0.0; 4]
-            },
-            delay: case.delay,
-            seed: 7,
-        };
-        let advance = |x: &State, u: f64, _dt: f64| plant.advance(x, u);
-        let x0 = scenario.initial_state(settings);
-        let reference = |t| scenario.reference(settings, t);
-        Ok(match id {
-            ControllerId::Pd => run_closed_loop(
-                &mut built(id.name(), Pd::new(self.pd))?,
-                advance,
-                x0,
-                reference,
-                &config,
-            ),
-            ControllerId::Lqr => run_closed_loop(
-                &mut built(id.name(), Lqr::new(self.lqr))?,
-                advance,
-                x0,
-                reference,
-                &config,
-            ),
-            ControllerId::Nctc | ControllerId::NctcIntegral | ControllerId::NctcArm => {
-                let cfg = self.nctc_config(id).copied().unwrap_or(self.nctc);
-                let mut c: Nctc = built(
-                    id.name(),
-                    Nctc::new(cfg, self.n_cr.clone(), self.n_u.clone()),
-                )?;
-                run_closed_loop(&mut c, advance, x0, reference, &config)
-            }
+        let mut controller = self.controller(id)?;
+        run_closed_loop(
+            &mut controller,
+            &plant.pendulum,
+            &plant.integrator,
+            &experiment.scenario(settings, case),
+        )
+        .map_err(|source| ExperimentError::Loop {
+            experiment: experiment.name(),
+            source,
         })
     }
 }
@@ -378,7 +357,7 @@ impl ControllerSet {
 #[derive(Clone, Debug, PartialEq)]
 pub struct ResultRow {
     /// Experiment.
-    pub scenario: Scenario,
+    pub experiment: Experiment,
     /// Perturbation.
     pub case: String,
     /// Controller.
@@ -403,11 +382,11 @@ pub fn run_experiments(
             settings.substeps,
             &case.name,
         )?;
-        for scenario in Scenario::ALL {
+        for experiment in Experiment::ALL {
             for &id in controllers {
-                let trace = set.run(id, &plant, scenario, case, settings)?;
+                let trace = set.run(id, &plant, experiment, case, settings)?;
                 rows.push(ResultRow {
-                    scenario,
+                    experiment,
                     case: case.name.clone(),
                     controller: id,
                     metrics: metrics(&trace),
@@ -421,7 +400,7 @@ pub fn run_experiments(
 /// The rows as a Markdown table.
 pub fn markdown_table(rows: &[ResultRow]) -> String {
     let mut out = String::from(
-        "| experiment | case | controller | settling <1° (s) | overshoot (°) | RMS error (°) | RMS 2nd half (°) | peak torque (N·m) | arm drift (rad/s) | final |α| (rad) | inside envelope | up for (s) |\n\
+        "| experiment | case | controller | settling <1° (s) | overshoot (°) | RMS error (°) | RMS 2nd half (°) | peak torque (N·m) | arm drift (rad/s) | final \\|α\\| (rad) | inside envelope | up for (s) |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
@@ -436,9 +415,9 @@ pub fn markdown_table(rows: &[ResultRow]) -> String {
         };
         out.push_str(&format!(
             "| {} | {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.3} | {:.2} | {} | {} |\n",
-            r.scenario.name(),
+            r.experiment.name(),
             r.case,
-            r.controller.name(),
+            r.controller.label(),
             settling,
             m.overshoot_deg,
             m.rms_error_deg,

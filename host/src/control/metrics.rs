@@ -7,13 +7,16 @@
 //! drift counts, a swing about rest does not); "inside envelope" is whether no step
 //! raised `envelope_violation`; "up for" is the time until `|β|` first reached 90°.
 
+use serde::{Deserialize, Serialize};
+
 use super::sim::Trace;
 
 /// Settling band (rad): 1°.
 pub const SETTLING_BAND: f64 = std::f64::consts::PI / 180.0;
 
 /// The metrics of one run.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Metrics {
     /// Settling time to `|e| < 1°` (s), `None` if the error never stays inside.
     pub settling_time: Option<f64>,

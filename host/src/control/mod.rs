@@ -4,6 +4,7 @@
 //! here re-implements a control law. This module designs their gains and nets and runs the
 //! experiments:
 //!
+//! - [`deploy`]: controller files and `deployment.json`, what a node and the tools load.
 //! - [`design`]: linearisation and gains (PD, NCTC, NCTC+I, NCTC with arm feedback, LQR).
 //! - [`experiment`]: setpoint and servo runs, robustness cases, the results table.
 //! - [`identified`]: the identification net as an acceleration model (the data source).
@@ -15,6 +16,7 @@
 //! - [`stage`]: the controller stage of `cargo xtask train` (design, nets, experiments).
 //! - [`upright`]: a second identification around upright (the region the controllers use).
 //! - [`metrics`]: settling time, overshoot, RMS error, peak torque, arm drift, envelope.
+pub mod deploy;
 pub mod design;
 pub mod experiment;
 pub mod identified;

@@ -4,13 +4,14 @@
 //! [`super::upright`]; the main identifier is excited from hanging and is checked against
 //! the plant in the control region, and the report shows both errors), train the inverse
 //! nets on the upright identifier, design and tune every controller, run the experiments,
-//! and write `identifier_upright.ncan`, `n_u.ncan`, `n_cr.ncan`, `controllers.json`, the
-//! plots and a report section. Settings come from the config's `[control]` table:
+//! and write `identifier_upright.ncan`, `n_u.ncan`, `n_cr.ncan`, the controller files,
+//! `deployment.json`, the plots and a report section (see [`super::report`]). Settings come
+//! from the config's `[control]` table:
 //!
 //! ```toml
 //! [control]
 //! enabled = true          # run the stage
-//! torque_limit = 30.0     # N·m, every controller
+//! torque_limit = 30.0     # N·m, every controller (default: the plant's max_torque)
 //! start_deg = 30.0        # initial pendulum angle of both experiments
 //! servo_amplitude_deg = 10.0
 //! servo_frequency = 0.5   # Hz
@@ -19,17 +20,19 @@
 //! ```
 //!
 //! The controllers command torque: a voltage-driven plant configuration is run torque-driven
-//! here. The defaults (torque limit, control region of `StageSettings`) are sized for the
-//! default `thesis-lab` plant; another plant needs its own `torque_limit` at least.
+//! here. The control region of `StageSettings` is sized for the default `thesis-lab` plant.
+//! [`experiment_settings`] is the one place the experiments' settings are derived from a
+//! config: the stage and the CAN tools' `--config` both call it.
 
 use serde::Deserialize;
 
+use super::deploy::{own_binary_crc, PlantEntry, Producer};
 use super::experiment::ExperimentSettings;
 use super::identified::{region_error, IdentifiedModel};
-use super::report::write_control_outputs;
+use super::report::{write_control_outputs, OutputContext};
 use super::stage::{run_stage, StageSettings};
 use super::upright::{identify_upright, UprightSettings};
-use crate::pipeline::{Context, PipelineError};
+use crate::pipeline::{Context, ExperimentConfig, PipelineError};
 use crate::report::num;
 use neurocan_shared::plant::FurutaPendulum;
 
@@ -39,8 +42,8 @@ use neurocan_shared::plant::FurutaPendulum;
 pub struct ControlConfig {
     /// Run the stage.
     pub enabled: bool,
-    /// Torque limit of every controller (N·m).
-    pub torque_limit: f64,
+    /// Torque limit of every controller (N·m); `None`: the plant's `max_torque`.
+    pub torque_limit: Option<f64>,
     /// Initial pendulum angle (deg).
     pub start_deg: f64,
     /// Servo sine amplitude (deg).
@@ -58,7 +61,7 @@ impl Default for ControlConfig {
         let e = ExperimentSettings::default();
         Self {
             enabled: true,
-            torque_limit: e.torque_limit,
+            torque_limit: None,
             start_deg: e.start_deg,
             servo_amplitude_deg: e.servo_amplitude_deg,
             servo_frequency: e.servo_frequency,
@@ -89,7 +92,9 @@ impl ControlConfig {
                 )))
             }
         };
-        positive("torque_limit", config.torque_limit)?;
+        if let Some(limit) = config.torque_limit {
+            positive("torque_limit", limit)?;
+        }
         positive("start_deg", config.start_deg)?;
         positive("servo_amplitude_deg", config.servo_amplitude_deg)?;
         positive("servo_frequency", config.servo_frequency)?;
@@ -106,6 +111,25 @@ impl ControlConfig {
     }
 }
 
+/// The experiments' settings for the training config `config` on its plant `plant`: the data
+/// rate and integrator of `[data]`, the torque limit and experiments of `[control]`.
+pub fn experiment_settings(
+    config: &ExperimentConfig,
+    plant: &FurutaPendulum,
+) -> Result<ExperimentSettings, PipelineError> {
+    let control = ControlConfig::from_table(&config.control)?;
+    let integrator = config.integrator();
+    Ok(ExperimentSettings {
+        period: integrator.sample_period(),
+        substeps: integrator.substeps(),
+        torque_limit: control.torque_limit.unwrap_or(plant.params().max_torque),
+        start_deg: control.start_deg,
+        servo_amplitude_deg: control.servo_amplitude_deg,
+        servo_frequency: control.servo_frequency,
+        ..ExperimentSettings::default()
+    })
+}
+
 /// The stage function for `crate::pipeline::STAGES`.
 pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     let config = ControlConfig::from_table(&ctx.config.control)?;
@@ -118,19 +142,17 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     bar.set_message("upright identification");
     let params = *ctx.plant.params();
     let plant = FurutaPendulum::new(params).map_err(stage_error)?;
-    let mut settings = StageSettings::default();
-    settings.experiment.period = ctx.integrator.sample_period();
-    settings.experiment.substeps = ctx.integrator.substeps();
-    settings.experiment.torque_limit = config.torque_limit;
-    settings.experiment.start_deg = config.start_deg;
-    settings.experiment.servo_amplitude_deg = config.servo_amplitude_deg;
-    settings.experiment.servo_frequency = config.servo_frequency;
+    let mut settings = StageSettings {
+        experiment: experiment_settings(&ctx.config, &plant)?,
+        ..StageSettings::default()
+    };
+    let torque_limit = settings.experiment.torque_limit;
     settings.samples = config.inverse_samples;
     settings.training.max_epochs = config.max_epochs;
     settings.training.seed = ctx.config.seed.wrapping_add(11);
     settings.seed = ctx.config.seed.wrapping_add(5);
     let upright_settings = UprightSettings {
-        torque: config.torque_limit,
+        torque: torque_limit,
         training: crate::train::TrainOptions {
             max_epochs: config.max_epochs,
             seed: ctx.config.seed.wrapping_add(21),
@@ -146,7 +168,7 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         .ok_or_else(|| stage_error("upright identifier shape"))?;
     let truth = |x: &[f64; 4], u: f64| plant.accelerations(x, u);
     let mut region = settings.region;
-    region[0] = (-config.torque_limit, config.torque_limit);
+    region[0] = (-torque_limit, torque_limit);
     let upright_error = region_error(&upright_model, &truth, &region, 2000, 1);
     let main_error = ctx
         .identification
@@ -174,15 +196,33 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         path: path.clone(),
         source,
     })?;
-    let mut section = write_control_outputs(&stage, &ctx.out_dir, started.elapsed().as_secs_f64())
-        .map_err(stage_error)?;
+    let context = OutputContext {
+        producer: Producer {
+            tool: format!("{} v{}", env!("CARGO_PKG_NAME"), env!("CARGO_PKG_VERSION")),
+            binary_crc: own_binary_crc(),
+            config: ctx.config.origin.clone(),
+        },
+        plant: PlantEntry {
+            description: ctx.plant_description.clone(),
+            params,
+            actuation: neurocan_shared::plant::furuta::Actuation::Torque,
+        },
+    };
+    let mut section = write_control_outputs(
+        &stage,
+        &settings.experiment,
+        &context,
+        &ctx.out_dir,
+        started.elapsed().as_secs_f64(),
+    )
+    .map_err(stage_error)?;
     let mut intro = format!(
         "Data source of the controller design. The controllers work near upright; the main \
          identifier was excited from x0 = {:?}. Its error in the control region \
          (|β| ≤ 60°, |α̇| ≤ 25 rad/s, |β̇| ≤ 12 rad/s, |u| ≤ {} N·m; 2000 random points) against the \
          plant: ",
         ctx.config.data.x0,
-        num(config.torque_limit),
+        num(torque_limit),
     );
     match main_error {
         Some((e, size)) => intro.push_str(&format!(
@@ -206,7 +246,7 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         upright.train_samples,
         upright.validation_samples,
         upright_settings.records,
-        num(config.torque_limit),
+        num(torque_limit),
         num(upright_error.0[0]),
         num(upright_error.0[1]),
         upright

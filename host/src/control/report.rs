@@ -1,17 +1,22 @@
 //! The controller stage's part of the report: model files, gains, tables and response plots
 //! written into the pipeline's output folder.
 //!
-//! Files written: `n_u.ncan` and `n_cr.ncan` (the inverse nets, the names the CAN tools
-//! upload), `controllers.json` (every designed gain, for the node and the twin), and
-//! `control_setpoint.png` / `control_servo.png` (pendulum angle, arm rate and torque of every
-//! controller in the nominal runs).
+//! Files written: `n_u.ncan` and `n_cr.ncan` (the inverse nets), one controller file per
+//! designed law (`controller-LAW.ncan`: law, gains, limits, safe law, the CRCs of its nets),
+//! `deployment.json` (see [`super::deploy`]: the plant, the experiments, every file's CRC and
+//! each controller's nominal results), and `control_setpoint.png` / `control_servo.png`
+//! (pendulum angle, arm rate and torque of every controller in the nominal runs). Every file
+//! is written atomically.
 
 use std::path::Path;
 
-use neurocan_firmware::control::{NctcConfig, SafeLaw};
+use neurocan_shared::model::controller::{ControllerFile, NetCrcs};
 use thiserror::Error;
 
-use super::experiment::{markdown_table, ControllerId, ResultRow, Scenario};
+use super::deploy::{
+    controller_file_name, stored_crc, Deployment, NominalResult, PlantEntry, Producer,
+};
+use super::experiment::{markdown_table, ControllerId, Experiment, ResultRow};
 use super::stage::ControlStage;
 use crate::report::plot::{draw, Panel, PlotError, Series};
 use crate::report::{num, Section};
@@ -42,47 +47,68 @@ pub enum ControlReportError {
 
 fn write(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), ControlReportError> {
     let path = dir.join(name);
-    std::fs::write(&path, bytes).map_err(|source| ControlReportError::Io {
+    crate::fs::write_atomic(&path, bytes).map_err(|source| ControlReportError::Io {
         path: path.display().to_string(),
         source,
     })
 }
 
-fn nctc_json(c: &NctcConfig) -> serde_json::Value {
-    serde_json::json!({
-        "l0": c.l0, "l1": c.l1, "ki": c.ki, "integral_limit": c.integral_limit,
-        "arm_gains": c.arm_gains, "pendulum_accel_limit": c.pendulum_accel_limit,
-        "arm_accel_limit": c.arm_accel_limit, "period": c.period, "torque_limit": c.torque_limit,
-        "fallback": match c.fallback {
-            SafeLaw::ZeroTorque => serde_json::json!("zero-torque"),
-            SafeLaw::Lqr(l) => serde_json::json!({ "lqr": l.gains }),
-        },
-    })
-}
-
-/// Every designed gain as JSON (field names as in the firmware's config structs).
-pub fn controllers_json(stage: &ControlStage) -> serde_json::Value {
-    let s = &stage.set;
-    serde_json::json!({
-        "pd": { "kp": s.pd.kp, "kd": s.pd.kd, "period": s.pd.period, "torque_limit": s.pd.torque_limit },
-        "lqr": { "gains": s.lqr.gains, "period": s.lqr.period, "torque_limit": s.lqr.torque_limit },
-        "nctc": nctc_json(&s.nctc),
-        "nctc_integral": nctc_json(&s.nctc_integral),
-        "nctc_arm": nctc_json(&s.nctc_arm),
-        "n_u_crc": format!("{:08x}", s.n_u.model_crc()),
-        "n_cr_crc": format!("{:08x}", s.n_cr.model_crc()),
-    })
-}
-
-fn plot_scenario(
+/// The controller file of law `id` of the stage: its configuration and the CRCs of the
+/// stage's nets (for an NCTC law).
+pub fn controller_file(
     stage: &ControlStage,
-    scenario: Scenario,
+    id: ControllerId,
+    plant: &str,
+) -> Result<ControllerFile, ControlReportError> {
+    let nets = if id.needs_nets() {
+        Deployment::net_crcs(&stage.n_u_file, &stage.n_cr_file).map_err(|e| {
+            ControlReportError::Model {
+                path: controller_file_name(id),
+                message: e.to_string(),
+            }
+        })?
+    } else {
+        NetCrcs::default()
+    };
+    let tuning =
+        stage
+            .tuning
+            .iter()
+            .find(|t| t.controller == id)
+            .map_or("untuned".to_owned(), |t| {
+                t.omega.map_or("LQR weights from the grid".to_owned(), |w| {
+                    format!("omega_n = {w} rad/s")
+                })
+            });
+    let provenance = format!(
+        "{} designed by neurocan train ({} v{}) on the identified model of {plant}; tuned on \
+         the nominal setpoint run: {tuning}",
+        id.label(),
+        env!("CARGO_PKG_NAME"),
+        env!("CARGO_PKG_VERSION"),
+    );
+    let file = ControllerFile::new(
+        controller_file_name(id).trim_end_matches(".ncan"),
+        &provenance,
+        stage.set.law(id),
+        nets,
+    );
+    file.to_bytes().map_err(|e| ControlReportError::Model {
+        path: controller_file_name(id),
+        message: e.to_string(),
+    })?;
+    Ok(file)
+}
+
+fn plot_experiment(
+    stage: &ControlStage,
+    experiment: Experiment,
     path: &Path,
 ) -> Result<(), ControlReportError> {
     let runs: Vec<_> = stage
         .traces
         .iter()
-        .filter(|(s, _, _)| *s == scenario)
+        .filter(|(e, _, _)| *e == experiment)
         .collect();
     let Some((_, _, first)) = runs.first() else {
         return Ok(());
@@ -97,7 +123,7 @@ fn plot_scenario(
         .iter()
         .map(|(_, id, t)| {
             (
-                id.name().to_owned(),
+                id.label().to_owned(),
                 t.time.as_slice(),
                 t.state.iter().map(|x| x[1].to_degrees()).collect(),
                 t.state.iter().map(|x| x[2]).collect(),
@@ -115,9 +141,9 @@ fn plot_scenario(
         torque.push(Series::solid(name.clone(), time, u));
     }
     beta.push(Series::dashed("reference", &first.time, &reference));
-    let title = match scenario {
-        Scenario::Setpoint => "Setpoint: pendulum from 30° to 0°",
-        Scenario::Servo => "Servo: pendulum angle tracks a sine",
+    let title = match experiment {
+        Experiment::Setpoint => "Setpoint: pendulum from 30° to 0°",
+        Experiment::Servo => "Servo: pendulum angle tracks a sine",
     };
     let panels = [
         Panel {
@@ -155,16 +181,16 @@ fn rows_of(rows: &[ResultRow], nominal: bool) -> Vec<ResultRow> {
 
 /// Plain-words summary of the nominal rows of one scenario: who fell, who settled fastest,
 /// who tracked best, whose arm kept turning.
-fn summary(rows: &[ResultRow], scenario: Scenario) -> String {
+fn summary(rows: &[ResultRow], experiment: Experiment) -> String {
     let nominal: Vec<&ResultRow> = rows
         .iter()
-        .filter(|r| r.case == "nominal" && r.scenario == scenario)
+        .filter(|r| r.case == "nominal" && r.experiment == experiment)
         .collect();
     let names = |f: &dyn Fn(&&ResultRow) -> bool| {
         let v: Vec<&str> = nominal
             .iter()
             .filter(|r| f(r))
-            .map(|r| r.controller.name())
+            .map(|r| r.controller.label())
             .collect();
         if v.is_empty() {
             "none".to_owned()
@@ -177,13 +203,13 @@ fn summary(rows: &[ResultRow], scenario: Scenario) -> String {
     let up: Vec<&&ResultRow> = nominal.iter().filter(|r| r.metrics.stayed_up).collect();
     let fastest = up
         .iter()
-        .filter_map(|r| r.metrics.settling_time.map(|t| (t, r.controller.name())))
+        .filter_map(|r| r.metrics.settling_time.map(|t| (t, r.controller.label())))
         .min_by(|a, b| a.0.total_cmp(&b.0));
     let tracking = up
         .iter()
-        .map(|r| (r.metrics.rms_error_deg, r.controller.name()))
+        .map(|r| (r.metrics.rms_error_deg, r.controller.label()))
         .min_by(|a, b| a.0.total_cmp(&b.0));
-    let mut text = format!("**{}** (nominal): fell: {fell}; ", scenario.name());
+    let mut text = format!("**{}** (nominal): fell: {fell}; ", experiment.name());
     if let Some((t, name)) = fastest {
         text.push_str(&format!("fastest to |e| < 1°: {name} ({t:.2} s); "));
     }
@@ -196,16 +222,28 @@ fn summary(rows: &[ResultRow], scenario: Scenario) -> String {
     text
 }
 
-/// Write the model files, `controllers.json` and the plots into `dir`, and return the
-/// report section.
+/// Who wrote the stage's outputs and for which plant: what `deployment.json` records beyond
+/// the stage itself.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OutputContext {
+    /// The producer.
+    pub producer: Producer,
+    /// The plant the experiments ran on.
+    pub plant: PlantEntry,
+}
+
+/// Write the model files, the controller files, `deployment.json` and the plots into `dir`,
+/// and return the report section.
 pub fn write_control_outputs(
     stage: &ControlStage,
+    settings: &super::experiment::ExperimentSettings,
+    context: &OutputContext,
     dir: &Path,
     elapsed_s: f64,
 ) -> Result<Section, ControlReportError> {
     for (name, file) in [
-        ("n_u.ncan", &stage.n_u_file),
-        ("n_cr.ncan", &stage.n_cr_file),
+        (super::deploy::N_U_FILE, &stage.n_u_file),
+        (super::deploy::N_CR_FILE, &stage.n_cr_file),
     ] {
         let bytes = file.to_bytes().map_err(|e| ControlReportError::Model {
             path: dir.join(name).display().to_string(),
@@ -213,10 +251,52 @@ pub fn write_control_outputs(
         })?;
         write(dir, name, &bytes)?;
     }
-    let json = serde_json::to_string_pretty(&controllers_json(stage)).unwrap_or_default();
-    write(dir, "controllers.json", json.as_bytes())?;
-    plot_scenario(stage, Scenario::Setpoint, &dir.join("control_setpoint.png"))?;
-    plot_scenario(stage, Scenario::Servo, &dir.join("control_servo.png"))?;
+    let mut files = Vec::new();
+    for id in ControllerId::ALL {
+        let file = controller_file(stage, id, &context.plant.description)?;
+        let bytes = file.to_bytes().map_err(|e| ControlReportError::Model {
+            path: controller_file_name(id),
+            message: e.to_string(),
+        })?;
+        write(dir, &controller_file_name(id), &bytes)?;
+        let nominal: Vec<NominalResult> = stage
+            .rows
+            .iter()
+            .filter(|r| r.case == "nominal" && r.controller == id)
+            .map(|r| NominalResult {
+                experiment: r.experiment,
+                metrics: r.metrics,
+            })
+            .collect();
+        files.push((id, file, stored_crc(&bytes), nominal));
+    }
+    let deployment = Deployment::new(
+        context.producer.clone(),
+        context.plant.clone(),
+        *settings,
+        &stage.n_u_file,
+        &stage.n_cr_file,
+        files
+            .iter()
+            .map(|(id, file, _, nominal)| (*id, file, nominal.clone()))
+            .collect(),
+    )
+    .map_err(|message| ControlReportError::Model {
+        path: super::deploy::DEPLOYMENT_FILE.into(),
+        message,
+    })?;
+    deployment
+        .write(dir)
+        .map_err(|e| ControlReportError::Model {
+            path: super::deploy::DEPLOYMENT_FILE.into(),
+            message: e.to_string(),
+        })?;
+    plot_experiment(
+        stage,
+        Experiment::Setpoint,
+        &dir.join("control_setpoint.png"),
+    )?;
+    plot_experiment(stage, Experiment::Servo, &dir.join("control_servo.png"))?;
 
     let mut s = Section::new("Control: NCTC against PD and LQR");
     let a = &stage.linear.a;
@@ -291,7 +371,7 @@ pub fn write_control_outputs(
         .filter_map(|id| stage.tuning.iter().find(|t| t.controller == *id))
         .map(|t| {
             vec![
-                t.controller.name().to_owned(),
+                t.controller.label().to_owned(),
                 t.omega
                     .map_or("LQR weights grid".into(), |w| format!("ω_n = {w} rad/s")),
                 t.metrics
@@ -311,19 +391,54 @@ pub fn write_control_outputs(
         &tuning_rows,
     );
     s.paragraph(format!(
-        "Nominal runs (plant: the true Furuta model, RK4; torque limit {} N·m; control period {} s):",
+        "Nominal runs (plant: the true Furuta model, RK4; the controller sees it through the CAN sensor and reference frames, as on a node; torque limit {} N·m; control period {} s). Every run is the firmware's closed loop, which `cargo xtask qemu` runs bit for bit on the Cortex-M4 and `cargo xtask hil` on the node over vcan:",
         stage.set.pd.torque_limit, stage.set.pd.period
     ));
     s.paragraph(markdown_table(&rows_of(&stage.rows, true)));
-    s.paragraph(summary(&stage.rows, Scenario::Setpoint));
-    s.paragraph(summary(&stage.rows, Scenario::Servo));
+    s.paragraph(summary(&stage.rows, Experiment::Setpoint));
+    s.paragraph(summary(&stage.rows, Experiment::Servo));
+    s.paragraph(
+        "Controller files: each row of the table is one file in this folder, the controller \
+         the node runs after `neurocan deploy --dir OUT --law LAW` (the NCTC laws name the \
+         CRCs of the nets above; the node refuses to commit them with other nets):",
+    );
+    let up = |id: ControllerId, e: Experiment| {
+        stage
+            .rows
+            .iter()
+            .find(|r| r.case == "nominal" && r.controller == id && r.experiment == e)
+            .map_or("-", |r| if r.metrics.stayed_up { "yes" } else { "falls" })
+    };
+    let file_rows: Vec<Vec<String>> = files
+        .iter()
+        .map(|(id, _, crc, _)| {
+            vec![
+                id.label().to_owned(),
+                format!("`{}`", controller_file_name(*id)),
+                format!("{crc:#010x}"),
+                up(*id, Experiment::Setpoint).to_owned(),
+                up(*id, Experiment::Servo).to_owned(),
+            ]
+        })
+        .collect();
+    s.table(
+        &[
+            "controller",
+            "file",
+            "CRC",
+            "setpoint: stays up",
+            "servo: stays up",
+        ],
+        &file_rows,
+    );
     s.paragraph(
         "Robustness (pendulum mass with its inertia and both frictions ±20 %, Gaussian sensor \
          noise, one sample of measurement delay; gains and nets unchanged):",
     );
     s.paragraph(markdown_table(&rows_of(&stage.rows, false)));
     s.paragraph(format!(
-        "Files: n_u.ncan, n_cr.ncan (firmware model files), controllers.json (gains). \
+        "Files: n_u.ncan, n_cr.ncan (the inverse nets), controller-*.ncan (the controllers), \
+         deployment.json (plant, experiments, CRCs and nominal results for the CAN tools). \
          Stage time {elapsed_s:.1} s."
     ));
     s.figure(

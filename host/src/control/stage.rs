@@ -23,8 +23,8 @@ use super::design::{
     pd_gains, AccelerationModel, ErrorPoles, NctcLimits,
 };
 use super::experiment::{
-    run_experiments, Case, ControllerId, ControllerSet, ExperimentError, ExperimentSettings, Plant,
-    ResultRow, Scenario,
+    run_experiments, Case, ControllerId, ControllerSet, Experiment, ExperimentError,
+    ExperimentSettings, Plant, ResultRow,
 };
 use super::inverse::{
     inverse_samples, symmetric_limit, to_firmware, train_inverse, InverseError, SampleBox,
@@ -170,7 +170,7 @@ pub struct ControlStage {
     /// Nominal and robustness rows.
     pub rows: Vec<ResultRow>,
     /// Nominal traces per scenario and controller, for the plots.
-    pub traces: Vec<(Scenario, ControllerId, Trace)>,
+    pub traces: Vec<(Experiment, ControllerId, Trace)>,
     /// The sample box actually used.
     pub sample_box: SampleBox,
 }
@@ -268,7 +268,7 @@ pub fn run_stage(
         Ok(metrics(&set.run(
             id,
             &plant,
-            Scenario::Setpoint,
+            Experiment::Setpoint,
             &nominal,
             ex,
         )?))
@@ -421,9 +421,13 @@ pub fn run_stage(
     }
     // 4. Experiments.
     let mut traces = Vec::new();
-    for scenario in Scenario::ALL {
+    for experiment in Experiment::ALL {
         for id in ControllerId::ALL {
-            traces.push((scenario, id, set.run(id, &plant, scenario, &nominal, ex)?));
+            traces.push((
+                experiment,
+                id,
+                set.run(id, &plant, experiment, &nominal, ex)?,
+            ));
         }
     }
     let mut cases = vec![nominal];

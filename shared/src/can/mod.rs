@@ -53,7 +53,7 @@ pub mod signal;
 use signal::{MessageSpec, SignalSpec};
 
 /// The version of this protocol; the one place it is defined. Bump it on any layout change.
-pub const PROTOCOL_VERSION: u8 = 1;
+pub const PROTOCOL_VERSION: u8 = 2;
 
 /// A board's address on the bus (0..=15).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -234,36 +234,7 @@ impl fmt::Display for DecodeError {
 
 impl core::error::Error for DecodeError {}
 
-/// Which controller a node runs. The code is the wire value.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
-pub enum ControllerId {
-    /// Proportional-derivative law on the pendulum angle (needs no model).
-    #[default]
-    Pd = 0,
-    /// Neural computed torque controller (needs both NCTC nets).
-    Nctc = 1,
-    /// Linear-quadratic regulator.
-    Lqr = 2,
-}
-
-impl ControllerId {
-    /// Every controller.
-    pub const ALL: [ControllerId; 3] = [Self::Pd, Self::Nctc, Self::Lqr];
-
-    /// The controller with wire code `code`.
-    pub fn from_code(code: u64) -> Option<Self> {
-        Self::ALL.into_iter().find(|c| *c as u64 == code)
-    }
-
-    /// A short lower-case name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Self::Pd => "pd",
-            Self::Nctc => "nctc",
-            Self::Lqr => "lqr",
-        }
-    }
-}
+pub use crate::control::ControllerId;
 
 /// What a node is doing. The code is the wire value.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
@@ -321,20 +292,29 @@ pub enum ModeCommand {
     Stop,
 }
 
-/// Which network of the NCTC a model file is. The code is the wire value.
+/// Which file a transfer carries: one of the NCTC's nets, or the controller file. The code
+/// is the wire value.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ModelRole {
     /// The inverse-dynamics net `n_u`.
     InverseDynamics = 0,
     /// The computed-reference net `n_CR`.
     ComputedReference = 1,
+    /// The controller file: the law, its gains and limits, the CRCs of its nets.
+    Controller = 2,
 }
 
 impl ModelRole {
     /// Every role.
-    pub const ALL: [ModelRole; 2] = [Self::InverseDynamics, Self::ComputedReference];
+    pub const ALL: [ModelRole; 3] = [
+        Self::InverseDynamics,
+        Self::ComputedReference,
+        Self::Controller,
+    ];
     /// Number of roles.
-    pub const COUNT: usize = 2;
+    pub const COUNT: usize = 3;
+    /// The roles of the NCTC's nets.
+    pub const NETS: [ModelRole; 2] = [Self::InverseDynamics, Self::ComputedReference];
 
     /// The role with wire code `code`.
     pub fn from_code(code: u64) -> Option<Self> {
@@ -351,16 +331,20 @@ impl ModelRole {
         match self {
             Self::InverseDynamics => "n_u",
             Self::ComputedReference => "n_cr",
+            Self::Controller => "controller",
         }
     }
 }
 
 /// Measured pendulum state, as it travels on the bus. NaN means "not available".
+///
+/// Both angles travel wrapped to `(−π, π]`, so an arm that has turned any number of times
+/// still fits the frame; the node counts the turns (`neurocan_firmware::node::sensor`).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SensorState {
-    /// Arm angle α (rad), ±16.38.
+    /// Arm angle α (rad), wrapped to (−π, π].
     pub alpha: f32,
-    /// Pendulum angle β (rad, zero upright), ±4.096.
+    /// Pendulum angle β (rad, zero upright), wrapped to (−π, π].
     pub beta: f32,
     /// Arm rate (rad/s), ±81.9.
     pub alpha_rate: f32,
@@ -368,6 +352,37 @@ pub struct SensorState {
     pub beta_rate: f32,
     /// Sequence number; the actuator frame echoes it.
     pub seq: u8,
+}
+
+impl SensorState {
+    /// The sensor frame a plant in state `x = [α, β, α̇, β̇]` (f64) sends: both angles
+    /// wrapped to (−π, π], a rate outside its signal's range sent as "not available" (NaN).
+    /// Returns the frame and whether a value was out of range. The plant node and the
+    /// closed-loop twin both call this, so they send the same bits.
+    pub fn from_plant_state(x: &[f64; 4], seq: u8) -> (Self, bool) {
+        let mut clipped = false;
+        let mut fit = |v: f64, signal: usize| {
+            let limit = signal::SENSOR_STATE
+                .signals
+                .get(signal)
+                .map_or(0.0, |s| s.factor * s.raw_max() as f64);
+            if v.is_finite() && v.abs() <= limit {
+                v as f32
+            } else {
+                clipped = true;
+                f32::NAN
+            }
+        };
+        let tau = 2.0 * core::f64::consts::PI;
+        let state = Self {
+            alpha: fit(libm::remainder(x[0], tau), 0),
+            beta: fit(libm::remainder(x[1], tau), 1),
+            alpha_rate: fit(x[2], 2),
+            beta_rate: fit(x[3], 3),
+            seq,
+        };
+        (state, clipped)
+    }
 }
 
 /// Flags of an actuator frame.
@@ -390,7 +405,7 @@ pub struct ActuatorFlags {
 /// The torque command.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ActuatorCommand {
-    /// Torque on the arm (N·m), ±32.767.
+    /// Torque on the arm (N·m): the controller's `f32`, bit for bit (an IEEE-754 signal).
     pub torque: f32,
     /// The sequence number of the sensor frame this answers.
     pub seq: u8,
@@ -485,11 +500,19 @@ pub enum TransferResult {
     Aborted = 12,
     /// An ISO-TP frame that is not valid here (bad PCI, flow control to the node).
     Protocol = 13,
+    /// Commit refused: the controller names a net CRC that is neither staged nor active.
+    NetMismatch = 14,
+    /// Commit refused: it would change the law of the controller that is running.
+    Busy = 15,
+    /// The file's kind does not fit the role (a net sent as the controller, or the reverse).
+    WrongRole = 16,
+    /// The controller file's configuration is refused (a gain, limit or law rule).
+    BadController = 17,
 }
 
 impl TransferResult {
     /// Every result.
-    pub const ALL: [TransferResult; 14] = [
+    pub const ALL: [TransferResult; 18] = [
         Self::Ok,
         Self::NoTransfer,
         Self::TooLong,
@@ -504,6 +527,10 @@ impl TransferResult {
         Self::WrongShape,
         Self::Aborted,
         Self::Protocol,
+        Self::NetMismatch,
+        Self::Busy,
+        Self::WrongRole,
+        Self::BadController,
     ];
 
     /// The result with wire code `code`.
@@ -528,6 +555,10 @@ impl TransferResult {
             Self::WrongShape => "model kind, size or activation is not what the node runs",
             Self::Aborted => "transfer aborted",
             Self::Protocol => "invalid ISO-TP frame",
+            Self::NetMismatch => "the controller names a net CRC that is neither staged nor active",
+            Self::Busy => "commit would change the law of the running controller",
+            Self::WrongRole => "the file's kind does not fit the role it was sent as",
+            Self::BadController => "the controller's configuration is refused",
         }
     }
 }
@@ -570,7 +601,8 @@ impl FaultFlags {
     pub const ERROR_PASSIVE: u8 = 1 << 2;
     /// A sensor input was not available or not finite.
     pub const NON_FINITE: u8 = 1 << 3;
-    /// A run command asked for a controller that cannot run (e.g. NCTC without nets).
+    /// A run command asked for a law the node cannot run: NCTC without nets, or a law other
+    /// than that of the committed controller file.
     pub const CONTROLLER_UNAVAILABLE: u8 = 1 << 4;
     /// A control step started late (loop overrun).
     pub const OVERRUN: u8 = 1 << 5;
@@ -626,6 +658,9 @@ pub struct ModelInfo {
     pub staged: bool,
     /// Which of the two slots is active (0 or 1).
     pub active_slot: u8,
+    /// For [`ModelRole::Controller`]: the law of the active controller file (`None` for a
+    /// net, and for a node that runs its factory defaults).
+    pub law: Option<ControllerId>,
 }
 
 /// Heartbeat.
@@ -722,7 +757,8 @@ impl Packer {
     }
 
     /// A physical value; with `not_available`, NaN is sent as the most negative raw value and
-    /// that raw value is not used for numbers.
+    /// that raw value is not used for numbers. Scaled signals are at most 24 bits wide, so
+    /// every raw value is exact in `f32` and the scaling is done in `f32` alone.
     fn float(&mut self, index: usize, value: f32, not_available: bool) -> Result<(), EncodeError> {
         let s = self.signal(index)?;
         if value.is_nan() && not_available {
@@ -731,13 +767,16 @@ impl Packer {
         if !value.is_finite() {
             return Err(EncodeError::NonFinite { signal: s.name });
         }
-        let scaled = (f64::from(value) - s.offset) / s.factor;
-        let raw = libm::round(scaled);
-        let low = s.raw_min() + i64::from(not_available);
-        if raw < low as f64 || raw > s.raw_max() as f64 {
+        if s.ieee {
+            signal::insert(&mut self.data, s.start, s.len, u64::from(value.to_bits()));
+            return Ok(());
+        }
+        let raw = libm::roundf((value - s.offset_f32) / s.factor_f32);
+        let low = s.raw_min() as i32 + i32::from(not_available);
+        if !(raw >= low as f32 && raw <= s.raw_max() as i32 as f32) {
             return Err(EncodeError::OutOfRange { signal: s.name });
         }
-        self.raw(index, raw as i64)
+        self.raw(index, i64::from(raw as i32))
     }
 
     fn finish<F: Frame>(self, node: NodeId) -> Result<F, EncodeError> {
@@ -775,11 +814,15 @@ impl Unpacker<'_> {
         let Some(s) = self.signal(index) else {
             return f32::NAN;
         };
+        if s.ieee {
+            return f32::from_bits(signal::extract(self.data, s.start, s.len) as u32);
+        }
         let raw = self.raw(index);
         if not_available && raw == s.raw_min() {
             return f32::NAN;
         }
-        (raw as f64 * s.factor + s.offset) as f32
+        // At most 24 bits (see `Packer::float`): exact as i32 and as f32.
+        raw as i32 as f32 * s.factor_f32 + s.offset_f32
     }
 
     fn bad(&self, index: usize) -> DecodeError {
@@ -899,6 +942,8 @@ impl Message {
                 p.flag(2, m.staged)?;
                 p.uint(3, u64::from(m.active_crc.unwrap_or(0)))?;
                 p.uint(4, u64::from(m.active_slot))?;
+                p.flag(5, m.law.is_some())?;
+                p.uint(6, m.law.map_or(0, |l| l as u64))?;
             }
             Self::Heartbeat(h) => {
                 p.uint(0, u64::from(h.counter))?;
@@ -1016,6 +1061,11 @@ impl Message {
                 active_crc: u.flag(1).then(|| u.uint(3) as u32),
                 staged: u.flag(2),
                 active_slot: u.uint(4) as u8,
+                law: if u.flag(5) {
+                    Some(u.enumerated(6, ControllerId::from_code)?)
+                } else {
+                    None
+                },
             }),
             MessageKind::Heartbeat => Self::Heartbeat(Heartbeat {
                 counter: u.uint(0) as u8,

@@ -22,10 +22,17 @@ pub struct SignalSpec {
     pub len: u8,
     /// Whether the raw value is two's complement.
     pub signed: bool,
-    /// Physical value = raw × factor + offset.
+    /// Whether the raw value is an IEEE-754 `f32` (32 bits; DBC `SIG_VALTYPE_ … : 1`).
+    pub ieee: bool,
+    /// Physical value = raw × factor + offset, as the DBC states it.
     pub factor: f64,
-    /// Physical value = raw × factor + offset.
+    /// Physical value = raw × factor + offset, as the DBC states it.
     pub offset: f64,
+    /// [`Self::factor`] rounded to `f32` at compile time: the codecs scale in `f32` only, so
+    /// the target does no double-precision (soft-float) arithmetic.
+    pub factor_f32: f32,
+    /// [`Self::offset`] rounded to `f32` at compile time.
+    pub offset_f32: f32,
     /// Unit shown by tools.
     pub unit: &'static str,
 }
@@ -71,8 +78,11 @@ const fn unsigned(name: &'static str, start: u8, len: u8) -> SignalSpec {
         start,
         len,
         signed: false,
+        ieee: false,
         factor: 1.0,
         offset: 0.0,
+        factor_f32: 1.0,
+        offset_f32: 0.0,
         unit: "",
     }
 }
@@ -89,8 +99,26 @@ const fn scaled(
         start,
         len,
         signed: true,
+        ieee: false,
         factor,
         offset: 0.0,
+        factor_f32: factor as f32,
+        offset_f32: 0.0,
+        unit,
+    }
+}
+
+const fn float32(name: &'static str, start: u8, unit: &'static str) -> SignalSpec {
+    SignalSpec {
+        name,
+        start,
+        len: 32,
+        signed: true,
+        ieee: true,
+        factor: 1.0,
+        offset: 0.0,
+        factor_f32: 1.0,
+        offset_f32: 0.0,
         unit,
     }
 }
@@ -104,13 +132,14 @@ pub const MODE_COMMAND: MessageSpec = MessageSpec {
 };
 
 /// Sensor state: four 14-bit angles and rates and a sequence number. The most negative raw
-/// value of each angle or rate means "not available" and decodes as NaN.
+/// value of each angle or rate means "not available" and decodes as NaN. Both angles are
+/// wrapped to (−π, π] by the sender (see [`super::SensorState`]).
 pub const SENSOR_STATE: MessageSpec = MessageSpec {
     kind: MessageKind::SensorState,
     name: "SensorState",
     dlc: 8,
     signals: &[
-        scaled("Alpha", 0, 14, 0.002, "rad"),
+        scaled("Alpha", 0, 14, 0.0005, "rad"),
         scaled("Beta", 14, 14, 0.0005, "rad"),
         scaled("AlphaRate", 28, 14, 0.01, "rad/s"),
         scaled("BetaRate", 42, 14, 0.01, "rad/s"),
@@ -118,22 +147,23 @@ pub const SENSOR_STATE: MessageSpec = MessageSpec {
     ],
 };
 
-/// Actuator command: torque, the sequence number of the sensor frame it answers, flags.
+/// Actuator command: the controller's torque as an IEEE-754 `f32` (the plant applies the very
+/// bits the controller computed), the sequence number of the sensor frame it answers, flags.
 pub const ACTUATOR_COMMAND: MessageSpec = MessageSpec {
     kind: MessageKind::ActuatorCommand,
     name: "ActuatorCommand",
-    dlc: 5,
+    dlc: 8,
     signals: &[
-        scaled("Torque", 0, 16, 0.001, "N.m"),
-        unsigned("Seq", 16, 8),
-        unsigned("Saturated", 24, 1),
-        unsigned("EnvelopeViolation", 25, 1),
-        unsigned("Fallback", 26, 1),
-        unsigned("NonFiniteInput", 27, 1),
-        unsigned("WatchdogTripped", 28, 1),
-        unsigned("Fault", 29, 1),
-        unsigned("Controller", 32, 4),
-        unsigned("Mode", 36, 4),
+        float32("Torque", 0, "N.m"),
+        unsigned("Seq", 32, 8),
+        unsigned("Saturated", 40, 1),
+        unsigned("EnvelopeViolation", 41, 1),
+        unsigned("Fallback", 42, 1),
+        unsigned("NonFiniteInput", 43, 1),
+        unsigned("WatchdogTripped", 44, 1),
+        unsigned("Fault", 45, 1),
+        unsigned("Controller", 48, 4),
+        unsigned("Mode", 52, 4),
     ],
 };
 
@@ -207,7 +237,8 @@ pub const COUNTERS: MessageSpec = MessageSpec {
     ],
 };
 
-/// Model info: for one role, whether a model is active and its file CRC-32.
+/// Model info: for one role, whether a model is active and its file CRC-32; for the
+/// controller role, the law of the active controller file.
 pub const MODEL_INFO: MessageSpec = MessageSpec {
     kind: MessageKind::ModelInfo,
     name: "ModelInfo",
@@ -218,6 +249,8 @@ pub const MODEL_INFO: MessageSpec = MessageSpec {
         unsigned("StagedPresent", 5, 1),
         unsigned("ActiveCrc", 8, 32),
         unsigned("ActiveSlot", 40, 1),
+        unsigned("LawPresent", 41, 1),
+        unsigned("Law", 44, 4),
     ],
 };
 
@@ -293,26 +326,34 @@ pub fn spec(kind: MessageKind) -> &'static MessageSpec {
 /// Write the low `len` bits of `raw` at bit `start` (Intel order). Bits past the data are
 /// dropped.
 pub fn insert(data: &mut [u8; 8], start: u8, len: u8, raw: u64) {
-    for i in 0..u32::from(len.min(64)) {
-        let bit = u32::from(start) + i;
-        let value = ((raw >> i) & 1) as u8;
-        if let Some(byte) = data.get_mut((bit / 8) as usize) {
-            *byte = (*byte & !(1 << (bit % 8))) | (value << (bit % 8));
-        }
+    if start >= 64 || len == 0 {
+        return;
     }
+    let mask = field_mask(len.min(64 - start));
+    let word = u64::from_le_bytes(*data);
+    let word = (word & !(mask << start)) | ((raw & mask) << start);
+    *data = word.to_le_bytes();
 }
 
 /// Read `len` bits at bit `start` (Intel order), unsigned. Bits past the data read as zero.
 pub fn extract(data: &[u8], start: u8, len: u8) -> u64 {
-    let mut raw = 0u64;
-    for i in 0..u32::from(len.min(64)) {
-        let bit = u32::from(start) + i;
-        let value = data
-            .get((bit / 8) as usize)
-            .map_or(0, |byte| (byte >> (bit % 8)) & 1);
-        raw |= u64::from(value) << i;
+    if start >= 64 || len == 0 {
+        return 0;
     }
-    raw
+    let mut bytes = [0u8; 8];
+    for (dst, src) in bytes.iter_mut().zip(data) {
+        *dst = *src;
+    }
+    (u64::from_le_bytes(bytes) >> start) & field_mask(len.min(64))
+}
+
+/// The low `len` bits set (`len` in 1..=64).
+const fn field_mask(len: u8) -> u64 {
+    if len >= 64 {
+        u64::MAX
+    } else {
+        (1u64 << len) - 1
+    }
 }
 
 /// Read a field as a signed value when `signed` (sign-extending from `len` bits).

@@ -30,7 +30,7 @@ fn sensor_state_golden() {
             seq: 7,
         }),
         0x021,
-        &[0xFA, 0x00, 0xCE, 0x4F, 0x06, 0x18, 0xFC, 0x07],
+        &[0xE8, 0x03, 0xCE, 0x4F, 0x06, 0x18, 0xFC, 0x07],
     );
 }
 
@@ -68,8 +68,63 @@ fn actuator_command_golden() {
             mode: NodeMode::Running,
         }),
         0x031,
-        &[0x2E, 0xFB, 0x07, 0x11, 0x21],
+        // Torque: the IEEE-754 bits of -1.234f32 (0xBF9DF3B6), then seq, flags, law, mode.
+        &[0xB6, 0xF3, 0x9D, 0xBF, 0x07, 0x11, 0x21, 0x00],
     );
+}
+
+#[test]
+fn actuator_torque_travels_bit_for_bit() {
+    for torque in [0.0f32, -0.0, 1e-30, 29.999_998, -30.0, f32::MIN_POSITIVE] {
+        let message = Message::Actuator(ActuatorCommand {
+            torque,
+            ..ActuatorCommand::default()
+        });
+        let frame: RawFrame = message.encode(node1()).unwrap();
+        let (_, Message::Actuator(a)) = Message::decode_frame(&frame).unwrap() else {
+            panic!("not an actuator frame");
+        };
+        assert_eq!(a.torque.to_bits(), torque.to_bits());
+    }
+    let nan = Message::Actuator(ActuatorCommand {
+        torque: f32::NAN,
+        ..ActuatorCommand::default()
+    });
+    assert_eq!(
+        nan.encode::<RawFrame>(node1()),
+        Err(EncodeError::NonFinite { signal: "Torque" })
+    );
+}
+
+#[test]
+fn the_sensor_frame_carries_any_arm_angle_wrapped() {
+    // 40 turns and a bit: the frame carries the angle modulo 2π, exactly as wrapped.
+    let alpha = 40.0 * core::f64::consts::TAU + 0.3;
+    let (s, clipped) = SensorState::from_plant_state(&[alpha, -7.0, 1.0, 90.0], 3);
+    assert!(!clipped || s.beta_rate.is_nan());
+    assert!((f64::from(s.alpha) - 0.3).abs() < 1e-6, "{}", s.alpha);
+    assert!((f64::from(s.beta) - (-7.0 + core::f64::consts::TAU)).abs() < 1e-6);
+    assert!(
+        clipped && s.beta_rate.is_nan(),
+        "90 rad/s is outside ±81.91"
+    );
+    let frame: RawFrame = Message::Sensor(s).encode(node1()).unwrap();
+    let (_, Message::Sensor(d)) = Message::decode_frame(&frame).unwrap() else {
+        panic!("not a sensor frame");
+    };
+    assert!((d.alpha - 0.3).abs() <= 0.00025 + 1e-6);
+}
+
+#[test]
+fn scaled_signals_are_exact_in_f32() {
+    // The codecs scale in f32: a raw value of a scaled signal must be exact in f32.
+    for spec in &signal::MESSAGES {
+        for s in spec.signals {
+            if s.factor != 1.0 || s.offset != 0.0 {
+                assert!(s.len <= 24 && !s.ieee, "{}.{}", spec.name, s.name);
+            }
+        }
+    }
 }
 
 #[test]
@@ -149,9 +204,21 @@ fn telemetry_golden() {
             active_crc: Some(0x1234_5678),
             staged: false,
             active_slot: 1,
+            law: None,
         }),
         0x091,
         &[0x11, 0x78, 0x56, 0x34, 0x12, 0x01],
+    );
+    golden(
+        Message::ModelInfo(ModelInfo {
+            role: ModelRole::Controller,
+            active_crc: Some(0x1234_5678),
+            staged: false,
+            active_slot: 0,
+            law: Some(ControllerId::NctcArm),
+        }),
+        0x091,
+        &[0x12, 0x78, 0x56, 0x34, 0x12, 0x42],
     );
     golden(
         Message::Counters(Counters {
@@ -207,7 +274,7 @@ fn encoder_refuses_bad_values() {
         .encode::<RawFrame>(node1())
     };
     assert_eq!(
-        sensor(16.5),
+        sensor(4.1),
         Err(EncodeError::OutOfRange { signal: "Alpha" })
     );
     assert_eq!(
@@ -216,10 +283,10 @@ fn encoder_refuses_bad_values() {
     );
     // The "not available" raw value is not used for a number.
     assert_eq!(
-        sensor(-16.384),
+        sensor(-4.096),
         Err(EncodeError::OutOfRange { signal: "Alpha" })
     );
-    assert!(sensor(-16.382).is_ok());
+    assert!(sensor(-4.0955).is_ok());
     let torque = |torque: f32| {
         Message::Actuator(ActuatorCommand {
             torque,
@@ -231,9 +298,9 @@ fn encoder_refuses_bad_values() {
         torque(f32::NAN),
         Err(EncodeError::NonFinite { signal: "Torque" })
     );
-    assert_eq!(
-        torque(40.0),
-        Err(EncodeError::OutOfRange { signal: "Torque" })
+    assert!(
+        torque(40.0).is_ok(),
+        "an IEEE signal has no range of its own"
     );
 }
 
@@ -326,7 +393,7 @@ proptest! {
     #[test]
     fn sensor_round_trips_on_the_grid(a in -8191i32..8192, b in -8191i32..8192, c in -8191i32..8192, d in -8191i32..8192, seq in any::<u8>()) {
         let state = SensorState {
-            alpha: a as f32 * 0.002,
+            alpha: a as f32 * 0.0005,
             beta: b as f32 * 0.0005,
             alpha_rate: c as f32 * 0.01,
             beta_rate: d as f32 * 0.01,
@@ -335,7 +402,7 @@ proptest! {
         let frame: RawFrame = Message::Sensor(state).encode(node1()).unwrap();
         let (_, decoded) = Message::decode_frame(&frame).unwrap();
         let Message::Sensor(s) = decoded else { panic!("kind changed") };
-        prop_assert!((s.alpha - state.alpha).abs() < 1e-5);
+        prop_assert!((s.alpha - state.alpha).abs() < 1e-6);
         prop_assert!((s.beta - state.beta).abs() < 1e-6);
         prop_assert!((s.alpha_rate - state.alpha_rate).abs() < 1e-4);
         prop_assert!((s.beta_rate - state.beta_rate).abs() < 1e-4);

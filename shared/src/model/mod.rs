@@ -47,6 +47,8 @@ use core::fmt;
 use heapless::Vec;
 use serde::{Deserialize, Serialize};
 
+use crate::control::ConfigError;
+
 /// The first four bytes of every model file.
 pub const MAGIC: [u8; 4] = *b"NCAN";
 /// The model file format version this build reads and writes. The one place it is defined.
@@ -84,7 +86,7 @@ pub enum NetworkKind {
     /// Single-layer perceptron with a threshold output.
     Perceptron,
     /// A controller file: a control law, its gains and limits, and the CRCs of the nets it
-    /// runs (not a network; see the `controller` module).
+    /// runs (not a network; read by [`controller::decode_controller`]).
     Controller,
     /// Winner-take-all competitive learning: one layer of prototypes, no lattice.
     Competitive,
@@ -546,6 +548,15 @@ pub enum DecodeError {
         /// Index in the parameter list.
         index: u8,
     },
+    /// A controller file was given where a network model file is expected.
+    NotANetwork,
+    /// A network model file was given where a controller file is expected.
+    NotAController {
+        /// The kind in the file.
+        found: NetworkKind,
+    },
+    /// The controller file's configuration is refused (which rule, which field).
+    BadController(ConfigError),
 }
 
 impl fmt::Display for DecodeError {
@@ -605,6 +616,11 @@ impl fmt::Display for DecodeError {
                 write!(f, "envelope entry {index} is not finite or has min > max")
             }
             Self::NonFiniteParam { index } => write!(f, "param {index} is not finite"),
+            Self::NotANetwork => write!(f, "a controller file, not a network model"),
+            Self::NotAController { found } => {
+                write!(f, "a {found} model, not a controller file")
+            }
+            Self::BadController(e) => write!(f, "controller configuration: {e}"),
         }
     }
 }
@@ -679,8 +695,9 @@ fn validate_weights(
     Ok(())
 }
 
-/// Decode and validate a model file. See the module contract.
-pub fn decode(bytes: &[u8]) -> Result<ModelView<'_>, DecodeError> {
+/// Check the file's frame (magic, version, length, CRC; see the module contract) and return
+/// its postcard body and CRC. Shared by every kind of file.
+fn checked_body(bytes: &[u8]) -> Result<(&[u8], u32), DecodeError> {
     let available = bytes.len().min(u32::MAX as usize) as u32;
     // Whatever part of the magic is there must match, so that a short file that is not a
     // model at all says so rather than "truncated"; a truncated model keeps its magic.
@@ -727,6 +744,29 @@ pub fn decode(bytes: &[u8]) -> Result<ModelView<'_>, DecodeError> {
     if stored != computed {
         return Err(DecodeError::BadCrc { stored, computed });
     }
+    Ok((body, computed))
+}
+
+/// The kind a file's body says it is (its first field), without parsing the rest.
+fn body_kind(body: &[u8]) -> Result<NetworkKind, DecodeError> {
+    postcard::take_from_bytes::<NetworkKind>(body)
+        .map(|(kind, _)| kind)
+        .map_err(|_| DecodeError::Malformed)
+}
+
+/// The kind of a model or controller file, after the frame checks of [`decode`].
+pub fn file_kind(bytes: &[u8]) -> Result<NetworkKind, DecodeError> {
+    checked_body(bytes).and_then(|(body, _)| body_kind(body))
+}
+
+/// Decode and validate a network model file. See the module contract. A controller file
+/// (kind [`NetworkKind::Controller`]) is refused with [`DecodeError::NotANetwork`]; read
+/// it with [`controller::decode_controller`].
+pub fn decode(bytes: &[u8]) -> Result<ModelView<'_>, DecodeError> {
+    let (body, crc) = checked_body(bytes)?;
+    if body_kind(body)? == NetworkKind::Controller {
+        return Err(DecodeError::NotANetwork);
+    }
     let (header, rest): (ModelHeader<'_>, _) =
         postcard::take_from_bytes(body).map_err(|_| DecodeError::Malformed)?;
     let (count, raw): (u32, _) =
@@ -740,7 +780,7 @@ pub fn decode(bytes: &[u8]) -> Result<ModelView<'_>, DecodeError> {
     Ok(ModelView {
         header,
         weights,
-        crc: computed,
+        crc,
     })
 }
 
@@ -777,9 +817,6 @@ pub fn encode(
     let too_small = EncodeError::BufferTooSmall {
         needed: total as u32,
     };
-    out[..4].copy_from_slice(&MAGIC);
-    out[4..6].copy_from_slice(&FORMAT_VERSION.to_le_bytes());
-    out[6..10].copy_from_slice(&(total as u32).to_le_bytes());
     let mut at = PREFIX_LEN;
     at += postcard::to_slice(header, &mut out[at..])
         .map_err(|_| too_small)?
@@ -791,10 +828,33 @@ pub fn encode(
         out[at..at + 4].copy_from_slice(&w.to_le_bytes());
         at += 4;
     }
-    let crc = FILE_CRC.checksum(&out[..at]);
-    out[at..at + CRC_LEN].copy_from_slice(&crc.to_le_bytes());
-    Ok(at + CRC_LEN)
+    frame(out, at)
 }
+
+/// Write the prefix (magic, version, total length) and the CRC around a body that fills
+/// `out[PREFIX_LEN..body_end]`; returns the file length. The caller checked that `out`
+/// holds `body_end + CRC_LEN` bytes and that this is at most [`MAX_FILE_LEN`].
+fn frame(out: &mut [u8], body_end: usize) -> Result<usize, EncodeError> {
+    let total = body_end + CRC_LEN;
+    let too_small = EncodeError::BufferTooSmall {
+        needed: total as u32,
+    };
+    let (Some(prefix), true) = (out.get_mut(..PREFIX_LEN), total <= MAX_FILE_LEN) else {
+        return Err(EncodeError::TooLarge {
+            needed: total as u32,
+        });
+    };
+    prefix[..4].copy_from_slice(&MAGIC);
+    prefix[4..6].copy_from_slice(&FORMAT_VERSION.to_le_bytes());
+    prefix[6..10].copy_from_slice(&(total as u32).to_le_bytes());
+    let crc = FILE_CRC.checksum(out.get(..body_end).ok_or(too_small)?);
+    out.get_mut(body_end..total)
+        .ok_or(too_small)?
+        .copy_from_slice(&crc.to_le_bytes());
+    Ok(total)
+}
+
+pub mod controller;
 
 #[cfg(feature = "std")]
 mod owned;

@@ -94,6 +94,9 @@ pub struct FurutaParams {
     pub pendulum_damping: f64,
     /// Gravity (m/s²).
     pub gravity: f64,
+    /// The largest torque the actuator puts on the arm (N·m): a torque input is clipped to
+    /// ±this, and it is the controllers' saturation when the input is torque.
+    pub max_torque: f64,
     /// The motor, if the set describes one (needed for [`Actuation::Voltage`]).
     pub motor: Option<DcMotor>,
 }
@@ -170,6 +173,7 @@ impl FurutaParams {
         non_negative("arm_damping", self.arm_damping)?;
         non_negative("pendulum_damping", self.pendulum_damping)?;
         non_negative("gravity", self.gravity)?;
+        positive("max_torque", self.max_torque)?;
         if let Some(motor) = &self.motor {
             positive("motor.resistance", motor.resistance)?;
             positive("motor.torque_constant", motor.torque_constant)?;
@@ -265,14 +269,24 @@ impl FurutaPendulum {
         self.actuation
     }
 
-    /// The torque on the arm for input `u` at arm rate `alpha_rate` (N·m).
+    /// The torque on the arm for input `u` at arm rate `alpha_rate` (N·m): a voltage is
+    /// clipped to the motor's ±`max_voltage`, a torque to ±`max_torque`.
     pub fn arm_torque(&self, u: f64, alpha_rate: f64) -> f64 {
         match (self.actuation, &self.params.motor) {
             (Actuation::Voltage, Some(m)) => {
                 let volts = u.clamp(-m.max_voltage, m.max_voltage);
                 m.torque_constant * (volts - m.torque_constant * alpha_rate) / m.resistance
             }
-            _ => u,
+            _ => u.clamp(-self.params.max_torque, self.params.max_torque),
+        }
+    }
+
+    /// The largest input magnitude the actuator takes: `max_voltage` (V) for a voltage
+    /// input, `max_torque` (N·m) for a torque input. Controllers saturate their output here.
+    pub fn input_limit(&self) -> f64 {
+        match (self.actuation, &self.params.motor) {
+            (Actuation::Voltage, Some(m)) => m.max_voltage,
+            _ => self.params.max_torque,
         }
     }
 
@@ -347,6 +361,8 @@ pub const QUBE_SERVO_2: FurutaParams = FurutaParams {
     arm_damping: 0.0015,
     pendulum_damping: 0.0005,
     gravity: STANDARD_GRAVITY,
+    // The motor's stall torque at 10 V: k_m · 10 V / R_m.
+    max_torque: 0.042 * 10.0 / 8.4,
     motor: Some(DcMotor {
         resistance: 8.4,
         torque_constant: 0.042,
@@ -359,7 +375,7 @@ pub const THESIS_LAB_NAME: &str = "thesis-lab";
 /// Where [`THESIS_LAB`] comes from.
 pub const THESIS_LAB_SOURCE: &str = "lab-scale rig in the spirit of the thesis' Table 1 \
 (pendulum 0.2 kg, 0.6 m long); the rest chosen here: arm 0.5 kg uniform rod 0.3 m, servo \
-rotor 0.1 kg m^2, arm friction 2.0 and hinge friction 0.03 N m s/rad, torque input";
+rotor 0.1 kg m^2, arm friction 2.0 and hinge friction 0.03 N m s/rad, torque input up to 30 N m";
 
 /// A lab-scale rig in the spirit of the thesis' Table 1, whose OCR keeps only a pendulum
 /// mass of 0.2 kg and a 0.6 m dimension (taken as the pendulum length). Chosen here: a
@@ -384,6 +400,10 @@ pub const THESIS_LAB: FurutaParams = FurutaParams {
     arm_damping: 2.0,
     pendulum_damping: 0.03,
     gravity: STANDARD_GRAVITY,
+    // Catching the pendulum from 30° takes a peak of about 26 N·m under an unconstrained
+    // LQR and is infeasible below 20 N·m (the arm friction eats the torque as the arm
+    // speeds up); 30 N·m leaves some margin.
+    max_torque: 30.0,
     motor: None,
 };
 
