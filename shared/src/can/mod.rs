@@ -49,6 +49,7 @@ use embedded_can::{Frame, Id, StandardId};
 
 pub mod isotp;
 pub mod signal;
+pub mod slcan;
 
 use signal::{MessageSpec, SignalSpec};
 
