@@ -8,6 +8,8 @@
 //!
 //! - [`control`]: controllers for the rotary pendulum (PD, NCTC, LQR).
 //! - [`nn`]: fixed-size networks built from NeuroCAN model files.
+//! - [`node`]: the CAN node, generic over the driver and the clock.
+//! - [`slcan`]: a CAN driver for the node over a serial line (the adapter side of SLCAN).
 //! - [`twin`]: the closed loop of a controller and the plant model, run alike on host and target.
 #![no_std]
 #![deny(unsafe_code)]
@@ -16,4 +18,5 @@
 pub mod control;
 pub mod nn;
 pub mod node;
+pub mod slcan;
 pub mod twin;
