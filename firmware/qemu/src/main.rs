@@ -23,9 +23,10 @@
 #![deny(unsafe_code)]
 
 mod bus;
-mod console;
 mod icount;
 mod trained;
+
+use neurocan_qemu::{console, outln};
 
 use core::hint::black_box;
 
