@@ -23,9 +23,19 @@
 //! - **watchdog**: the plant (real time) stops; fw-sim must send zero torque with the
 //!   watchdog flag after its bound (5 periods) and within [`WATCHDOG_SLACK_MS`] of it.
 //!
-//! The tier fails if the guest does not boot, does not finish within the timeout, or any
+//!
+//! A second boot ([`m4`]) puts the Cortex-M4 image itself on the guest's CAN bus: the node
+//! binary of `firmware/qemu` in `qemu-system-arm`, its UART connected to the guest's second
+//! serial port through a link this process owns ([`link`]), `slcand` making it `slcan0`. The
+//! same trained controllers run on it, and their torques must be fw-sim's (this boot's) and
+//! the in-process run's, bit for bit; see [`m4`] for its checks and figures.
+//!
+//! The tier fails if a guest does not boot, does not finish within the timeout, or any
 //! check fails. It prints the figures: upload frames and bus time at 500 kbit/s against the
-//! ISO-TP lower bound, lockstep steps per second in the guest, latency, frames lost.
+//! ISO-TP lower bound, lockstep steps per second in the guest, latency, frames lost, and
+//! for the Cortex-M4 the serial link's frames per second, its lockstep rate, its
+//! instructions per poll and its clock's drift. `--boot vcan` or `--boot m4` runs one boot
+//! (with `m4` alone, the comparison with fw-sim is reported as skipped).
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -33,10 +43,13 @@ use std::process::{Command, Stdio};
 use std::time::Instant;
 
 use anyhow::{bail, ensure, Context, Result};
-use clap::Args;
+use clap::{Args, ValueEnum};
 
 use crate::trained::{artefacts, build_host};
 use crate::util::{display, exec, root};
+
+mod link;
+mod m4;
 
 /// How late after its bound the watchdog frame may come: fw-sim polls every 1 ms, but the
 /// TCG guest shares two host cores with builds (measured 2-13 ms late).
@@ -46,16 +59,31 @@ const WATCHDOG_BOUND_MS: f64 = 50.0;
 /// Nominal bit rate for the bus-time figures.
 const BIT_RATE: f64 = 500_000.0;
 
+/// The guest boots of the tier.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Boot {
+    /// fw-sim on vcan0.
+    Vcan,
+    /// The Cortex-M4 node image on slcan0.
+    M4,
+}
+
 #[derive(Debug, Args)]
 pub struct HilArgs {
-    /// Seconds before the guest is killed.
+    /// Seconds before a guest is killed.
     #[arg(long, default_value_t = 300)]
     timeout: u64,
+    /// Run only these boots (default: both, vcan first).
+    #[arg(long, value_enum, value_delimiter = ',')]
+    boot: Vec<Boot>,
 }
 
 impl Default for HilArgs {
     fn default() -> Self {
-        Self { timeout: 300 }
+        Self {
+            timeout: 300,
+            boot: Vec::new(),
+        }
     }
 }
 
@@ -205,11 +233,13 @@ fn initramfs(
     copy_into(&stage, Path::new("/bin/busybox"), "/bin/busybox")
         .context("busybox-static is needed (`cargo xtask setup`)")?;
     copy_into(&stage, &root().join("xtask/guest/init"), "/init")?;
+    copy_into(&stage, &root().join("xtask/guest/m4"), "/m4")?;
     for (name, path) in [
         ("can", "kernel/net/can/can.ko"),
         ("can-dev", "kernel/drivers/net/can/dev/can-dev.ko"),
         ("can-raw", "kernel/net/can/can-raw.ko"),
         ("vcan", "kernel/drivers/net/can/vcan.ko"),
+        ("slcan", "kernel/drivers/net/can/slcan/slcan.ko"),
     ] {
         copy_into(&stage, &modules.join(path), &format!("/modules/{name}.ko"))?;
     }
@@ -251,7 +281,9 @@ fn initramfs(
     Ok(image)
 }
 
-fn boot(vmlinuz: &Path, initrd: &Path, timeout: u64) -> Result<String> {
+/// The guest under `timeout`: Debian's kernel, the initramfs, `extra` appended to the
+/// kernel command line (the console is the first serial port).
+fn qemu_x86(vmlinuz: &Path, initrd: &Path, timeout: u64, extra: &str) -> Command {
     let mut cmd = Command::new("timeout");
     cmd.arg(timeout.to_string())
         .arg("qemu-system-x86_64")
@@ -260,8 +292,14 @@ fn boot(vmlinuz: &Path, initrd: &Path, timeout: u64) -> Result<String> {
         .arg(vmlinuz)
         .arg("-initrd")
         .arg(initrd)
-        .args(["-append", "console=ttyS0 quiet panic=-1"])
+        .arg("-append")
+        .arg(format!("console=ttyS0 quiet panic=-1 {extra}").trim_end())
         .stdin(Stdio::null());
+    cmd
+}
+
+fn boot(vmlinuz: &Path, initrd: &Path, timeout: u64) -> Result<String> {
+    let mut cmd = qemu_x86(vmlinuz, initrd, timeout, "");
     eprintln!("$ {}", display(&cmd));
     let out = cmd.output().context("cannot start qemu-system-x86_64")?;
     let console = String::from_utf8_lossy(&out.stdout).replace('\r', "");
@@ -337,6 +375,13 @@ struct Report {
 }
 
 impl Report {
+    fn new() -> Self {
+        Self {
+            lines: Vec::new(),
+            failures: Vec::new(),
+        }
+    }
+
     fn check(&mut self, ok: bool, what: String) {
         if ok {
             self.lines.push(format!("  ok   {what}"));
@@ -373,33 +418,32 @@ fn law_code(law: &str) -> Option<u8> {
         .map(|i| i as u8)
 }
 
-fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Result<Report> {
-    let mut r = Report {
-        lines: Vec::new(),
-        failures: Vec::new(),
-    };
-    let tail: String = console
-        .lines()
-        .rev()
-        .take(30)
-        .collect::<Vec<_>>()
-        .into_iter()
-        .rev()
-        .collect::<Vec<_>>()
-        .join("\n");
+/// The last 30 lines of `console`, for error messages.
+fn tail(console: &str) -> String {
+    let lines: Vec<&str> = console.lines().collect();
+    lines[lines.len().saturating_sub(30)..].join("\n")
+}
+
+/// Fail unless the guest booted (`HIL-BOOT ok` and `ready`), set up and finished.
+fn check_finished(console: &str, ready: &str, what: &str) -> Result<()> {
     ensure!(
-        console.contains("HIL-BOOT ok"),
-        "the guest did not boot to vcan0; console tail:\n{tail}"
+        console.contains("HIL-BOOT ok") && console.contains(ready),
+        "the guest did not boot to {what}; console tail:\n{}",
+        tail(console)
     );
     if let Some(l) = console.lines().find(|l| l.starts_with("HIL-FAIL")) {
         bail!("guest setup failed: {l}");
     }
     ensure!(
         console.contains("HIL-DONE"),
-        "the guest did not finish its scenarios (timeout?); console tail:\n{tail}"
+        "the guest did not finish its scenarios (timeout?); console tail:\n{}",
+        tail(console)
     );
-    // Every tool's exit status.
-    let must_fail = ["corrupt", "commit-nothing"];
+    Ok(())
+}
+
+/// Every tool's exit status: the steps of `must_fail` must fail, every other step pass.
+fn check_steps(console: &str, must_fail: &[&str], r: &mut Report) {
     for line in console.lines().filter(|l| l.starts_with("HIL-STEP ")) {
         let mut parts = line.split_whitespace().skip(1);
         let (Some(name), Some(rc)) = (parts.next(), parts.next()) else {
@@ -425,9 +469,19 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
     r.lines.push(format!(
         "  ok   {steps} guest steps ran (failures listed above)"
     ));
-    // Logs: out of the console, into files, checked against the DBC.
+}
+
+/// The `candump -L` captures `names` out of the console, into `hil/NAME.log`, each checked
+/// against the DBC with `neurocan check-log`.
+fn check_logs(
+    console: &str,
+    names: &[&str],
+    hil: &Path,
+    neurocan: &Path,
+    r: &mut Report,
+) -> Result<HashMap<String, Vec<Logged>>> {
     let mut logs = HashMap::new();
-    for name in ["closed-loop", "record", "corrupt-upload", "watchdog"] {
+    for name in names {
         let begin = format!("HIL-LOG-BEGIN {name}\n");
         let text = console
             .split_once(&begin)
@@ -453,8 +507,175 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
                 }
             ),
         );
-        logs.insert(name, parse_log(&text));
+        logs.insert((*name).to_owned(), parse_log(&text));
     }
+    Ok(logs)
+}
+
+/// The CRC `deployment.json` gives `file` (empty if it names no such file).
+fn crc_of(trained: &Trained, file: &str) -> String {
+    trained
+        .files
+        .iter()
+        .find(|(f, _)| f == file)
+        .map(|(_, c)| c.clone())
+        .unwrap_or_default()
+}
+
+/// Every `[STEP] UPLOAD` line of the deploy steps (`step(law)` names them) uploaded the file
+/// `deployment.json` names with its CRC; returns `(role, fields)` of each.
+fn check_uploads(
+    console: &str,
+    step: impl Fn(&str) -> String,
+    trained: &Trained,
+    r: &mut Report,
+) -> Vec<(String, HashMap<String, String>)> {
+    let mut uploads = Vec::new();
+    for law in &trained.laws {
+        let prefix = format!("[{}] UPLOAD", step(law));
+        for line in console.lines().filter(|l| l.starts_with(&prefix)) {
+            let Some(u) = fields(line, &prefix) else {
+                continue;
+            };
+            let role = u.get("role").cloned().unwrap_or_default();
+            let file = match role.as_str() {
+                "n_u" => "n_u.ncan".to_owned(),
+                "n_cr" => "n_cr.ncan".to_owned(),
+                _ => format!("controller-{law}.ncan"),
+            };
+            let crc = u.get("crc").cloned().unwrap_or_default();
+            let want = crc_of(trained, &file);
+            r.check(
+                crc == want,
+                format!(
+                    "{}: uploaded {file} with CRC {crc} (deployment.json: {want})",
+                    step(law)
+                ),
+            );
+            uploads.push((role, u));
+        }
+    }
+    uploads
+}
+
+/// `neurocan scenario --check-report` of one controller and experiment on the in-process
+/// bus: whether it passed (with the reason if not), its stdout, and the torques it wrote to
+/// `path`.
+fn in_process(
+    neurocan: &Path,
+    trained: &Trained,
+    law: &str,
+    experiment: &str,
+    path: &Path,
+) -> Result<(std::result::Result<(), String>, String, Vec<String>)> {
+    let local = Command::new(neurocan)
+        .args(["scenario", "--check-report", "--dir"])
+        .arg(&trained.dir)
+        .args(["--law", law, "--experiment", experiment, "--torques"])
+        .arg(path)
+        .output()
+        .context("cannot run neurocan scenario")?;
+    let verdict = if local.status.success() {
+        Ok(())
+    } else {
+        Err(String::from_utf8_lossy(&local.stderr).trim().to_owned())
+    };
+    let torques = std::fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .map(str::to_owned)
+        .collect();
+    Ok((
+        verdict,
+        String::from_utf8_lossy(&local.stdout).into_owned(),
+        torques,
+    ))
+}
+
+/// `got` equals `want` bit for bit (and is not empty).
+fn check_torques(r: &mut Report, what: String, got: &[String], want: &[String]) {
+    let first = got.iter().zip(want).position(|(a, b)| a != b);
+    r.check(
+        !got.is_empty() && got.len() == want.len() && first.is_none(),
+        format!(
+            "{what} bit for bit ({} vs {} steps{})",
+            got.len(),
+            want.len(),
+            first.map_or(String::new(), |k| format!(
+                ", first difference at step {k}: {} vs {}",
+                got[k], want[k]
+            ))
+        ),
+    );
+}
+
+/// The node's watchdog trip in `log`: the first actuator frame with the watchdog flag, sent
+/// with the sequence number of the last sensor frame the node had; it must carry zero torque
+/// and come after the bound and within the slack of that sensor frame (a sensor frame that
+/// was still on its way when the node tripped does not count).
+fn check_watchdog(r: &mut Report, name: &str, log: &[Logged], bound_ms: f64) {
+    let trip = log.iter().find(|f| {
+        f.id == 0x031 && f.data.len() == 8 && f.data.get(5).is_some_and(|b| b & 0x10 != 0)
+    });
+    let Some(trip) = trip else {
+        r.check(
+            false,
+            format!("{name}: no zero-torque watchdog frame after the plant stopped"),
+        );
+        return;
+    };
+    // Sensor frames carry their sequence number in byte 7, actuator frames in byte 4.
+    let seq = trip.data.get(4).copied();
+    let sensor = log
+        .iter()
+        .filter(|f| f.id == 0x021 && f.time <= trip.time && f.data.get(7).copied() == seq)
+        .last();
+    match sensor {
+        Some(sensor) => {
+            let gap_ms = (trip.time - sensor.time) * 1000.0;
+            let zero = trip.data.get(..4) == Some(&[0, 0, 0, 0]);
+            r.check(
+                zero && gap_ms > bound_ms && gap_ms <= bound_ms + WATCHDOG_SLACK_MS,
+                format!(
+                    "{name}: zero torque {gap_ms:.1} ms after the last sensor frame the node had (bound {bound_ms} ms, slack {WATCHDOG_SLACK_MS} ms)"
+                ),
+            );
+        }
+        None => r.check(
+            false,
+            format!(
+                "{name}: the watchdog frame answers no sensor frame of the capture (seq {seq:?})"
+            ),
+        ),
+    }
+}
+
+/// The median of `v` (NaN if empty).
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+/// The torques of the vcan boot's closed-loop runs (`LAW-EXPERIMENT`: fw-sim's), kept for
+/// the Cortex-M4 boot's comparison.
+struct VcanResult {
+    report: Report,
+    fw_sim_torques: HashMap<String, Vec<String>>,
+    /// Median lockstep steps per second over vcan.
+    lockstep_rate: f64,
+}
+
+fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Result<VcanResult> {
+    let mut r = Report::new();
+    check_finished(console, "HIL-BOOT ok", "vcan0")?;
+    check_steps(console, &["corrupt", "commit-nothing"], &mut r);
+    let logs = check_logs(
+        console,
+        &["closed-loop", "record", "corrupt-upload", "watchdog"],
+        hil,
+        neurocan,
+        &mut r,
+    )?;
     // `neurocan record` logged exactly what candump logged.
     let frames = |name: &str| -> Vec<(u16, Vec<u8>)> {
         logs[name].iter().map(|f| (f.id, f.data.clone())).collect()
@@ -469,40 +690,7 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
         ),
     );
     // The uploaded files are the deployment's.
-    let crc_of = |file: &str| {
-        trained
-            .files
-            .iter()
-            .find(|(f, _)| f == file)
-            .map(|(_, c)| c.clone())
-            .unwrap_or_default()
-    };
-    let mut uploads = Vec::new();
-    for law in &trained.laws {
-        for line in console
-            .lines()
-            .filter(|l| l.starts_with(&format!("[deploy-{law}] UPLOAD ")))
-        {
-            let Some(u) = fields(line, &format!("[deploy-{law}] UPLOAD")) else {
-                continue;
-            };
-            let role = u.get("role").cloned().unwrap_or_default();
-            let file = match role.as_str() {
-                "n_u" => "n_u.ncan".to_owned(),
-                "n_cr" => "n_cr.ncan".to_owned(),
-                _ => format!("controller-{law}.ncan"),
-            };
-            let crc = u.get("crc").cloned().unwrap_or_default();
-            r.check(
-                crc == crc_of(&file),
-                format!(
-                    "deploy {law}: uploaded {file} with CRC {crc} (deployment.json: {})",
-                    crc_of(&file)
-                ),
-            );
-            uploads.push((role, u));
-        }
-    }
+    let uploads = check_uploads(console, |law| format!("deploy-{law}"), trained, &mut r);
     // Every closed-loop run: guest torques = in-process torques, in-process = report row.
     let dumps = torque_dumps(console);
     let mut guest_rates = Vec::new();
@@ -512,48 +700,21 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
             let name = format!("{law}-{experiment}");
             let guest = fields_of(console, &format!("[plant-{name}] METRICS"));
             let torques_path = hil.join(format!("{name}.torques"));
-            let local = Command::new(neurocan)
-                .args(["scenario", "--check-report", "--dir"])
-                .arg(&trained.dir)
-                .args(["--law", law, "--experiment", experiment, "--torques"])
-                .arg(&torques_path)
-                .output()
-                .context("cannot run neurocan scenario")?;
-            let stdout = String::from_utf8_lossy(&local.stdout);
+            let (verdict, stdout, local_torques) =
+                in_process(neurocan, trained, law, experiment, &torques_path)?;
             r.check(
-                local.status.success(),
+                verdict.is_ok(),
                 format!(
                     "{name}: in-process run equals the report's row{}",
-                    if local.status.success() {
-                        String::new()
-                    } else {
-                        format!(": {}", String::from_utf8_lossy(&local.stderr).trim())
-                    }
+                    verdict.err().map_or(String::new(), |e| format!(": {e}"))
                 ),
             );
-            let local_torques: Vec<String> = std::fs::read_to_string(&torques_path)
-                .unwrap_or_default()
-                .lines()
-                .map(str::to_owned)
-                .collect();
             let guest_torques = dumps.get(&name).cloned().unwrap_or_default();
-            let first = guest_torques
-                .iter()
-                .zip(&local_torques)
-                .position(|(a, b)| a != b);
-            r.check(
-                !guest_torques.is_empty()
-                    && guest_torques.len() == local_torques.len()
-                    && first.is_none(),
-                format!(
-                    "{name}: vcan torques equal the in-process torques bit for bit ({} vs {} steps{})",
-                    guest_torques.len(),
-                    local_torques.len(),
-                    first.map_or(String::new(), |k| format!(
-                        ", first difference at step {k}: {} vs {}",
-                        guest_torques[k], local_torques[k]
-                    ))
-                ),
+            check_torques(
+                &mut r,
+                format!("{name}: vcan torques equal the in-process torques"),
+                &guest_torques,
+                &local_torques,
             );
             if let Some(g) = guest {
                 guest_rates.push(number(&g, "steps_per_s").unwrap_or(0.0));
@@ -569,7 +730,7 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
         .lines()
         .find(|l| l.starts_with("[status] MODEL role=controller"))
         .unwrap_or("");
-    let want = crc_of(&format!("controller-{last}.ncan"));
+    let want = crc_of(trained, &format!("controller-{last}.ncan"));
     r.check(
         status.contains(&format!("active_crc={want}")) && status.contains(&format!("law={last}")),
         format!("status: the node reports controller {last} {want}: {status}"),
@@ -584,7 +745,7 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
         corrupt_said.contains("(code 8)"),
         format!("corrupt-upload: refused with the CRC code 8: {corrupt_said}"),
     );
-    let n_u = crc_of("n_u.ncan");
+    let n_u = crc_of(trained, "n_u.ncan");
     let active = console
         .lines()
         .find(|l| l.starts_with("[status-after] MODEL role=n_u"))
@@ -604,31 +765,8 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
         format!("corrupt-upload: {running} actuator frames from {last} after the refusal"),
     );
     // Watchdog bound.
-    let wd = &logs["watchdog"];
-    let last_sensor = wd
-        .iter()
-        .filter(|f| f.id == 0x021)
-        .map(|f| f.time)
-        .fold(f64::NAN, f64::max);
-    let tripped = wd.iter().find(|f| {
-        f.id == 0x031 && f.time > last_sensor && f.data.get(5).is_some_and(|b| b & 0x10 != 0)
-    });
-    match tripped {
-        Some(f) => {
-            let gap_ms = (f.time - last_sensor) * 1000.0;
-            let zero = f.data.get(..4) == Some(&[0, 0, 0, 0]);
-            r.check(
-                zero && gap_ms > WATCHDOG_BOUND_MS && gap_ms <= WATCHDOG_BOUND_MS + WATCHDOG_SLACK_MS,
-                format!(
-                    "watchdog: zero torque {gap_ms:.1} ms after the last sensor frame (bound {WATCHDOG_BOUND_MS} ms, slack {WATCHDOG_SLACK_MS} ms)"
-                ),
-            );
-        }
-        None => r.check(
-            false,
-            "watchdog: no zero-torque watchdog frame after the plant stopped".into(),
-        ),
-    }
+    check_watchdog(&mut r, "watchdog", &logs["watchdog"], WATCHDOG_BOUND_MS);
+
     // The monitor decodes live frames (the faulted node's telemetry and heartbeat).
     let monitored: Vec<&str> = console
         .lines()
@@ -682,14 +820,10 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
             number(u, "seconds")? * 1e3,
         );
     }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-    };
+    let lockstep_rate = median(&mut guest_rates);
     let _ = writeln!(
         f,
-        "  lockstep closed loop over vcan in the guest: median {:.0} steps/s over {} runs (in-process bus on the host: median {:.0} steps/s)",
-        median(&mut guest_rates),
+        "  lockstep closed loop over vcan in the guest: median {lockstep_rate:.0} steps/s over {} runs (in-process bus on the host: median {:.0} steps/s)",
         guest_rates.len(),
         median(&mut local_rates)
     );
@@ -712,7 +846,11 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
         );
     }
     r.lines.push(f);
-    Ok(r)
+    Ok(VcanResult {
+        report: r,
+        fw_sim_torques: dumps,
+        lockstep_rate,
+    })
 }
 
 /// `key=value` pairs of the first console line starting with `prefix`.
@@ -725,12 +863,24 @@ pub fn run(args: HilArgs) -> Result<()> {
     let root = root();
     let hil = root.join("target/hil");
     std::fs::create_dir_all(&hil)?;
+    let boots = if args.boot.is_empty() {
+        vec![Boot::Vcan, Boot::M4]
+    } else {
+        args.boot.clone()
+    };
     let host = build_host()?;
     let trained = read_trained(&artefacts(&host)?)?;
+    let node_elf = if boots.contains(&Boot::M4) {
+        Some(m4::node_image()?)
+    } else {
+        None
+    };
     let binaries = [
         host.fw_sim.clone(),
         host.neurocan.clone(),
         PathBuf::from("/usr/bin/candump"),
+        PathBuf::from("/usr/bin/cangen"),
+        PathBuf::from("/usr/bin/slcand"),
     ];
     for b in &binaries {
         ensure!(
@@ -741,26 +891,52 @@ pub fn run(args: HilArgs) -> Result<()> {
     }
     let (vmlinuz, modules) = kernel(&hil)?;
     let initrd = initramfs(&hil, &modules, &binaries, &trained)?;
-    let booted = Instant::now();
-    let console = boot(&vmlinuz, &initrd, args.timeout)?;
-    let guest_secs = booted.elapsed().as_secs_f64();
-    std::fs::write(hil.join("console.log"), &console)?;
-    let report = judge(&console, &hil, &host.neurocan, &trained)
-        .with_context(|| format!("console saved in {}", hil.join("console.log").display()))?;
-    for line in &report.lines {
-        println!("{line}");
+    let mut failures = Vec::new();
+    let mut times = Vec::new();
+    let mut vcan = None;
+    if boots.contains(&Boot::Vcan) {
+        let booted = Instant::now();
+        let console = boot(&vmlinuz, &initrd, args.timeout)?;
+        times.push(format!(
+            "vcan guest {:.1} s",
+            booted.elapsed().as_secs_f64()
+        ));
+        std::fs::write(hil.join("console.log"), &console)?;
+        let result = judge(&console, &hil, &host.neurocan, &trained)
+            .with_context(|| format!("console saved in {}", hil.join("console.log").display()))?;
+        println!("vcan boot (fw-sim on vcan0):");
+        for line in &result.report.lines {
+            println!("{line}");
+        }
+        failures.extend(result.report.failures.iter().cloned());
+        vcan = Some(result);
+    }
+    if let Some(elf) = &node_elf {
+        let outcome = m4::boot(&hil, &vmlinuz, &initrd, elf, args.timeout)?;
+        times.push(format!("Cortex-M4 guest {:.1} s", outcome.guest_secs));
+        let console_path = hil.join("console-m4.log");
+        std::fs::write(&console_path, &outcome.console)?;
+        let fw_sim = vcan.as_ref().map(|v| (&v.fw_sim_torques, v.lockstep_rate));
+        let report = m4::judge(&outcome, &hil, &host.neurocan, &trained, fw_sim)
+            .with_context(|| format!("console saved in {}", console_path.display()))?;
+        println!("Cortex-M4 boot (firmware/qemu's node image on slcan0):");
+        for line in &report.lines {
+            println!("{line}");
+        }
+        failures.extend(report.failures);
     }
     println!(
-        "hil: trained folder {}, guest {guest_secs:.1} s, tier {:.1} s; console and logs in {}",
+        "hil: trained folder {}, {}, tier {:.1} s; consoles and logs in {}",
         trained.dir.display(),
+        times.join(", "),
         start.elapsed().as_secs_f64(),
         hil.display()
     );
-    if !report.failures.is_empty() {
+    if !failures.is_empty() {
         bail!(
             "{} hil check(s) failed: {}",
-            report.failures.len(),
-            report.failures.join("; ")
+            failures.len(),
+            failures.join("; ")
         );
     }
     Ok(())

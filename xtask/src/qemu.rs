@@ -89,8 +89,8 @@ pub fn image_size(path: &Path, ram_origin: u64) -> Result<ImageSize> {
     Ok(size)
 }
 
-/// Build the workspace at `dir` for the thumb target in release mode, with the toolchain
-/// this machine has; returns the path of binary `bin`.
+/// Build binary `bin` of the workspace at `dir` for the thumb target in release mode, with
+/// the toolchain this machine has; returns its path.
 ///
 /// Both image workspaces build into one target directory (`target/thumb-images`), so the
 /// second reuses what they share (`core` built from source, nalgebra, libm, the firmware).
@@ -98,7 +98,8 @@ pub fn build_image(dir: &Path, bin: &str, envs: &[(&str, &Path)]) -> Result<Path
     let toolchain = CrossToolchain::detect(THUMB_TARGET)?;
     let target_dir = root().join("target/thumb-images");
     let mut cmd = toolchain.cargo(dir, "build", THUMB_TARGET);
-    cmd.arg("--release").env("CARGO_TARGET_DIR", &target_dir);
+    cmd.args(["--release", "--bin", bin])
+        .env("CARGO_TARGET_DIR", &target_dir);
     for (key, value) in envs {
         cmd.env(key, value);
     }

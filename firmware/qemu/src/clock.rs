@@ -3,15 +3,22 @@
 //!
 //! # What the clock means under QEMU (the rule the node's timers rely on)
 //!
-//! The timers count QEMU's virtual time. The node binary runs with `-icount shift=0`: while
-//! the core executes, virtual time advances 1 ns per instruction, so one timer tick is
-//! exactly 40 instructions ([`INSTRUCTIONS_PER_TICK`]) and [`TimerClock::ticks`] around a
-//! poll counts its instructions. Between polls the core sleeps in `wfi`, and with icount's
-//! default `sleep=on` virtual time then advances with the host's real time. So the node's
-//! clock follows wall time while it waits, and falls behind it only by its busy time times
-//! (1 − host instructions per second / 10⁹): the emulated core "runs" at 1 GHz, which TCG
-//! does not reach. The `hil` tier prints that drift over its run; the watchdog bound (five
-//! periods) then holds in wall time to within it.
+//! The timers count QEMU's virtual time, and what that is depends on `-icount`:
+//!
+//! - **Without `-icount`** (how `cargo xtask hil` runs the node on the bus) virtual time is
+//!   the host's time: the node's 10 ms period, its 50 ms watchdog and its 100 ms telemetry
+//!   are wall-clock times, as the Linux guest on the other end of the serial line sees them
+//!   (it runs in real time). Ticks around a poll are then host time, not instructions.
+//! - **With `-icount shift=0`** virtual time advances 1 ns per executed instruction, so one
+//!   tick is exactly 40 instructions ([`INSTRUCTIONS_PER_TICK`]) and ticks around a poll
+//!   count its instructions (the hil tier replays the bus run's serial input this way to
+//!   count them). It does not track wall time: the emulated core "runs" at 10⁹ instructions
+//!   per second, which TCG does not reach, and every `wfi` loses the time QEMU's main loop
+//!   takes to start its idle warp (measured: about 65 µs per sleep on this 2-core machine
+//!   under load, the node's clock 23 % behind wall time over a bus run that sleeps once per
+//!   received byte). `shift=auto` tracks wall time but makes a tick a varying number of
+//!   instructions.
+//!
 use core::cell::Cell;
 
 use neurocan_firmware::node::Clock;

@@ -2,25 +2,28 @@
 //!
 //! The very `neurocan_firmware::node::Node` of the board and of `fw-sim`, with
 //! [`neurocan_firmware::slcan::SlcanAdapter`] on the CMSDK UART as its CAN driver and
-//! CMSDK timer 0 as its clock (see [`neurocan_qemu::clock`] for what that clock means under
-//! `-icount shift=0`). Node 1, the default configuration (`NodeConfig::new`): 100 Hz, watchdog
-//! after five periods, telemetry at 10 Hz, the same as `fw-sim`'s defaults.
+//! CMSDK timer 0 as its clock (see [`neurocan_qemu::clock`] for what that clock means with
+//! and without `-icount`). Node 1 with the default configuration (`NodeConfig::new`, as
+//! `fw-sim`: 100 Hz, telemetry at 10 Hz) but for the watchdog, which trips after
+//! [`WATCHDOG_PERIODS`] periods instead of five (see there why).
 //!
-//! The loop: poll the node, count the poll's instructions (timer ticks × 40, exact under
-//! `-icount shift=0`), sleep in `wfi` until a byte or the 1 kHz wake-up. Once a second of
-//! the node's clock it prints one `NODE-STATS key=value …` line through semihosting
-//! (cumulative figures, read by `cargo xtask hil`):
+//! The loop: poll the node, time the poll in timer ticks, sleep in `wfi` until a byte or
+//! the 1 kHz wake-up. Once a second of the node's clock it prints one `NODE-STATS
+//! key=value …` line through semihosting (cumulative figures, read by `cargo xtask hil`).
+//! A tick is 40 ns of QEMU's virtual time: 40 instructions under `-icount shift=0`, 40 ns of
+//! host time without `-icount` (see [`neurocan_qemu::clock`]).
 //!
 //! - `uptime_us`: the node's clock; `polls`, `sleeps`: loop iterations and `wfi`s;
-//! - `busy_instr`: instructions in all polls;
-//! - `step_polls`, `step_instr`, `step_max_instr`: the polls of a running node that took a
+//! - `busy_ticks`: ticks in all polls;
+//! - `step_polls`, `step_ticks`, `step_max_ticks`: the polls of a running node that took a
 //!   frame and sent one (in a lockstep run: the sensor frame's last bytes, the control step,
 //!   the actuator frame);
-//! - `running_polls`, `running_instr`, `running_frames_out`: every poll while running, so
-//!   `running_instr / running_frames_out` is a control period's cost with the byte-by-byte
+//! - `running_polls`, `running_ticks`, `running_frames_out`: every poll while running, so
+//!   `running_ticks / running_frames_out` is a control period's cost with the byte-by-byte
 //!   reading of the UART included;
-//! - `idle_polls`, `idle_instr`: polls that read no byte;
-//! - the adapter's `bytes_in`, `bytes_out`, `frames_in`, `frames_out`, `refused`.
+//! - `idle_polls`, `idle_ticks`: polls that read no byte;
+//! - the adapter's `bytes_in`, `bytes_out`, `frames_in`, `frames_out`, `refused`,
+//!   `answers_dropped`, `serial_errors`.
 //!
 //! Run by hand: `cargo run --release --bin node` in `firmware/qemu` starts it with UART 0
 //! on QEMU's stdio; `cargo xtask hil` connects it to the Linux guest (see the README).
@@ -31,7 +34,7 @@
 use cortex_m_rt::entry;
 use neurocan_firmware::node::{Clock, Node, NodeConfig};
 use neurocan_firmware::slcan::{LinkStats, SlcanAdapter};
-use neurocan_qemu::clock::{TimerClock, WakeTimer, INSTRUCTIONS_PER_TICK, PCLK_HZ};
+use neurocan_qemu::clock::{TimerClock, WakeTimer, PCLK_HZ};
 use neurocan_qemu::console::Console;
 use neurocan_qemu::uart::CmsdkUart;
 use neurocan_qemu::{idle, mmio, outln};
@@ -45,6 +48,13 @@ const BAUD: u32 = 115_200;
 const SERIAL_NUMBER: u16 = NODE as u16;
 /// Ticks between two wake-ups while idle: 1 ms, fw-sim's timer resolution too.
 const WAKE_TICKS: u32 = PCLK_HZ / 1000;
+/// Periods without a sensor frame before the watchdog trips. The Linux guest on the other
+/// end of the serial line is emulated too, and stalls as a whole now and then when the host
+/// is busy (measured: a 67 ms gap in a lockstep run on this 2-core machine, with other builds
+/// running); a lockstep run with lost frames waits the plant's 20 ms reply timeout once or
+/// twice per loss on top. With fw-sim's 50 ms such a stall tripped the watchdog in one run of
+/// six and zeroed the rest of the run; 200 ms does not, and still bounds a silent plant.
+const WATCHDOG_PERIODS: u32 = 20;
 /// Microseconds of the node's clock between two `NODE-STATS` lines.
 const STATS_PERIOD_US: u64 = 1_000_000;
 
@@ -90,24 +100,23 @@ impl LoopStats {
     }
 
     fn print(&self, console: &mut Console, uptime_us: u64, link: &LinkStats) {
-        let i = INSTRUCTIONS_PER_TICK;
         outln!(
             console,
-            "NODE-STATS uptime_us={uptime_us} polls={} sleeps={} busy_instr={} step_polls={} \
-             step_instr={} step_max_instr={} running_polls={} running_instr={} \
-             running_frames_out={} idle_polls={} idle_instr={} bytes_in={} bytes_out={} \
+            "NODE-STATS uptime_us={uptime_us} polls={} sleeps={} busy_ticks={} step_polls={} \
+             step_ticks={} step_max_ticks={} running_polls={} running_ticks={} \
+             running_frames_out={} idle_polls={} idle_ticks={} bytes_in={} bytes_out={} \
              frames_in={} frames_out={} refused={} answers_dropped={} serial_errors={}",
             self.polls,
             self.sleeps,
-            self.busy_ticks * i,
+            self.busy_ticks,
             self.step_polls,
-            self.step_ticks * i,
-            self.step_max_ticks * i,
+            self.step_ticks,
+            self.step_max_ticks,
             self.running_polls,
-            self.running_ticks * i,
+            self.running_ticks,
             self.running_frames_out,
             self.idle_polls,
-            self.idle_ticks * i,
+            self.idle_ticks,
             link.bytes_in,
             link.bytes_out,
             link.frames_in,
@@ -132,7 +141,10 @@ fn main() -> ! {
     let uart = CmsdkUart::new(board.uart0, PCLK_HZ, BAUD);
     idle::enable_wake_sources();
     let adapter = SlcanAdapter::new(uart, SERIAL_NUMBER);
-    let config = NodeConfig::new(node_id);
+    let config = NodeConfig {
+        watchdog_periods: WATCHDOG_PERIODS,
+        ..NodeConfig::new(node_id)
+    };
     let built: Result<BoardNode<'_>, _> = Node::new(adapter, &clock, config);
     let mut node = match built {
         Ok(node) => node,
