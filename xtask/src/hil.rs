@@ -628,8 +628,8 @@ fn check_watchdog(r: &mut Report, name: &str, log: &[Logged], bound_ms: f64) {
     let seq = trip.data.get(4).copied();
     let sensor = log
         .iter()
-        .filter(|f| f.id == 0x021 && f.time <= trip.time && f.data.get(7).copied() == seq)
-        .last();
+        .rev()
+        .find(|f| f.id == 0x021 && f.time <= trip.time && f.data.get(7).copied() == seq);
     match sensor {
         Some(sensor) => {
             let gap_ms = (trip.time - sensor.time) * 1000.0;
