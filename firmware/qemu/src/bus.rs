@@ -1,11 +1,16 @@
-//! An in-memory CAN driver and a settable clock, so the firmware node runs under QEMU
-//! (whose Cortex-M boards have no CAN controller) and its cost per frame can be counted.
+//! An in-memory CAN driver, an in-memory serial port and a settable clock, so the firmware
+//! node runs under QEMU (whose Cortex-M boards have no CAN controller) and its cost per frame
+//! can be counted, on a CAN driver and on the SLCAN adapter.
+//!
+//! [`MemorySerial`] hands out the bytes put in [`MemorySerial::feed`] and counts the lines
+//! written to it (ended by `\r` or BEL) without keeping them.
 //!
 //! [`LoopbackCan`] hands out the one frame put in [`LoopbackCan::pending`] and keeps the
 //! frames the node sent since the last [`LoopbackCan::take_sent`]; it never fails, so the node's error paths are not exercised here
 //! (the host's bus tests do that).
 
 use embedded_can::{Frame, Id};
+use embedded_hal_nb::serial::{ErrorKind, ErrorType, Read, Write};
 use neurocan_firmware::node::{BusState, CanFault, Clock};
 
 /// A classic CAN data frame.
@@ -115,5 +120,52 @@ pub struct StillClock;
 impl Clock for StillClock {
     fn now_us(&self) -> u64 {
         0
+    }
+}
+
+/// Bytes of input [`MemorySerial`] holds.
+pub const SERIAL_HELD: usize = 64;
+
+/// A serial port in memory: input fed by the caller, output counted.
+#[derive(Debug, Default)]
+pub struct MemorySerial {
+    rx: heapless::Deque<u8, SERIAL_HELD>,
+    /// Lines written (each ended by `\r` or BEL).
+    pub lines_out: u32,
+}
+
+impl MemorySerial {
+    /// Queue `bytes` for reading; false (and nothing queued) if they do not fit.
+    pub fn feed(&mut self, bytes: &[u8]) -> bool {
+        if SERIAL_HELD - self.rx.len() < bytes.len() {
+            return false;
+        }
+        for byte in bytes {
+            let _ = self.rx.push_back(*byte);
+        }
+        true
+    }
+}
+
+impl ErrorType for MemorySerial {
+    type Error = ErrorKind;
+}
+
+impl Read<u8> for MemorySerial {
+    fn read(&mut self) -> nb::Result<u8, ErrorKind> {
+        self.rx.pop_front().ok_or(nb::Error::WouldBlock)
+    }
+}
+
+impl Write<u8> for MemorySerial {
+    fn write(&mut self, byte: u8) -> nb::Result<(), ErrorKind> {
+        if byte == b'\r' || byte == 0x07 {
+            self.lines_out = self.lines_out.wrapping_add(1);
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> nb::Result<(), ErrorKind> {
+        Ok(())
     }
 }

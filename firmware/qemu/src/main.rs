@@ -13,8 +13,8 @@
 //! - `trained-LAW-EXPERIMENT` (`## compare`, see [`trained`]): the controllers of a
 //!   `neurocan train` run, compared with `neurocan twin`'s host run of the same files.
 //! - `instructions`: instructions per forward pass, per control step and per node poll
-//!   (sensor frame in, actuator frame out, on the in-memory bus of [`bus`]); see [`icount`]
-//!   for the method and its limits.
+//!   (sensor frame in, actuator frame out, on the in-memory bus of [`bus`], and as SLCAN
+//!   lines through the node image's adapter); see [`icount`] for the method and its limits.
 //!
 //! The image exits with status 1 if any check on the target failed, if a line could not be
 //! printed, or on a panic (which the firmware rules say cannot happen on any input).
@@ -35,8 +35,9 @@ use nalgebra::SVector;
 use neurocan_firmware::control::{Controller, Lqr, Nctc, Pd, PendulumState, Reference};
 use neurocan_firmware::nn::{Exact, Fast, Kernel, Mlp, Rational};
 use neurocan_firmware::node::{Node, NodeConfig};
+use neurocan_firmware::slcan::SlcanAdapter;
 use neurocan_firmware::twin::{self, Header, Scenario};
-use neurocan_shared::can::isotp;
+use neurocan_shared::can::{isotp, slcan};
 use neurocan_shared::can::{
     ControllerId, IsoTpBytes, Message, ModeCommand, ModelRole, NodeId, NodeMode, SensorState,
     TransferControl,
@@ -436,6 +437,88 @@ fn count_node(console: &mut Console, counter: &mut InstructionCounter) {
     }
 }
 
+/// The node on the SLCAN adapter over an in-memory serial port.
+type SerialNode = Node<SlcanAdapter<bus::MemorySerial>, bus::StillClock>;
+
+/// Count one sensor line in, one PD step, one actuator line out through the node on the
+/// SLCAN adapter (the node image's driver): what SLCAN adds to the in-memory bus's poll.
+fn count_node_slcan(console: &mut Console, counter: &mut InstructionCounter) {
+    let Some(id) = NodeId::new(1) else {
+        return;
+    };
+    let Ok(mut node) = SerialNode::new(
+        SlcanAdapter::new(bus::MemorySerial::default(), 1),
+        bus::StillClock,
+        NodeConfig::new(id),
+    ) else {
+        outln!(console, "node on SLCAN: configuration refused");
+        console.fail();
+        return;
+    };
+    let line = |message: Message| -> Option<slcan::Encoded> {
+        let frame: neurocan_shared::can::RawFrame = message.encode(id).ok()?;
+        slcan::encode_frame(&frame).ok()
+    };
+    let sensor = |seq| {
+        line(Message::Sensor(SensorState {
+            alpha: COUNT_STATE.alpha,
+            beta: COUNT_STATE.beta,
+            alpha_rate: COUNT_STATE.alpha_rate,
+            beta_rate: COUNT_STATE.beta_rate,
+            seq,
+        }))
+    };
+    let (Some(even), Some(odd), Some(arm), Some(run)) = (
+        sensor(0),
+        sensor(1),
+        line(Message::Mode(ModeCommand::Arm)),
+        line(Message::Mode(ModeCommand::Run(ControllerId::Pd))),
+    ) else {
+        outln!(console, "node on SLCAN: a line does not encode");
+        console.fail();
+        return;
+    };
+    for set_up in [&b"O\r"[..], &arm, &run] {
+        node.can_mut().serial_mut().feed(set_up);
+        node.poll();
+    }
+    let before = node.can_mut().stats();
+    let before_duplicates = node.duplicate_sensor_frames();
+    let mut flip = false;
+    let count = counter.measure(1000, || {
+        flip = !flip;
+        node.can_mut()
+            .serial_mut()
+            .feed(if flip { &odd } else { &even });
+        node.poll();
+    });
+    let after = node.can_mut().stats();
+    let taken = after.frames_in.wrapping_sub(before.frames_in);
+    let answered = after.frames_out.wrapping_sub(before.frames_out);
+    let stepped = node.duplicate_sensor_frames() == before_duplicates;
+    let running = node.mode() == NodeMode::Running && node.controller() == ControllerId::Pd;
+    match count {
+        Ok(n) if running && stepped && taken == 1000 && answered == 1000 => outln!(
+            console,
+            "node (Pd) on the SLCAN adapter: sensor line -> control step -> actuator line: \
+             {n} instructions per poll ({} us at 168 MHz, one cycle per instruction)",
+            Ratio(n.centi, 168 * 100)
+        ),
+        Ok(_) => {
+            outln!(
+                console,
+                "node on SLCAN: not running PD, answered resends, or not answering ({taken} \
+                 lines taken, {answered} answered of 1000)"
+            );
+            console.fail();
+        }
+        Err(e) => {
+            outln!(console, "node on SLCAN: no count ({e})");
+            console.fail();
+        }
+    }
+}
+
 /// `a / b` with two decimals.
 struct Ratio(u64, u64);
 
@@ -558,6 +641,7 @@ fn main() -> ! {
         );
     }
     count_node(&mut console, &mut counter);
+    count_node_slcan(&mut console, &mut counter);
     let x = twin::tilt("count").initial;
     match counter.measure(20, || {
         Integrator::DEFAULT.step(&plant, black_box(&x), black_box(0.5))
