@@ -650,6 +650,18 @@ fn check_watchdog(r: &mut Report, name: &str, log: &[Logged], bound_ms: f64) {
     }
 }
 
+/// A `LATENCY` line's figures in words.
+fn latency_figures(l: &HashMap<String, String>) -> String {
+    format!(
+        "sensor-to-actuator latency p50 {} us, p99 {} us, max {} us; {} deadline misses in {} periods",
+        l.get("p50_us").map_or("?", String::as_str),
+        l.get("p99_us").map_or("?", String::as_str),
+        l.get("max_us").map_or("?", String::as_str),
+        l.get("deadline_misses").map_or("?", String::as_str),
+        number(l, "answered").unwrap_or(0.0) + number(l, "deadline_misses").unwrap_or(0.0),
+    )
+}
+
 /// The median of `v` (NaN if empty).
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -830,12 +842,8 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
     if let Some(l) = &latency {
         let _ = writeln!(
             f,
-            "  real time at 100 Hz over vcan ({last}): sensor-to-actuator latency p50 {} us, p99 {} us, max {} us; {} deadline misses in {} periods",
-            l.get("p50_us").map_or("?", String::as_str),
-            l.get("p99_us").map_or("?", String::as_str),
-            l.get("max_us").map_or("?", String::as_str),
-            l.get("deadline_misses").map_or("?", String::as_str),
-            number(l, "answered").unwrap_or(0.0) + number(l, "deadline_misses").unwrap_or(0.0),
+            "  real time at 100 Hz over vcan ({last}): {}",
+            latency_figures(l)
         );
     }
     if let Some(p2) = fields_of(console, "[plant2] METRICS") {

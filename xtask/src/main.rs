@@ -3,7 +3,8 @@
 //! - `cargo xtask train`: the default experiment end to end (writes `out/`).
 //! - `cargo xtask test`: every tier (lint, unit, thumb build, system, QEMU, vcan guest).
 //! - `cargo xtask qemu [--overwrite]`: the Cortex-M4 image under QEMU against golden files.
-//! - `cargo xtask hil`: vcan hardware-in-the-loop scenarios inside a QEMU Linux guest.
+//! - `cargo xtask hil`: hardware-in-the-loop scenarios inside a QEMU Linux guest: fw-sim on
+//!   vcan, then the Cortex-M4 image on slcan0 through SLCAN.
 //! - `cargo xtask flash`: build the board firmware and flash it with probe-rs.
 //! - `cargo xtask setup`: install what the tiers need on a fresh Debian 12 machine.
 use anyhow::Result;
@@ -33,7 +34,7 @@ enum Command {
     Test(test::TestArgs),
     /// Build the Cortex-M4 image, run it under QEMU, compare with the golden files.
     Qemu(qemu::QemuArgs),
-    /// Run the vcan hardware-in-the-loop scenarios in a QEMU Linux guest.
+    /// Run the hardware-in-the-loop scenarios in a QEMU Linux guest (vcan, then the Cortex-M4).
     Hil(hil::HilArgs),
     /// Build the board firmware and flash it with probe-rs.
     Flash(flash::FlashArgs),

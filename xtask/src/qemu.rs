@@ -118,8 +118,10 @@ struct Run {
     status: String,
 }
 
-/// Run the image under QEMU, killing it after `timeout`.
-fn run_qemu(elf: &Path, timeout: Duration) -> Result<Run> {
+/// `qemu-system-arm` as the emulated Cortex-M4F board: `mps2-an386`, no display, no
+/// monitor, semihosting to this process's stdout. The caller adds `-serial`, `-icount` and
+/// `-kernel`.
+pub fn mps2_an386() -> Command {
     let mut cmd = Command::new("qemu-system-arm");
     cmd.args([
         "-cpu",
@@ -129,18 +131,20 @@ fn run_qemu(elf: &Path, timeout: Duration) -> Result<Run> {
         "-nographic",
         "-monitor",
         "none",
-        "-serial",
-        "none",
         "-semihosting-config",
         "enable=on,target=native",
-        "-icount",
-        "shift=0",
-        "-kernel",
-    ])
-    .arg(elf)
-    .stdin(Stdio::null())
-    .stdout(Stdio::piped())
-    .stderr(Stdio::inherit());
+    ]);
+    cmd
+}
+
+/// Run the image under QEMU, killing it after `timeout`.
+fn run_qemu(elf: &Path, timeout: Duration) -> Result<Run> {
+    let mut cmd = mps2_an386();
+    cmd.args(["-serial", "none", "-icount", "shift=0", "-kernel"])
+        .arg(elf)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
     eprintln!("$ {}", display(&cmd));
     let mut child = cmd.spawn().with_context(|| {
         "cannot start qemu-system-arm: install it with `cargo xtask setup` \

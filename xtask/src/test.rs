@@ -3,7 +3,7 @@
 //! Tiers: `lint` (fmt, clippy, rustdoc), `unit` (cargo test of every crate but the system
 //! tests), `thumb` (the no_std crates built for a Cortex-M4F, so std cannot creep in),
 //! `system` (the `neurocan-tests` crate), `qemu` (the Cortex-M4 image against golden files)
-//! and `hil` (vcan scenarios in a QEMU Linux guest). A tier that cannot run here fails with
+//! and `hil` (vcan scenarios in a QEMU Linux guest, then the Cortex-M4 image on its CAN bus). A tier that cannot run here fails with
 //! the reason; none is skipped silently.
 use std::time::Instant;
 

@@ -34,7 +34,7 @@ use std::fmt::Write as _;
 use std::io::{BufRead, BufReader, Read};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -44,7 +44,7 @@ use anyhow::{bail, Context, Result};
 use super::link::{Link, Listener, Traffic, FAULT_EVERY};
 use super::{
     check_finished, check_logs, check_steps, check_torques, check_uploads, check_watchdog, crc_of,
-    fields, in_process, median, number, qemu_x86, torque_dumps, Report, Trained,
+    fields, in_process, latency_figures, median, number, qemu_x86, torque_dumps, Report, Trained,
 };
 use crate::util::display;
 
@@ -105,18 +105,7 @@ impl NodeQemu {
     /// Start it; `icount`: with `-icount shift=0` (exact instruction counts, see
     /// `firmware/qemu/src/clock.rs`), else in real time.
     fn start(elf: &Path, serial: &Listener, icount: bool) -> Result<(Self, UnixStream)> {
-        let mut cmd = Command::new("qemu-system-arm");
-        cmd.args([
-            "-cpu",
-            "cortex-m4",
-            "-machine",
-            "mps2-an386",
-            "-nographic",
-            "-monitor",
-            "none",
-            "-semihosting-config",
-            "enable=on,target=native",
-        ]);
+        let mut cmd = crate::qemu::mps2_an386();
         if icount {
             cmd.args(["-icount", "shift=0"]);
         }
@@ -679,11 +668,8 @@ pub fn judge(
     if let Some(l) = &latency {
         let _ = writeln!(
             f,
-            "  real time at 100 Hz with the Cortex-M4 ({last}): sensor-to-actuator latency p50 {} us, p99 {} us, max {} us; {} deadline misses",
-            l.get("p50_us").map_or("?", String::as_str),
-            l.get("p99_us").map_or("?", String::as_str),
-            l.get("max_us").map_or("?", String::as_str),
-            l.get("deadline_misses").map_or("?", String::as_str),
+            "  real time at 100 Hz with the Cortex-M4 ({last}): {}",
+            latency_figures(l)
         );
     }
     r.lines.push(f);
