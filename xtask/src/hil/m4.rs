@@ -647,7 +647,7 @@ pub fn judge(
             };
             let _ = writeln!(
                 f,
-                "  node instructions per poll (the bus run's input replayed under -icount shift=0, ticks x 40): {:.0} mean over {} polls; {:.0} mean, {:.0} max in the {} polls that took a frame and answered it while running; {:.0} per poll that read no byte",
+                "  node instructions per poll (the bus run's input replayed under -icount shift=0, ticks x 40): {:.0} mean over {} polls; {:.0} mean, {:.0} max in the {} polls that took frames and answered while running; {:.0} per poll that read no byte",
                 per("busy_ticks", "polls"),
                 n(replay, "polls"),
                 per("step_ticks", "step_polls"),
@@ -657,10 +657,11 @@ pub fn judge(
             );
             let _ = writeln!(
                 f,
-                "  node instructions per frame sent while running, the UART's byte-by-byte reading included: {:.0} ({} polls for {} bytes in)",
+                "  node instructions per frame sent while running, every poll of its bytes included: {:.0}; the replay polled {} times for {} bytes, the bus run {} times (a poll reads the bytes that have arrived, so the split differs: per-frame figures compare, per-poll ones describe the replay)",
                 per("running_ticks", "running_frames_out"),
                 n(replay, "polls"),
                 n(replay, "bytes_in"),
+                live.last().map_or(f64::NAN, |(_, s)| n(s, "polls")),
             );
         }
         Err(e) => r.check(false, format!("m4-replay: no instruction counts: {e}")),

@@ -15,9 +15,9 @@
 //!
 //! - `uptime_us`: the node's clock; `polls`, `sleeps`: loop iterations and `wfi`s;
 //! - `busy_ticks`: ticks in all polls;
-//! - `step_polls`, `step_ticks`, `step_max_ticks`: the polls of a running node that took a
-//!   frame and sent one (in a lockstep run: the sensor frame's last bytes, the control step,
-//!   the actuator frame);
+//! - `step_polls`, `step_ticks`, `step_max_ticks`: the polls of a running node that took
+//!   frames and sent frames (in a lockstep run: a sensor frame's last bytes, the control
+//!   step, the actuator frame; more than one when the bytes had piled up);
 //! - `running_polls`, `running_ticks`, `running_frames_out`: every poll while running, so
 //!   `running_ticks / running_frames_out` is a control period's cost with the byte-by-byte
 //!   reading of the UART included;
