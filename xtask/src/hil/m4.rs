@@ -657,7 +657,7 @@ pub fn judge(
             );
             let _ = writeln!(
                 f,
-                "  node instructions per frame sent while running, every poll of its bytes included: {:.0}; the replay polled {} times for {} bytes, the bus run {} times (a poll reads the bytes that have arrived, so the split differs: per-frame figures compare, per-poll ones describe the replay)",
+                "  node instructions per frame sent while running, every poll of its bytes included: {:.0}; the replay polled {} times for {} bytes, the bus run {} times (a poll reads the bytes that have arrived, so the replay splits them its own way: the per-poll figures describe the replay)",
                 per("running_ticks", "running_frames_out"),
                 n(replay, "polls"),
                 n(replay, "bytes_in"),
