@@ -949,3 +949,65 @@ pub fn run(args: HilArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn words(w: &[&str]) -> Vec<String> {
+        w.iter().map(|s| (*s).to_owned()).collect()
+    }
+
+    #[test]
+    fn torques_must_be_equal_in_every_bit() {
+        let mut r = Report::new();
+        let want = words(&["3f800000", "bf800000"]);
+        check_torques(&mut r, "same".into(), &want, &want);
+        check_torques(
+            &mut r,
+            "one bit".into(),
+            &words(&["3f800000", "bf800001"]),
+            &want,
+        );
+        check_torques(&mut r, "none".into(), &[], &[]);
+        check_torques(&mut r, "short".into(), &want[..1], &want);
+        assert_eq!(r.failures.len(), 3, "{:?}", r.failures);
+        assert!(r.failures[0].contains("first difference at step 1: bf800001 vs bf800000"));
+    }
+
+    fn frame(time: f64, id: u16, data: &[u8]) -> Logged {
+        Logged {
+            time,
+            id,
+            data: data.to_vec(),
+        }
+    }
+
+    fn sensor(time: f64, seq: u8) -> Logged {
+        frame(time, 0x021, &[0, 0, 0, 0, 0, 0, 0, seq])
+    }
+
+    fn trip(time: f64, seq: u8) -> Logged {
+        frame(time, 0x031, &[0, 0, 0, 0, seq, 0x30, 0x44, 0])
+    }
+
+    #[test]
+    fn the_watchdog_is_timed_from_the_sensor_frame_it_had_last() {
+        // Sensor 6 reached the guest after the node had tripped on sensor 5's age.
+        let late = [sensor(0.0, 5), sensor(0.060, 6), trip(0.075, 5)];
+        let mut r = Report::new();
+        check_watchdog(&mut r, "late", &late, 50.0);
+        assert!(r.failures.is_empty(), "{:?}", r.failures);
+        let early = [sensor(0.0, 5), trip(0.030, 5)];
+        check_watchdog(&mut r, "early", &early, 50.0);
+        let tardy = [sensor(0.0, 5), trip(0.2, 5)];
+        check_watchdog(&mut r, "tardy", &tardy, 50.0);
+        check_watchdog(&mut r, "none", &[sensor(0.0, 5)], 50.0);
+        let torque = [
+            sensor(0.0, 5),
+            frame(0.075, 0x031, &[1, 0, 0, 0, 5, 0x30, 0x44, 0]),
+        ];
+        check_watchdog(&mut r, "torque", &torque, 50.0);
+        assert_eq!(r.failures.len(), 4, "{:?}", r.failures);
+    }
+}
