@@ -15,6 +15,7 @@ use neurocan_firmware::control::{
     AnyController, BuildError, InverseNet, LawConfig, LqrConfig, NctcConfig, NctcNets, PdConfig,
 };
 use neurocan_firmware::twin::{self, LoopError, ReferenceSignal};
+use neurocan_shared::plant::furuta::Actuation;
 use neurocan_shared::plant::{FurutaParams, FurutaPendulum, Integrator, ParamError, StepError};
 use thiserror::Error;
 
@@ -72,10 +73,23 @@ impl Plant {
         substeps: u32,
         case: &str,
     ) -> Result<Self, ExperimentError> {
+        Self::with_actuation(params, Actuation::Torque, period, substeps, case)
+    }
+
+    /// A plant driven as `actuation` says (a voltage drive needs the set's motor).
+    pub fn with_actuation(
+        params: FurutaParams,
+        actuation: Actuation,
+        period: f64,
+        substeps: u32,
+        case: &str,
+    ) -> Result<Self, ExperimentError> {
         Ok(Self {
-            pendulum: FurutaPendulum::new(params).map_err(|source| ExperimentError::Params {
-                case: case.to_owned(),
-                source,
+            pendulum: FurutaPendulum::with_actuation(params, actuation).map_err(|source| {
+                ExperimentError::Params {
+                    case: case.to_owned(),
+                    source,
+                }
             })?,
             integrator: Integrator::new(period, substeps).map_err(ExperimentError::Integrator)?,
         })
@@ -95,8 +109,9 @@ pub struct ExperimentSettings {
     pub period: f64,
     /// RK4 steps per control period.
     pub substeps: u32,
-    /// Torque saturation of every controller (N·m); the plant's actuator limit unless the
-    /// config says otherwise.
+    /// Output saturation of every controller, in the plant input's unit (N·m for a torque
+    /// drive, V for a voltage drive); the plant's actuator limit unless the config says
+    /// otherwise.
     pub torque_limit: f64,
     /// Initial pendulum angle of both experiments (deg).
     pub start_deg: f64,
@@ -366,18 +381,20 @@ pub struct ResultRow {
     pub metrics: Metrics,
 }
 
-/// Run every controller in `controllers` on both scenarios for every case.
+/// Run every controller in `controllers` on both experiments for every case, on `plant`
+/// perturbed as each case says.
 pub fn run_experiments(
     set: &ControllerSet,
     controllers: &[ControllerId],
-    params: &FurutaParams,
+    plant: &FurutaPendulum,
     cases: &[Case],
     settings: &ExperimentSettings,
 ) -> Result<Vec<ResultRow>, ExperimentError> {
     let mut rows = Vec::new();
     for case in cases {
-        let plant = Plant::new(
-            case.params(params),
+        let plant = Plant::with_actuation(
+            case.params(plant.params()),
+            plant.actuation(),
             settings.period,
             settings.substeps,
             &case.name,

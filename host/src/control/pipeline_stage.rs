@@ -19,8 +19,10 @@
 //! max_epochs = 150        # LM epochs of the upright identifier and each inverse net
 //! ```
 //!
-//! The controllers command torque: a voltage-driven plant configuration is run torque-driven
-//! here. The control region of `StageSettings` is sized for the default `thesis-lab` plant.
+//! The controllers command the plant's input: a torque (N·m), or for a voltage-driven plant
+//! (`input = "voltage"` in its parameter file) the motor voltage (V), limited to the plant's
+//! `input_limit`. The control region and the upright records are sized for the plant by its
+//! pendulum's natural frequency ([`super::stage::rate_scale`]).
 //! [`experiment_settings`] is the one place the experiments' settings are derived from a
 //! config: the stage and the CAN tools' `--config` both call it.
 
@@ -122,7 +124,7 @@ pub fn experiment_settings(
     Ok(ExperimentSettings {
         period: integrator.sample_period(),
         substeps: integrator.substeps(),
-        torque_limit: control.torque_limit.unwrap_or(plant.params().max_torque),
+        torque_limit: control.torque_limit.unwrap_or(plant.input_limit()),
         start_deg: control.start_deg,
         servo_amplitude_deg: control.servo_amplitude_deg,
         servo_frequency: control.servo_frequency,
@@ -141,10 +143,10 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     bar.set_prefix("control");
     bar.set_message("upright identification");
     let params = *ctx.plant.params();
-    let plant = FurutaPendulum::new(params).map_err(stage_error)?;
+    let plant = ctx.plant;
     let mut settings = StageSettings {
         experiment: experiment_settings(&ctx.config, &plant)?,
-        ..StageSettings::default()
+        ..StageSettings::for_plant(&plant)
     };
     let torque_limit = settings.experiment.torque_limit;
     settings.samples = config.inverse_samples;
@@ -159,7 +161,7 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
             ..UprightSettings::default().training
         },
         seed: ctx.config.seed.wrapping_add(17),
-        ..UprightSettings::default()
+        ..UprightSettings::for_plant(&plant)
     };
     let upright = identify_upright(&plant, &ctx.integrator, &upright_settings)
         .map_err(stage_error)?
@@ -180,7 +182,7 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     let stage = run_stage(
         &upright_model,
         Some(&upright_model.envelope()),
-        &params,
+        &plant,
         &settings,
     )
     .map_err(stage_error)?;
@@ -205,7 +207,7 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         plant: PlantEntry {
             description: ctx.plant_description.clone(),
             params,
-            actuation: neurocan_shared::plant::furuta::Actuation::Torque,
+            actuation: plant.actuation(),
         },
     };
     let mut section = write_control_outputs(

@@ -431,6 +431,40 @@ pub fn write_control_outputs(
         ],
         &file_rows,
     );
+    let best = stage
+        .recoverable
+        .iter()
+        .filter_map(|(id, a)| a.map(|a| (a, *id)))
+        .max_by(|a, b| a.0.total_cmp(&b.0));
+    s.paragraph(format!(
+        "Largest recoverable angle: the largest initial pendulum angle each law catches the \
+         pendulum from and then holds it with the arm still (up the whole run, settled to 1°, \
+         |mean α̇| < 0.3 rad/s over the second half), setpoint experiment on the nominal plant \
+         at the input limit of {} (5° scan to {}°, then bisection to 0.5°). {}",
+        num(settings.torque_limit),
+        super::stage::MAX_START_DEG,
+        match best {
+            Some((a, id)) => format!(
+                "The actuator allows at least {a:.1}° (reached by {}).",
+                id.label()
+            ),
+            None => "No law catches the pendulum from 5°.".to_owned(),
+        }
+    ));
+    let angle_rows: Vec<Vec<String>> = stage
+        .recoverable
+        .iter()
+        .map(|(id, a)| {
+            vec![
+                id.label().to_owned(),
+                a.map_or("below 5".to_owned(), |a| format!("{a:.1}")),
+            ]
+        })
+        .collect();
+    s.table(
+        &["controller", "largest recoverable angle (°)"],
+        &angle_rows,
+    );
     s.paragraph(
         "Robustness (pendulum mass with its inertia and both frictions ±20 %, Gaussian sensor \
          noise, one sample of measurement delay; gains and nets unchanged):",

@@ -15,7 +15,7 @@
 use nalgebra::{SMatrix, SVector};
 use neurocan_firmware::control::{LqrConfig, NctcConfig, PdConfig, SafeLaw};
 use neurocan_shared::model::ModelFile;
-use neurocan_shared::plant::FurutaParams;
+use neurocan_shared::plant::FurutaPendulum;
 use thiserror::Error;
 
 use super::design::{
@@ -133,6 +133,34 @@ impl Default for StageSettings {
     }
 }
 
+/// How fast `plant`'s pendulum falls compared with the `thesis-lab` pendulum's: the ratio of
+/// their upright instability rates `√(m_p g l_c / J_p)`. The control region's and the upright
+/// records' rates are stated for `thesis-lab` and scaled by it (1 for `thesis-lab` itself).
+pub fn rate_scale(plant: &FurutaPendulum) -> f64 {
+    let rate = |p: &neurocan_shared::plant::FurutaParams| {
+        (p.pendulum_mass * p.gravity * p.pendulum_com / p.jp()).sqrt()
+    };
+    let reference = rate(&neurocan_shared::plant::furuta::THESIS_LAB);
+    let scale = rate(plant.params()) / reference;
+    if scale.is_finite() && scale > 0.0 {
+        scale
+    } else {
+        1.0
+    }
+}
+
+impl StageSettings {
+    /// The defaults with the control region's rates scaled to `plant` ([`rate_scale`]).
+    pub fn for_plant(plant: &FurutaPendulum) -> Self {
+        let mut s = Self::default();
+        let k = rate_scale(plant);
+        for range in &mut s.region[3..] {
+            *range = (range.0 * k, range.1 * k);
+        }
+        s
+    }
+}
+
 /// A tuning choice, for the report.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Tuning {
@@ -173,6 +201,63 @@ pub struct ControlStage {
     pub traces: Vec<(Experiment, ControllerId, Trace)>,
     /// The sample box actually used.
     pub sample_box: SampleBox,
+    /// Per law, the largest initial pendulum angle (deg) it catches from and then holds with
+    /// the arm still ([`recoverable_angle`]); `None` if not even the smallest tried.
+    pub recoverable: Vec<(ControllerId, Option<f64>)>,
+}
+
+/// Largest start angle tried (deg).
+pub const MAX_START_DEG: f64 = 85.0;
+
+/// Whether a setpoint run counts as caught and held: up the whole run, settled to 1°, and
+/// the arm still (|mean α̇| over the second half below 0.3 rad/s).
+pub fn caught_and_held(m: &Metrics) -> bool {
+    m.stayed_up && m.settling_time.is_some() && m.arm_drift < 0.3
+}
+
+/// The largest initial pendulum angle (deg) from which controller `id` of `set` catches the
+/// pendulum and holds it with the arm still ([`caught_and_held`]) on `plant`: a scan in 5°
+/// steps from 5° to [`MAX_START_DEG`] up to the first angle that fails, refined by bisection
+/// to 0.5° between the last success and that failure. Every smaller angle of the scan was
+/// caught too; angles between scan points are assumed to behave like their neighbours.
+pub fn recoverable_angle(
+    set: &ControllerSet,
+    id: ControllerId,
+    plant: &Plant,
+    settings: &ExperimentSettings,
+) -> Result<Option<f64>, ExperimentError> {
+    let caught = |deg: f64| -> Result<bool, ExperimentError> {
+        let s = ExperimentSettings {
+            start_deg: deg,
+            ..*settings
+        };
+        let trace = set.run(id, plant, Experiment::Setpoint, &Case::nominal(), &s)?;
+        Ok(caught_and_held(&metrics(&trace)))
+    };
+    let mut good: Option<f64> = None;
+    let mut bad: Option<f64> = None;
+    let mut deg = 5.0;
+    while deg <= MAX_START_DEG {
+        if caught(deg)? {
+            good = Some(deg);
+        } else {
+            bad = Some(deg);
+            break;
+        }
+        deg += 5.0;
+    }
+    let (Some(mut lo), Some(mut hi)) = (good, bad) else {
+        return Ok(good);
+    };
+    while hi - lo > 0.5 {
+        let mid = 0.5 * (lo + hi);
+        if caught(mid)? {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok(Some(lo))
 }
 
 fn diag(w: [f64; 4]) -> SMatrix<f64, 4, 4> {
@@ -180,11 +265,12 @@ fn diag(w: [f64; 4]) -> SMatrix<f64, 4, 4> {
 }
 
 /// Run the stage. `identified` is the identification model, `envelope` its training
-/// envelope on `[u, α, β, α̇, β̇]` if known; `params` is the plant the experiments run on.
+/// envelope on `[u, α, β, α̇, β̇]` if known; `plant` is the plant the experiments run on
+/// (its parameters and actuation).
 pub fn run_stage(
     identified: &impl AccelerationModel,
     envelope: Option<&SampleBox>,
-    params: &FurutaParams,
+    plant: &FurutaPendulum,
     settings: &StageSettings,
 ) -> Result<ControlStage, StageError> {
     let ex = &settings.experiment;
@@ -248,7 +334,14 @@ pub fn run_stage(
     };
     // 3. Tuning on the nominal setpoint, every controller by the same score.
     let nominal = Case::nominal();
-    let plant = Plant::new(*params, period, ex.substeps, &nominal.name)?;
+    let pendulum = plant;
+    let plant = Plant::with_actuation(
+        *pendulum.params(),
+        pendulum.actuation(),
+        period,
+        ex.substeps,
+        &nominal.name,
+    )?;
     let score = |m: &Metrics| {
         (
             if m.inside_envelope && m.stayed_up {
@@ -432,7 +525,11 @@ pub fn run_stage(
     }
     let mut cases = vec![nominal];
     cases.extend(Case::robustness(ex));
-    let rows = run_experiments(&set, &ControllerId::ALL, params, &cases, ex)?;
+    let rows = run_experiments(&set, &ControllerId::ALL, pendulum, &cases, ex)?;
+    let recoverable = ControllerId::ALL
+        .iter()
+        .map(|&id| Ok((id, recoverable_angle(&set, id, &plant, ex)?)))
+        .collect::<Result<Vec<_>, ExperimentError>>()?;
     Ok(ControlStage {
         set,
         n_u_file,
@@ -447,6 +544,7 @@ pub fn run_stage(
         rows,
         traces,
         sample_box,
+        recoverable,
     })
 }
 

@@ -33,7 +33,7 @@ pub struct UprightSettings {
     pub start_beta: f64,
     /// Initial `|α̇|`, `|β̇|` at most (rad/s).
     pub start_rates: [f64; 2],
-    /// Torque amplitude (N·m), uniform, held for `hold` samples.
+    /// Input amplitude (N·m, or V for a voltage drive), uniform, held for `hold` samples.
     pub torque: f64,
     /// Samples a torque value is held.
     pub hold: usize,
@@ -63,6 +63,20 @@ impl Default for UprightSettings {
                 ..TrainOptions::default()
             },
             seed: 17,
+        }
+    }
+}
+
+impl UprightSettings {
+    /// The defaults with the start rates scaled to `plant` and the input amplitude at its
+    /// input limit (see `super::stage::rate_scale`).
+    pub fn for_plant(plant: &FurutaPendulum) -> Self {
+        let d = Self::default();
+        let k = super::stage::rate_scale(plant);
+        Self {
+            start_rates: [d.start_rates[0] * k, d.start_rates[1] * k],
+            torque: plant.input_limit(),
+            ..d
         }
     }
 }
