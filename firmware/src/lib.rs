@@ -8,6 +8,7 @@
 //!
 //! - [`control`]: controllers for the rotary pendulum (PD, NCTC, LQR).
 //! - [`nn`]: fixed-size networks built from NeuroCAN model files.
+//! - [`robot`]: movement primitives, adaptive inverse kinematics and the reaching chain.
 //! - [`twin`]: the closed loop of a controller and the plant model, run alike on host and target.
 #![no_std]
 #![deny(unsafe_code)]
@@ -16,4 +17,5 @@
 pub mod control;
 pub mod nn;
 pub mod node;
+pub mod robot;
 pub mod twin;

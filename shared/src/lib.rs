@@ -5,6 +5,7 @@
 //! owned types and conveniences for the host.
 //!
 //! - [`golden`]: golden vector files (inputs, exact output bits) for bit-exact target checks.
+//! - [`kinematics`]: rotations, quaternions, Denavit–Hartenberg chains, planar arms.
 //! - [`model`]: the NeuroCAN model file (postcard, CRC-32), one format for every network kind.
 //! - [`plant`]: plant physics (Furuta pendulum, Appendix E plant, RK4), bit-identical f64.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
@@ -13,5 +14,6 @@
 
 pub mod can;
 pub mod golden;
+pub mod kinematics;
 pub mod model;
 pub mod plant;

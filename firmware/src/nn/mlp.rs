@@ -24,6 +24,9 @@ use neurocan_shared::model::{Activation, DecodeError, Field, ModelView, NetworkK
 
 use super::activation::{DefaultKernel, Kernel};
 
+mod learn;
+pub use learn::Trainable;
+
 /// Hidden-layer activation an [`Mlp`] supports.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum HiddenActivation {

@@ -9,4 +9,4 @@ pub mod mlp;
 #[cfg(feature = "micromath")]
 pub use activation::Fast;
 pub use activation::{DefaultKernel, Exact, Kernel, Rational};
-pub use mlp::{Forward, HiddenActivation, Mlp, MlpError};
+pub use mlp::{Forward, HiddenActivation, Mlp, MlpError, Trainable};

@@ -796,6 +796,7 @@ pub fn encode(
     Ok(at + CRC_LEN)
 }
 
+pub mod movement_primitive;
 #[cfg(feature = "std")]
 mod owned;
 #[cfg(feature = "std")]
