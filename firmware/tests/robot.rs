@@ -120,9 +120,7 @@ fn non_finite_samples_and_rates_change_nothing() {
 /// every forcing weight `w`.
 fn discrete_file(w: f32) -> ModelFile {
     let n = 5usize;
-    let centres: Vec<f32> = (0..n)
-        .map(|i| libm::expf(-6.9 * i as f32 / 4.0))
-        .collect();
+    let centres: Vec<f32> = (0..n).map(|i| libm::expf(-6.9 * i as f32 / 4.0)).collect();
     let mut weights = centres;
     weights.extend([0.1f32; 5]);
     weights.extend(vec![w; 2 * n]);
@@ -270,7 +268,10 @@ fn holding_the_arm_stops_the_phase_until_it_is_released() {
     };
     let (free, free_rate) = phase_after(false);
     let (held, held_rate) = phase_after(true);
-    assert_eq!(free_rate, 1.0, "an arm that follows exactly never slows the phase");
+    assert_eq!(
+        free_rate, 1.0,
+        "an arm that follows exactly never slows the phase"
+    );
     assert!(held_rate < 0.5, "{held_rate}");
     assert!(held > 2.0 * free, "held {held}, free {free}");
 }
@@ -317,7 +318,13 @@ fn a_rhythmic_primitive_spirals_onto_its_cycle() {
     let mut file = discrete_file(0.0);
     file.layers[0].inputs = 2;
     file.input_norm = vec![Affine::IDENTITY; 2];
-    file.envelope = vec![Interval { min: -1.0, max: 1.0 }; 2];
+    file.envelope = vec![
+        Interval {
+            min: -1.0,
+            max: 1.0
+        };
+        2
+    ];
     file.params = vec![1.0, 2.0, 25.0, 6.25, 3.0, 0.05];
     let mut weights: Vec<f32> = (0..5)
         .flat_map(|i| {

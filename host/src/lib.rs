@@ -10,6 +10,8 @@
 //!   the thesis, and Appendix E's comparisons.
 //! - [`control`]: inverse nets, controller design, closed-loop experiments.
 //! - [`demo`]: the network family and the robot neurocontrollers, one demo each.
+//! - [`robot`]: kinematics, learned and adaptive inverse kinematics, head stabilisation,
+//!   motion planning, movement primitives: the robot demos.
 //! - [`pipeline`], [`report`]: the main job (`neurocan train`) and its Markdown/PNG report.
 //! - [`can`]: SocketCAN tools, the in-process bus with fault injection, the plant node.
 //! - [`cli`]: the `neurocan` command line.
@@ -25,6 +27,7 @@ pub mod pipeline;
 pub mod plant;
 pub mod reference;
 pub mod report;
+pub mod robot;
 pub mod signals;
 pub mod study;
 pub mod train;

@@ -29,16 +29,22 @@ use super::dmp::{DmpOutput, Feedback, MovementPrimitive, Phase};
 use crate::nn::Trainable;
 use crate::twin::KERNEL;
 
-/// Degrees of freedom of the robot primitives: the planar end effector's `(x, y)`.
+/// Degrees of freedom of the robot primitives: the planar end effector's `(x, y)`. (Arrays
+/// in the scenario types below are written `[f32; 2]`: a const path as an array length in a
+/// struct used with update syntax from another crate crashes rustc 1.95.)
 pub const DOFS: usize = 2;
 /// Kernels of a discrete primitive.
-pub const DISCRETE_KERNELS: usize = 30;
+pub const DISCRETE_KERNELS: usize = 50;
 /// Kernels of a rhythmic primitive (transient and cycle together).
-pub const RHYTHMIC_KERNELS: usize = 48;
+pub const RHYTHMIC_KERNELS: usize = 64;
 /// Hidden units of the differential inverse-kinematics net.
 pub const ADAPTIVE_HIDDEN: usize = 20;
 /// Step of every primitive rollout (s): the control period.
 pub const DMP_STEP: f32 = 0.01;
+
+/// Where the rhythmic primitive of the traces starts (at rest, m): the first sample of the
+/// wiping demonstration it was learned from.
+pub const RHYTHMIC_START: [f32; 2] = [0.25, 0.35];
 
 /// The 3-link arm the differential net is trained for (m).
 pub const NOMINAL_LINKS: [f64; 3] = [0.30, 0.25, 0.15];
@@ -54,7 +60,7 @@ pub const TRACK_PATH: CirclePath = CirclePath {
 pub const TRACK_START_ANGLE: f64 = 0.6;
 /// The on-device adaptation of the scenario.
 pub const ADAPTATION: Adaptation = Adaptation {
-    rate: 0.05,
+    rate: 0.005,
     trainable: Trainable::AllLayers,
 };
 
@@ -64,13 +70,13 @@ pub struct DmpScenario {
     /// A short name (the golden file is `robot-NAME.txt`).
     pub name: &'static str,
     /// Start position (the arm at rest there).
-    pub start: [f32; DOFS],
+    pub start: [f32; 2],
     /// Steps to run.
     pub steps: u32,
     /// Steps `[from, to)` during which the arm is held where it is.
     pub hold: (u32, u32),
     /// At this step the goal (anchor) moves by this much.
-    pub goal_change: (u32, [f32; DOFS]),
+    pub goal_change: (u32, [f32; 2]),
     /// Feedback gains and step.
     pub feedback: Feedback,
 }
@@ -86,7 +92,7 @@ pub const FEEDBACK: Feedback = Feedback {
 
 /// The discrete scenario for a primitive starting at `start`: 3 s, held from 0.6 s to
 /// 1.1 s, the goal moved by (+2 cm, −3 cm) at 1.5 s.
-pub const fn discrete_scenario(start: [f32; DOFS]) -> DmpScenario {
+pub const fn discrete_scenario(start: [f32; 2]) -> DmpScenario {
     DmpScenario {
         name: "dmp-discrete",
         start,
@@ -99,7 +105,7 @@ pub const fn discrete_scenario(start: [f32; DOFS]) -> DmpScenario {
 
 /// The rhythmic scenario for a primitive starting at `start`: 6 s, held from 3 s to
 /// 3.3 s, the anchor moved by (+1 cm, 0) at 4.5 s.
-pub const fn rhythmic_scenario(start: [f32; DOFS]) -> DmpScenario {
+pub const fn rhythmic_scenario(start: [f32; 2]) -> DmpScenario {
     DmpScenario {
         name: "dmp-rhythmic",
         start,

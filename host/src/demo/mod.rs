@@ -61,7 +61,15 @@ pub struct Demo {
 }
 
 /// Every demo, in report order.
-pub const DEMOS: &[Demo] = &[];
+pub const DEMOS: &[Demo] = &[
+    Demo { name: "kinematics", summary: "rotations, quaternions, DH Jacobian, planar IK: identities against bounds", run: crate::robot::kinematics::demo },
+    Demo { name: "learned-ik", summary: "an MLP learns the 2-link arm's inverse kinematics; error map over the workspace", run: crate::robot::learned_ik::demo },
+    Demo { name: "adaptive-ik", summary: "differential inverse statics (q, x, x') -> q' adapting on the firmware to a 10 % longer link", run: crate::robot::adaptive_ik::demo },
+    Demo { name: "head", summary: "3-DOF neck: 20-unit IK net and feedback-error learning against a walking trunk", run: crate::robot::head::demo },
+    Demo { name: "plan", summary: "RRT-Connect and PRM + A* in the 2-link arm's configuration space", run: crate::robot::plan::demo },
+    Demo { name: "dmp", summary: "movement primitives: planned path, phase stopping, goal filter, rhythmic with discrete start", run: crate::robot::dmp::demo },
+    Demo { name: "chain", summary: "plan -> primitive -> firmware rollout -> learned IK -> joint references", run: crate::robot::chain::demo },
+];
 
 /// The demo called `name`.
 pub fn find(name: &str) -> Option<&'static Demo> {
