@@ -22,6 +22,7 @@
 mod bus;
 mod console;
 mod icount;
+mod robot;
 
 use core::hint::black_box;
 
@@ -552,6 +553,7 @@ fn main() -> ! {
             console.fail();
         }
     }
+    robot::run(&mut console, &mut counter);
     console.finish()
 }
 

@@ -284,7 +284,7 @@ impl DmpConfig {
             beta_z: 25.0 / 4.0,
             alpha_u: 6.9,
             duration: 3.0,
-            width_factor: 0.2,
+            width_factor: 0.5,
             period: 2.0,
             eta: 3.0,
             start_radius: 0.05,

@@ -861,18 +861,21 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
     let primitive: MovementPrimitive<DOFS, DISCRETE_KERNELS> =
         firmware_primitive(&fig.files.0).map_err(|e| failure("dmp: discrete file", e))?;
     let held = trace::discrete_scenario(primitive.offset().into());
-    let free = trace::DmpScenario {
+    let quiet = trace::DmpScenario {
         hold: (0, 0),
         goal_change: (u32::MAX, [0.0; 2]),
         ..held
     };
-    let no_filter = trace::DmpScenario {
+    let filtered = trace::DmpScenario {
         hold: (0, 0),
+        ..held
+    };
+    let jumping = trace::DmpScenario {
         feedback: Feedback {
             goal_rate: 0.0,
             ..held.feedback
         },
-        ..held
+        ..filtered
     };
     let record = |scenario: &trace::DmpScenario| {
         let mut phase = Vec::new();
@@ -883,14 +886,15 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
                 phase.push(f64::from(u));
             }
             x.push(f64::from(row.output.position[0]));
-            accel.push(f64::from(row.output.acceleration.norm()));
+            accel.push(f64::from(row.output.acceleration[0]));
         });
         (phase, x, accel)
     };
-    let (free_u, free_x, free_a) = record(&free);
+    let (quiet_u, quiet_x, quiet_a) = record(&quiet);
     let (held_u, held_x, _) = record(&held);
-    let (_, jump_x, jump_a) = record(&no_filter);
-    let t = times(free_u.len(), 1);
+    let (_, filtered_x, filtered_a) = record(&filtered);
+    let (_, jump_x, jump_a) = record(&jumping);
+    let t = times(quiet_u.len(), 1);
     let feedback_file = "demo-dmp-feedback.png";
     chart::draw(
         &ctx.out_dir.join(feedback_file),
@@ -905,32 +909,34 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
                 y_label: "phase u".into(),
                 log_y: false,
                 series: vec![
-                    Series::solid("free", &t, &free_u),
+                    Series::solid("free", &t, &quiet_u),
                     Series::dashed("held", &t, &held_u),
                 ],
             },
             Panel {
-                title: "Desired x with the hold and the goal change".into(),
+                title: "Desired x: free, held, goal moved".into(),
                 x_label: "t [s]".into(),
                 y_label: "x [m]".into(),
                 log_y: false,
                 series: vec![
-                    Series::solid("no events", &t, &free_x),
-                    Series::dashed("held, then goal filtered", &t, &held_x),
-                    Series::dashed("goal jump", &t, &jump_x),
+                    Series::solid("free", &t, &quiet_x),
+                    Series::dashed("held", &t, &held_x),
+                    Series::dashed("goal moved, filtered", &t, &filtered_x),
+                    Series::dashed("goal moved, jump", &t, &jump_x),
                 ],
             },
             Panel {
                 title: format!(
-                    "Goal change at {:.1} s: acceleration, unfiltered and filtered",
+                    "Goal change at {:.1} s: x acceleration",
                     f64::from(held.goal_change.0) * dt
                 ),
                 x_label: "t [s]".into(),
-                y_label: "|acceleration| [m/s²]".into(),
+                y_label: "acceleration [m/s²]".into(),
                 log_y: false,
                 series: vec![
-                    Series::solid("no goal change", &t, &free_a),
-                    Series::dashed("goal jump", &t, &jump_a),
+                    Series::solid("no goal change", &t, &quiet_a),
+                    Series::dashed("filtered", &t, &filtered_a),
+                    Series::dashed("jump", &t, &jump_a),
                 ],
             },
         ],
