@@ -298,7 +298,7 @@ impl<const D: usize, const N: usize> MovementPrimitive<D, N> {
             *slot = K::exp(-(dx * dx + dy * dy) * sharpness);
             total += *slot;
         }
-        if !(total > f32::MIN_POSITIVE) {
+        if total.is_nan() || total <= f32::MIN_POSITIVE {
             // Far from every kernel (or a NaN phase): no forcing rather than 0 / 0.
             return SVector::zeros();
         }

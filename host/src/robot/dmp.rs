@@ -352,13 +352,13 @@ fn regress(
         for ((s, xi), t) in canonical.iter().zip(targets) {
             let psi = primitive.kernel(i, *s);
             denominator += psi * xi * xi;
-            for d in 0..DOFS {
-                numerators[d] += psi * xi * t[d];
+            for (sum, target) in numerators.iter_mut().zip(t) {
+                *sum += psi * xi * target;
             }
         }
-        for d in 0..DOFS {
-            primitive.weights[d][i] = if denominator > 1e-300 {
-                numerators[d] / denominator
+        for (row, sum) in primitive.weights.iter_mut().zip(numerators) {
+            row[i] = if denominator > 1e-300 {
+                sum / denominator
             } else {
                 0.0
             };

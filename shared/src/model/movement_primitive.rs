@@ -322,7 +322,11 @@ pub fn validate(view: &ModelView<'_>) -> Result<Spec, MovementPrimitiveError> {
     if widths.len() != spec.kernels {
         return Err(mismatch);
     }
-    if let Some((kernel, value)) = widths.iter().enumerate().find(|(_, w)| !(*w > 0.0)) {
+    if let Some((kernel, value)) = widths
+        .iter()
+        .enumerate()
+        .find(|(_, w)| w.is_nan() || *w <= 0.0)
+    {
         return Err(MovementPrimitiveError::BadWidth {
             kernel: kernel as u16,
             value,
@@ -417,7 +421,8 @@ mod tests {
 
     #[test]
     fn each_defect_is_named() {
-        let cases: [(fn(&mut ModelFile), &str); 9] = [
+        type Damage = fn(&mut ModelFile);
+        let cases: [(Damage, &str); 9] = [
             (
                 |f| f.kind = NetworkKind::Rbf,
                 "wrong network kind: expected movement-primitive, found rbf",

@@ -50,8 +50,9 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         trainable: Trainable,
     ) -> Option<f32> {
         let finite = |v: &[f32]| v.iter().all(|e| e.is_finite());
-        if !(rate.is_finite() && rate > 0.0) || !finite(x.as_slice()) || !finite(target.as_slice())
-        {
+        let usable =
+            rate.is_finite() && rate > 0.0 && finite(x.as_slice()) && finite(target.as_slice());
+        if !usable {
             return None;
         }
         let xn = (x - self.in_offset).component_mul(&self.in_scale);
