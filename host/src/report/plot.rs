@@ -67,7 +67,8 @@ pub struct Panel<'a> {
     pub series: Vec<Series<'a>>,
 }
 
-const COLOURS: [RGBColor; 6] = [
+/// The line colours, in the order series are drawn (also `crate::robot::plot`'s).
+pub const COLOURS: [RGBColor; 6] = [
     RGBColor(0, 0, 0),
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),

@@ -16,25 +16,24 @@
 //! image runs): each move's target is the next point of [`TRACK_PATH`], the input the
 //! measured tip, the error the distance between where the tip went and the target.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use nalgebra::{DMatrix, Matrix3, Vector2, Vector3};
 use neurocan_firmware::nn::Mlp;
 use neurocan_firmware::robot::differential_ik::{self, DifferentialIk, TrackStep};
 use neurocan_firmware::robot::trace::{self, ADAPTATION};
 use neurocan_shared::kinematics::planar::{right_pseudo_inverse, ThreeLink};
-use neurocan_shared::model::{Activation, ModelFile};
+use neurocan_shared::model::ModelFile;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::config::{AdaptiveIkConfig, ADAPTIVE_HIDDEN, CHANGED_LINKS, NOMINAL_LINKS, TRACK_PATH};
 use super::plot::{self, Line, Scene};
-use super::{failure, firmware_mlp, write_model, Spread};
+use super::{failure, firmware_mlp, train_split, write_model, Spread};
 use crate::demo::{DemoContext, DemoError};
-use crate::reference::ReferenceMlp;
 use crate::report::plot::{self as chart, Panel, Series};
 use crate::report::{num, Section};
-use crate::train::{self, Init, Samples, TrainOptions, TrainReport};
+use crate::train::{Samples, TrainReport};
 
 /// The firmware's differential net.
 pub type DifferentialNet = Mlp<7, ADAPTIVE_HIDDEN, 3>;
@@ -159,27 +158,16 @@ pub fn train_net(config: &AdaptiveIkConfig, seed: u64) -> Result<TrainedNet, Dem
     let rest = rest_posture()?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let all = samples(&arm, &envelope, &rest, config, &mut rng);
-    let validation = ((config.samples as f64) * config.validation_share).round() as usize;
-    let train_count = config.samples - validation;
-    let mut net = ReferenceMlp::zeros(7, ADAPTIVE_HIDDEN, 3, Activation::Tanh, true);
-    let options = TrainOptions {
-        init: Init::NguyenWidrow,
-        max_epochs: config.max_epochs,
-        max_validation_fails: 10,
-        restarts: config.restarts,
+    let trained = train_split(
+        "adaptive-ik",
+        &all,
+        config.validation_share,
+        ADAPTIVE_HIDDEN,
+        config.max_epochs,
+        config.restarts,
         seed,
-        ..TrainOptions::default()
-    };
-    let started = Instant::now();
-    let report = train::train(
-        &mut net,
-        &all.rows(0, train_count),
-        Some(&all.rows(train_count, validation)),
-        &options,
-    )
-    .map_err(|e| failure("adaptive-ik: training", e))?;
-    let time = started.elapsed();
-    let model = net.to_model_file(
+    )?;
+    let model = trained.net.to_model_file(
         "differential-ik-3link",
         &format!(
             "(q_i, x_i, x_i+1) -> q_i+1 of the planar 3-link arm l = {NOMINAL_LINKS:?} m; \
@@ -190,8 +178,8 @@ pub fn train_net(config: &AdaptiveIkConfig, seed: u64) -> Result<TrainedNet, Dem
     );
     Ok(TrainedNet {
         model,
-        report,
-        time,
+        report: trained.report,
+        time: trained.time,
         envelope,
     })
 }

@@ -820,38 +820,54 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
     let trd = times(roll_d.len(), 1);
     let tr = times(demo_r.positions.len(), 0);
     let trr = times(roll_r.len(), 1);
-    let (dx, dy) = (columns(&demo_d.positions, 0), columns(&demo_d.positions, 1));
-    let (rx, ry) = (columns(roll_d, 0), columns(roll_d, 1));
-    let (wx, wy) = (columns(&demo_r.positions, 0), columns(&demo_r.positions, 1));
-    let (ox, oy) = (columns(roll_r, 0), columns(roll_r, 1));
+    let discrete = [
+        columns(&demo_d.positions, 0),
+        columns(roll_d, 0),
+        columns(&demo_d.positions, 1),
+        columns(roll_d, 1),
+    ];
+    let rhythmic = [
+        columns(&demo_r.positions, 0),
+        columns(roll_r, 0),
+        columns(&demo_r.positions, 1),
+        columns(roll_r, 1),
+    ];
+    /// Demonstration (solid) against rollout (dashed), x then y.
+    fn versus<'a>(
+        title: &str,
+        demo_time: &'a [f64],
+        rollout_time: &'a [f64],
+        values: &'a [Vec<f64>; 4],
+    ) -> Panel<'a> {
+        Panel {
+            title: title.into(),
+            x_label: "t [s]".into(),
+            y_label: "position [m]".into(),
+            log_y: false,
+            series: vec![
+                Series::solid("demo x", demo_time, &values[0]),
+                Series::dashed("firmware x", rollout_time, &values[1]),
+                Series::solid("demo y", demo_time, &values[2]),
+                Series::dashed("firmware y", rollout_time, &values[3]),
+            ],
+        }
+    }
     let reproduction = "demo-dmp-reproduction.png";
     chart::draw(
         &ctx.out_dir.join(reproduction),
         &[
-            Panel {
-                title: "Discrete primitive of the planned path (tip)".into(),
-                x_label: "t [s]".into(),
-                y_label: "position [m]".into(),
-                log_y: false,
-                series: vec![
-                    Series::solid("demo x", &td, &dx),
-                    Series::dashed("firmware x", &trd, &rx),
-                    Series::solid("demo y", &td, &dy),
-                    Series::dashed("firmware y", &trd, &ry),
-                ],
-            },
-            Panel {
-                title: "Rhythmic primitive with its discrete start (wiping)".into(),
-                x_label: "t [s]".into(),
-                y_label: "position [m]".into(),
-                log_y: false,
-                series: vec![
-                    Series::solid("demo x", &tr, &wx),
-                    Series::dashed("firmware x", &trr, &ox),
-                    Series::solid("demo y", &tr, &wy),
-                    Series::dashed("firmware y", &trr, &oy),
-                ],
-            },
+            versus(
+                "Discrete primitive of the planned path (tip)",
+                &td,
+                &trd,
+                &discrete,
+            ),
+            versus(
+                "Rhythmic primitive with its discrete start (wiping)",
+                &tr,
+                &trr,
+                &rhythmic,
+            ),
         ],
         900,
         320,

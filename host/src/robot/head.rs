@@ -26,22 +26,21 @@
 //! orientation over a gait cycle.
 
 use std::collections::VecDeque;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use nalgebra::{DMatrix, DVector, Rotation3, Vector3};
 use neurocan_firmware::nn::Mlp;
 use neurocan_shared::kinematics::rotation::{rot_x, rot_y, rot_z, RollPitchYaw};
-use neurocan_shared::model::{Activation, ModelFile};
+use neurocan_shared::model::ModelFile;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::config::{HeadConfig, HEAD_HIDDEN};
-use super::{failure, firmware_mlp, write_model};
+use super::{failure, firmware_mlp, train_split, write_model};
 use crate::demo::{DemoContext, DemoError};
-use crate::reference::ReferenceMlp;
 use crate::report::plot::{self as chart, Panel, Series};
 use crate::report::{num, Section};
-use crate::train::{self, Init, Samples, TrainOptions, TrainReport};
+use crate::train::{Samples, TrainReport};
 
 /// The firmware net of the neck's inverse kinematics.
 pub type NeckNet = Mlp<3, HEAD_HIDDEN, 3>;
@@ -102,27 +101,19 @@ pub struct TrainedNeck {
 pub fn train_net(config: &HeadConfig, seed: u64) -> Result<TrainedNeck, DemoError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let all = samples(config, &mut rng);
-    let validation = config.samples * 3 / 10;
-    let train_count = config.samples - validation;
-    let mut net = ReferenceMlp::zeros(3, HEAD_HIDDEN, 3, Activation::Tanh, true);
-    let options = TrainOptions {
-        init: Init::NguyenWidrow,
-        max_epochs: config.max_epochs,
-        max_validation_fails: 10,
+    const VALIDATION_SHARE: f64 = 0.3;
+    let trained = train_split(
+        "head",
+        &all,
+        VALIDATION_SHARE,
+        HEAD_HIDDEN,
+        config.max_epochs,
+        1,
         seed,
-        ..TrainOptions::default()
-    };
-    let started = Instant::now();
-    let held_out = all.rows(train_count, validation);
-    let report = train::train(
-        &mut net,
-        &all.rows(0, train_count),
-        Some(&held_out),
-        &options,
-    )
-    .map_err(|e| failure("head: training", e))?;
-    let time = started.elapsed();
-    let model = net.to_model_file(
+    )?;
+    let validation = ((config.samples as f64) * VALIDATION_SHARE).round() as usize;
+    let held_out = all.rows(config.samples - validation, validation);
+    let model = trained.net.to_model_file(
         "neck-ik",
         &format!(
             "neck inverse kinematics (roll, pitch, yaw) -> (pitch, roll, yaw joints), \
@@ -140,8 +131,8 @@ pub fn train_net(config: &HeadConfig, seed: u64) -> Result<TrainedNeck, DemoErro
         .fold(0.0f64, f64::max);
     Ok(TrainedNeck {
         model,
-        report,
-        time,
+        report: trained.report,
+        time: trained.time,
         max_error,
     })
 }

@@ -14,7 +14,7 @@
 use nalgebra::{IsometryMatrix3, Matrix3, UnitQuaternion, Vector2, Vector3};
 use neurocan_shared::kinematics::dh::{DhChain, DhLink};
 use neurocan_shared::kinematics::planar::{Elbow, ThreeLink, TwoLink};
-use neurocan_shared::kinematics::rotation::{self, small_rotation_vector, EulerZxz, RollPitchYaw};
+use neurocan_shared::kinematics::rotation::{self, EulerZxz, RollPitchYaw};
 use neurocan_shared::kinematics::wrap_angle;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -121,24 +121,10 @@ pub fn run(cases: usize, seed: u64) -> Vec<Check> {
 
     let chain = six_dof_arm();
     let mut jacobian = 0.0f64;
-    const H: f64 = 1e-5;
     for _ in 0..cases.min(200) {
         let q: [f64; 6] = std::array::from_fn(|_| angle(&mut rng));
-        let j = chain.jacobian(&q);
-        for i in 0..6 {
-            let (mut plus, mut minus) = (q, q);
-            plus[i] += H;
-            minus[i] -= H;
-            let (a, b) = (chain.forward(&plus), chain.forward(&minus));
-            let linear = (a.translation.vector - b.translation.vector) / (2.0 * H);
-            let angular = b.rotation
-                * small_rotation_vector(&(b.rotation.transpose() * a.rotation))
-                / (2.0 * H);
-            let column = j.column(i);
-            jacobian = jacobian
-                .max((column.fixed_rows::<3>(0) - linear).norm())
-                .max((column.fixed_rows::<3>(3) - angular).norm());
-        }
+        let gap = chain.jacobian(&q) - chain.jacobian_by_differences(&q, 1e-5);
+        jacobian = jacobian.max(gap.amax());
     }
 
     let two = TwoLink::new(ARM.links[0], ARM.links[1]).expect("ARM's links are positive");

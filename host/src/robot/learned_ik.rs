@@ -9,22 +9,21 @@
 //! Test points are the cells of a grid over the workspace's bounding box whose closed-form
 //! elbow-down inverse lies in the joint box; the others are outside the learned map.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use nalgebra::{DMatrix, Vector2};
 use neurocan_firmware::nn::Mlp;
 use neurocan_shared::kinematics::planar::{Elbow, TwoLink};
-use neurocan_shared::model::{Activation, ModelFile};
+use neurocan_shared::model::ModelFile;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::config::{ArmConfig, LearnedIkConfig, ARM, LEARNED_IK_HIDDEN};
 use super::plot::{self, Grid, Line, Scene};
-use super::{failure, firmware_mlp, write_model, Spread};
+use super::{failure, firmware_mlp, train_split, write_model, Spread};
 use crate::demo::{DemoContext, DemoError};
-use crate::reference::ReferenceMlp;
 use crate::report::{num, Section};
-use crate::train::{self, Init, Samples, TrainOptions, TrainReport};
+use crate::train::{Samples, TrainReport};
 
 /// The firmware net of the learned inverse kinematics.
 pub type InverseNet = Mlp<2, LEARNED_IK_HIDDEN, 2>;
@@ -150,24 +149,18 @@ pub fn run(config: &LearnedIkConfig, seed: u64) -> Result<LearnedIk, DemoError> 
     let arm = arm();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let all = samples(&arm, &ARM, config.samples, &mut rng);
+    let trained = train_split(
+        "learned-ik",
+        &all,
+        config.validation_share,
+        LEARNED_IK_HIDDEN,
+        config.max_epochs,
+        config.restarts,
+        seed,
+    )?;
     let validation_count = ((config.samples as f64) * config.validation_share).round() as usize;
     let train_count = config.samples - validation_count;
-    let train_set = all.rows(0, train_count);
-    let validation = all.rows(train_count, validation_count);
-    let mut net = ReferenceMlp::zeros(2, LEARNED_IK_HIDDEN, 2, Activation::Tanh, true);
-    let options = TrainOptions {
-        init: Init::NguyenWidrow,
-        max_epochs: config.max_epochs,
-        max_validation_fails: 10,
-        restarts: config.restarts,
-        seed,
-        ..TrainOptions::default()
-    };
-    let started = Instant::now();
-    let report = train::train(&mut net, &train_set, Some(&validation), &options)
-        .map_err(|e| failure("learned-ik: training", e))?;
-    let training_time = started.elapsed();
-    let model = net.to_model_file(
+    let model = trained.net.to_model_file(
         "learned-ik-2link",
         &format!(
             "inverse kinematics x -> q of the planar arm l = {:?} m, elbow down, q1 in {:?}, \
@@ -182,11 +175,11 @@ pub fn run(config: &LearnedIkConfig, seed: u64) -> Result<LearnedIk, DemoError> 
     Ok(LearnedIk {
         model,
         net: firmware,
-        report,
+        report: trained.report,
         map,
         spread,
         sample_counts: (train_count, validation_count),
-        training_time,
+        training_time: trained.time,
     })
 }
 

@@ -29,11 +29,14 @@ pub mod plan;
 pub mod plot;
 
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 use neurocan_firmware::nn::Mlp;
-use neurocan_shared::model::{decode, ModelFile};
+use neurocan_shared::model::{decode, Activation, ModelFile};
 
 use crate::demo::DemoError;
+use crate::reference::ReferenceMlp;
+use crate::train::{self, Init, Samples, TrainOptions, TrainReport};
 
 /// A demo failure at `step`, with its cause.
 pub(crate) fn failure(step: &str, cause: impl std::fmt::Display) -> DemoError {
@@ -47,6 +50,62 @@ pub fn firmware_mlp<const I: usize, const H: usize, const O: usize>(
     let bytes = file.to_bytes().map_err(|e| e.to_string())?;
     let view = decode(&bytes).map_err(|e| e.to_string())?;
     Mlp::from_model(&view).map_err(|e| e.to_string())
+}
+
+/// A net trained by [`train_split`].
+#[derive(Clone, Debug)]
+pub struct Trained {
+    /// The f64 net.
+    pub net: ReferenceMlp,
+    /// The trainer's report.
+    pub report: TrainReport,
+    /// Wall time of the training.
+    pub time: Duration,
+}
+
+/// Train an `I-hidden-O` tanh MLP with an output bias by Levenberg–Marquardt
+/// (Nguyen–Widrow start, early stopping after 10 epochs without a better validation loss)
+/// on `samples`, the last `validation_share` of them held out. `what` names the net in an
+/// error.
+pub fn train_split(
+    what: &str,
+    samples: &Samples,
+    validation_share: f64,
+    hidden: usize,
+    max_epochs: usize,
+    restarts: usize,
+    seed: u64,
+) -> Result<Trained, DemoError> {
+    let validation = ((samples.len() as f64) * validation_share).round() as usize;
+    let train_count = samples.len().saturating_sub(validation);
+    let mut net = ReferenceMlp::zeros(
+        samples.inputs.ncols(),
+        hidden,
+        samples.targets.ncols(),
+        Activation::Tanh,
+        true,
+    );
+    let options = TrainOptions {
+        init: Init::NguyenWidrow,
+        max_epochs,
+        max_validation_fails: 10,
+        restarts,
+        seed,
+        ..TrainOptions::default()
+    };
+    let started = Instant::now();
+    let report = train::train(
+        &mut net,
+        &samples.rows(0, train_count),
+        Some(&samples.rows(train_count, validation)),
+        &options,
+    )
+    .map_err(|e| failure(&format!("{what}: training"), e))?;
+    Ok(Trained {
+        net,
+        report,
+        time: started.elapsed(),
+    })
 }
 
 /// Write `file` as `dir/name`.

@@ -173,6 +173,44 @@ pub fn shortcut(
     path
 }
 
+/// What a planner spent finding `path`, before the shortcuts.
+struct Search {
+    planner: &'static str,
+    nodes: usize,
+    checks: usize,
+    started: Instant,
+}
+
+impl Search {
+    /// Shortcut `path` and report it.
+    fn finish(
+        mut self,
+        world: &World,
+        config: &PlanConfig,
+        path: Vec<Vector2<f64>>,
+        rng: &mut ChaCha8Rng,
+    ) -> PlannedPath {
+        let waypoints = shortcut(
+            world,
+            &path,
+            config.shortcuts,
+            config.resolution,
+            rng,
+            &mut self.checks,
+        );
+        PlannedPath {
+            planner: self.planner,
+            raw_length: length(&path),
+            length: length(&waypoints),
+            tip_length: tip_length(world, &waypoints),
+            waypoints,
+            nodes: self.nodes,
+            collision_checks: self.checks,
+            time: self.started.elapsed(),
+        }
+    }
+}
+
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Extend {
     Reached,
@@ -268,25 +306,14 @@ pub fn rrt_connect(world: &World, config: &PlanConfig, seed: u64) -> Option<Plan
                 rest.reverse();
                 path.pop();
                 path.extend(rest);
-                let raw_length = length(&path);
-                let waypoints = shortcut(
-                    world,
-                    &path,
-                    config.shortcuts,
-                    config.resolution,
-                    &mut rng,
-                    &mut checks,
-                );
-                return Some(PlannedPath {
+                let nodes = from_start.nodes.len() + from_goal.nodes.len();
+                let search = Search {
                     planner: "RRT-Connect",
-                    raw_length,
-                    length: length(&waypoints),
-                    tip_length: tip_length(world, &waypoints),
-                    waypoints,
-                    nodes: from_start.nodes.len() + from_goal.nodes.len(),
-                    collision_checks: checks,
-                    time: started.elapsed(),
-                });
+                    nodes,
+                    checks,
+                    started,
+                };
+                return Some(search.finish(world, config, path, &mut rng));
             }
         }
         start_side = !start_side;
@@ -402,25 +429,13 @@ pub fn prm(world: &World, config: &PlanConfig, seed: u64) -> Option<PlannedPath>
     }
     let route = a_star(&points, &edges, 0, 1)?;
     let path: Vec<Vector2<f64>> = route.iter().map(|&k| points[k]).collect();
-    let raw_length = length(&path);
-    let waypoints = shortcut(
-        world,
-        &path,
-        config.shortcuts,
-        config.resolution,
-        &mut rng,
-        &mut checks,
-    );
-    Some(PlannedPath {
+    let search = Search {
         planner: "PRM + A*",
-        raw_length,
-        length: length(&waypoints),
-        tip_length: tip_length(world, &waypoints),
-        waypoints,
         nodes: points.len(),
-        collision_checks: checks,
-        time: started.elapsed(),
-    })
+        checks,
+        started,
+    };
+    Some(search.finish(world, config, path, &mut rng))
 }
 
 /// Both planners' paths.

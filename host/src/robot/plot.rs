@@ -9,7 +9,7 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use crate::report::plot::PlotError;
+use crate::report::plot::{PlotError, COLOURS as PALETTE};
 
 /// A grid of values over a rectangle: `values[row * columns + column]`, row 0 at the bottom.
 #[derive(Clone, Debug)]
@@ -61,15 +61,6 @@ pub struct Scene<'a> {
     /// Polylines over the rest.
     pub lines: Vec<Line<'a>>,
 }
-
-const PALETTE: [RGBColor; 6] = [
-    RGBColor(0, 0, 0),
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(148, 103, 189),
-    RGBColor(255, 127, 14),
-];
 
 /// A perceptually ordered colour for `t ∈ [0, 1]` (five anchors of viridis, linearly
 /// interpolated).

@@ -17,6 +17,7 @@
 
 use nalgebra::{IsometryMatrix3, Matrix3, Rotation3, SMatrix, Translation3, Vector3};
 
+use super::rotation::small_rotation_vector;
 use super::KinematicsError;
 
 /// What a joint moves.
@@ -155,13 +156,33 @@ impl<const N: usize> DhChain<N> {
         }
         jacobian
     }
+
+    /// The Jacobian by central differences of [`Self::forward`] with step `h`: the check of
+    /// [`Self::jacobian`]. The angular rows come from the small relative rotation
+    /// `R(q − h)ᵀ R(q + h)`, rotated into the base frame. The truncation error is `O(h²)`.
+    pub fn jacobian_by_differences(&self, q: &[f64; N], h: f64) -> SMatrix<f64, 6, N> {
+        let mut jacobian = SMatrix::<f64, 6, N>::zeros();
+        for (i, mut column) in jacobian.column_iter_mut().enumerate() {
+            let (mut plus, mut minus) = (*q, *q);
+            if let (Some(p), Some(m)) = (plus.get_mut(i), minus.get_mut(i)) {
+                *p += h;
+                *m -= h;
+            }
+            let (a, b) = (self.forward(&plus), self.forward(&minus));
+            let linear = (a.translation.vector - b.translation.vector) / (2.0 * h);
+            let relative = b.rotation.transpose() * a.rotation;
+            let angular = b.rotation * small_rotation_vector(&relative) / (2.0 * h);
+            column.fixed_rows_mut::<3>(0).copy_from(&linear);
+            column.fixed_rows_mut::<3>(3).copy_from(&angular);
+        }
+        jacobian
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::kinematics::planar::TwoLink;
-    use crate::kinematics::rotation::small_rotation_vector;
     use core::f64::consts::FRAC_PI_2;
 
     /// A 6-DOF arm of the PUMA 560's geometry (Craig's standard-DH values, m), with a
@@ -245,24 +266,11 @@ mod tests {
         let chain = arm();
         for q in CONFIGURATIONS {
             let j = chain.jacobian(&q);
-            for i in 0..7 {
-                let (mut plus, mut minus) = (q, q);
-                plus[i] += H;
-                minus[i] -= H;
-                let (p, m) = (chain.forward(&plus), chain.forward(&minus));
-                let linear = (p.translation.vector - m.translation.vector) / (2.0 * H);
-                let relative = m.rotation.transpose() * p.rotation;
-                // ω dt in the base frame: rotate the body-frame rotation vector back.
-                let angular = m.rotation * small_rotation_vector(&relative) / (2.0 * H);
-                let column = j.column(i);
+            let numeric = chain.jacobian_by_differences(&q, H);
+            for (i, (column, expected)) in j.column_iter().zip(numeric.column_iter()).enumerate() {
                 assert!(
-                    (column.fixed_rows::<3>(0) - linear).norm() < 1e-8,
-                    "joint {i}: linear {linear} vs {}",
-                    column.fixed_rows::<3>(0)
-                );
-                assert!(
-                    (column.fixed_rows::<3>(3) - angular).norm() < 1e-8,
-                    "joint {i}: angular"
+                    (column - expected).norm() < 1e-8,
+                    "joint {i}: {column} vs {expected}"
                 );
             }
         }

@@ -14,7 +14,7 @@
 
 use nalgebra::SVector;
 
-use super::{HiddenActivation, Mlp};
+use super::{Forward, HiddenActivation, Mlp};
 use crate::nn::activation::{DefaultKernel, Kernel};
 
 /// Which weights a learning step changes.
@@ -55,15 +55,10 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         if !usable {
             return None;
         }
+        let Forward { hidden, output } = self.forward_with::<K>(x);
+        // y_n − t_n = (y − t) / scale: the output's offset cancels.
+        let error = (output - target).component_div(&self.out_scale);
         let xn = (x - self.in_offset).component_mul(&self.in_scale);
-        let mut hidden = self.w1 * xn + self.b1;
-        match self.activation {
-            HiddenActivation::Tanh => hidden.apply(|z| *z = K::tanh(*z)),
-            HiddenActivation::Sigmoid => hidden.apply(|z| *z = K::sigmoid(*z)),
-        }
-        let yn = self.w2 * hidden + self.b2;
-        let tn = (target - self.out_offset).component_div(&self.out_scale);
-        let error = yn - tn;
         let loss = 0.5 * error.norm_squared();
         let w2_step = (error * hidden.transpose()) * rate;
         let hidden_step = match trainable {
