@@ -366,6 +366,14 @@ fn regress(
     }
 }
 
+/// The demonstration's sample count, if it is enough for derivatives and kernels.
+fn long_enough(demo: &Demonstration) -> Result<usize, DmpError> {
+    match demo.positions.len() {
+        n if n < 10 => Err(DmpError::TooShort(n)),
+        n => Ok(n),
+    }
+}
+
 /// Learn a discrete primitive of `kernels` kernels from `demo` (start: its first sample,
 /// goal: its last, duration: its length).
 pub fn learn_discrete(
@@ -373,10 +381,7 @@ pub fn learn_discrete(
     kernels: usize,
     config: &DmpConfig,
 ) -> Result<LearnedPrimitive, DmpError> {
-    let n = demo.positions.len();
-    if n < 10 {
-        return Err(DmpError::TooShort(n));
-    }
+    let n = long_enough(demo)?;
     let start = demo.positions[0];
     let goal = demo.positions[n - 1];
     let scale: [f64; DOFS] = std::array::from_fn(|d| goal[d] - start[d]);
@@ -450,10 +455,7 @@ pub fn learn_rhythmic(
     kernels: usize,
     config: &DmpConfig,
 ) -> Result<LearnedPrimitive, DmpError> {
-    let n = demo.positions.len();
-    if n < 10 {
-        return Err(DmpError::TooShort(n));
-    }
+    let n = long_enough(demo)?;
     let per_period = (config.period / demo.dt).round() as usize;
     if per_period == 0 || per_period >= n {
         return Err(DmpError::NoCycle {

@@ -12,7 +12,7 @@
 //! | planar 2- and 3-link `FK ∘ IK` | 1e-9 m | the bound; closed forms lose a few ulps of the reach |
 
 use nalgebra::{IsometryMatrix3, Matrix3, UnitQuaternion, Vector2, Vector3};
-use neurocan_shared::kinematics::dh::{DhChain, DhLink};
+use neurocan_shared::kinematics::dh::{DhChain, PUMA_560};
 use neurocan_shared::kinematics::planar::{Elbow, ThreeLink, TwoLink};
 use neurocan_shared::kinematics::rotation::{self, EulerZxz, RollPitchYaw};
 use neurocan_shared::kinematics::wrap_angle;
@@ -204,21 +204,9 @@ pub fn run(cases: usize, seed: u64) -> Vec<Check> {
     ]
 }
 
-/// A 6-DOF arm of the PUMA 560's geometry (Craig's standard-DH values, m).
+/// The PUMA 560 (`neurocan_shared::kinematics::dh::PUMA_560`) on the origin.
 pub fn six_dof_arm() -> DhChain<6> {
-    use std::f64::consts::FRAC_PI_2;
-    DhChain::new(
-        [
-            DhLink::revolute(0.0, FRAC_PI_2, 0.0, 0.0),
-            DhLink::revolute(0.4318, 0.0, 0.0, 0.0),
-            DhLink::revolute(0.0203, -FRAC_PI_2, 0.15005, 0.0),
-            DhLink::revolute(0.0, FRAC_PI_2, 0.4318, 0.0),
-            DhLink::revolute(0.0, -FRAC_PI_2, 0.0, 0.0),
-            DhLink::revolute(0.0, 0.0, 0.0, 0.0),
-        ],
-        IsometryMatrix3::identity(),
-    )
-    .expect("the PUMA parameters are finite")
+    DhChain::new(PUMA_560, IsometryMatrix3::identity()).expect("the PUMA parameters are finite")
 }
 
 /// `neurocan demo kinematics`.

@@ -20,6 +20,17 @@ use nalgebra::{IsometryMatrix3, Matrix3, Rotation3, SMatrix, Translation3, Vecto
 use super::rotation::small_rotation_vector;
 use super::KinematicsError;
 
+/// The PUMA 560 in standard DH parameters (Craig's values, metres): a 6-DOF arm with a
+/// spherical wrist, for examples and checks.
+pub const PUMA_560: [DhLink; 6] = [
+    DhLink::revolute(0.0, core::f64::consts::FRAC_PI_2, 0.0, 0.0),
+    DhLink::revolute(0.4318, 0.0, 0.0, 0.0),
+    DhLink::revolute(0.0203, -core::f64::consts::FRAC_PI_2, 0.15005, 0.0),
+    DhLink::revolute(0.0, core::f64::consts::FRAC_PI_2, 0.4318, 0.0),
+    DhLink::revolute(0.0, -core::f64::consts::FRAC_PI_2, 0.0, 0.0),
+    DhLink::revolute(0.0, 0.0, 0.0, 0.0),
+];
+
 /// What a joint moves.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Joint {
@@ -183,19 +194,18 @@ impl<const N: usize> DhChain<N> {
 mod tests {
     use super::*;
     use crate::kinematics::planar::TwoLink;
-    use core::f64::consts::FRAC_PI_2;
 
-    /// A 6-DOF arm of the PUMA 560's geometry (Craig's standard-DH values, m), with a
-    /// prismatic tool slide appended so both joint types are covered.
+    /// The PUMA 560 with a prismatic tool slide appended, so both joint types are covered.
     fn arm() -> DhChain<7> {
+        let [l1, l2, l3, l4, l5, l6] = PUMA_560;
         DhChain::new(
             [
-                DhLink::revolute(0.0, FRAC_PI_2, 0.0, 0.0),
-                DhLink::revolute(0.4318, 0.0, 0.0, 0.0),
-                DhLink::revolute(0.0203, -FRAC_PI_2, 0.15005, 0.0),
-                DhLink::revolute(0.0, FRAC_PI_2, 0.4318, 0.0),
-                DhLink::revolute(0.0, -FRAC_PI_2, 0.0, 0.0),
-                DhLink::revolute(0.0, 0.0, 0.0, 0.0),
+                l1,
+                l2,
+                l3,
+                l4,
+                l5,
+                l6,
                 DhLink::prismatic(0.0, 0.0, 0.05, 0.0),
             ],
             IsometryMatrix3::translation(0.0, 0.0, 0.6),
