@@ -186,6 +186,9 @@ impl<const D: usize, const N: usize> MovementPrimitive<D, N> {
             return Err(shape(Field::Hidden, N, spec.kernels));
         }
         let header = &view.header;
+        if header.output_denorm.len() != D {
+            return Err(shape(Field::OutputDenorm, D, header.output_denorm.len()));
+        }
         let mismatch = shape(Field::Weights, header.parameter_count(), view.weights.len());
         let (centres, widths) = view.layer_weights(0).ok_or(mismatch)?;
         let (weights, _) = view.layer_weights(1).ok_or(mismatch)?;
@@ -226,9 +229,6 @@ impl<const D: usize, const N: usize> MovementPrimitive<D, N> {
         {
             *offset = affine.offset;
             *scale = affine.scale;
-        }
-        if header.output_denorm.len() != D {
-            return Err(shape(Field::OutputDenorm, D, header.output_denorm.len()));
         }
         Ok(primitive)
     }

@@ -85,6 +85,17 @@ pub fn colour_of(t: f64) -> RGBColor {
     RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
 }
 
+/// A tick label: up to two decimals, never `-0`.
+fn tick(v: f64) -> String {
+    let text = format!("{v:.2}");
+    let text = text.trim_end_matches('0').trim_end_matches('.');
+    if text == "-0" || text.is_empty() {
+        "0".into()
+    } else {
+        text.to_owned()
+    }
+}
+
 /// Draw `scenes` side by side into a PNG of `panel_width × height` per scene.
 pub fn draw(
     path: &Path,
@@ -129,6 +140,8 @@ fn draw_scene(
         .configure_mesh()
         .x_desc(scene.x_label.as_str())
         .y_desc(scene.y_label.as_str())
+        .x_label_formatter(&|v: &f64| tick(*v))
+        .y_label_formatter(&|v: &f64| tick(*v))
         .disable_mesh()
         .label_style(("sans-serif", 13))
         .draw()
@@ -239,6 +252,14 @@ fn draw_colour_bar(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn ticks_are_short_and_never_negative_zero() {
+        assert_eq!(tick(-0.0001), "0");
+        assert_eq!(tick(0.5), "0.5");
+        assert_eq!(tick(-0.25), "-0.25");
+        assert_eq!(tick(2.0), "2");
+    }
 
     #[test]
     fn colours_run_from_dark_to_bright() {
