@@ -25,6 +25,7 @@
 mod bus;
 mod console;
 mod icount;
+mod robot;
 mod trained;
 
 use core::hint::black_box;
@@ -570,6 +571,7 @@ fn main() -> ! {
             console.fail();
         }
     }
+    robot::run(&mut console, &mut counter);
     console.finish()
 }
 

@@ -855,6 +855,7 @@ fn frame(out: &mut [u8], body_end: usize) -> Result<usize, EncodeError> {
 }
 
 pub mod controller;
+pub mod movement_primitive;
 
 #[cfg(feature = "std")]
 mod owned;
