@@ -84,6 +84,14 @@ pub enum PipelineError {
     /// A plot failed.
     #[error(transparent)]
     Plot(#[from] plot::PlotError),
+    /// The run finished but failed its checks (see [`Warning`]); the report was written.
+    #[error("the run failed its checks ({}); see the banner of {report} (set `failures_expected = true` if this is expected)", failures.join("; "))]
+    Checks {
+        /// The report.
+        report: PathBuf,
+        /// Every fatal warning.
+        failures: Vec<String>,
+    },
     /// A later stage failed.
     #[error("stage {stage}: {message}")]
     Stage {
@@ -271,6 +279,10 @@ pub struct ExperimentConfig {
     pub control: toml::Table,
     /// Settings of the demos stage (`crate::demo::pipeline_stage`), kept raw for it to parse.
     pub demos: toml::Table,
+    /// Whether a run whose checks fail (every controller falls, a net with fewer training
+    /// samples than weights) is expected: then the report still carries the warning banner,
+    /// but `neurocan train` exits 0.
+    pub failures_expected: bool,
     /// Directory relative paths in the file are resolved against.
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -292,6 +304,7 @@ impl Default for ExperimentConfig {
             training: TrainingConfig::default(),
             control: toml::Table::new(),
             demos: toml::Table::new(),
+            failures_expected: false,
             base_dir: PathBuf::from("."),
             origin: "default config".into(),
         }
@@ -505,6 +518,41 @@ pub struct Context {
     pub progress: bool,
     /// When the run started.
     pub started: Instant,
+    /// What the stages found wrong with the run, for the report's banner.
+    pub warnings: Vec<Warning>,
+}
+
+/// A finding a stage reports at the top of the report.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Warning {
+    /// The run failed its checks: `neurocan train` exits non-zero unless the config says
+    /// `failures_expected = true`.
+    pub fatal: bool,
+    /// What is wrong, in one sentence naming the stage and the figure.
+    pub message: String,
+}
+
+impl Context {
+    /// Record a warning (`fatal`: the run fails its checks).
+    pub fn warn(&mut self, fatal: bool, message: impl Into<String>) {
+        self.warnings.push(Warning {
+            fatal,
+            message: message.into(),
+        });
+    }
+
+    /// A fatal warning if a net with `weights` weights was trained on fewer samples.
+    pub fn check_samples(&mut self, net: &str, samples: usize, weights: usize) {
+        if samples < weights {
+            self.warn(
+                true,
+                format!(
+                    "{net} was trained on {samples} samples, fewer than its {weights} weights: \
+                     it is underdetermined and its fit says nothing"
+                ),
+            );
+        }
+    }
 }
 
 /// A pipeline stage.
@@ -528,6 +576,7 @@ pub fn run(
         let result = stage(&mut ctx);
         if let Err(e) = result {
             // Keep what was done: the report up to the failure, then the error.
+            ctx.warn(true, format!("the run stopped: {e}"));
             let mut s = Section::new("Stopped");
             s.paragraph(format!("The run stopped: {e}"));
             ctx.report.push(s);
@@ -536,6 +585,18 @@ pub fn run(
         }
     }
     ctx.finish()?;
+    let fatal: Vec<String> = ctx
+        .warnings
+        .iter()
+        .filter(|w| w.fatal)
+        .map(|w| w.message.clone())
+        .collect();
+    if !fatal.is_empty() && !ctx.config.failures_expected {
+        return Err(PipelineError::Checks {
+            report: ctx.out_dir.join("report.md"),
+            failures: fatal,
+        });
+    }
     Ok(ctx)
 }
 
@@ -573,6 +634,7 @@ impl Context {
             identification: None,
             progress,
             started: Instant::now(),
+            warnings: Vec::new(),
         })
     }
 
@@ -590,6 +652,17 @@ impl Context {
     }
 
     fn finish(&mut self) -> Result<(), PipelineError> {
+        self.report.banner = self
+            .warnings
+            .iter()
+            .map(|w| {
+                format!(
+                    "{}: {}",
+                    if w.fatal { "**Failed**" } else { "Warning" },
+                    w.message
+                )
+            })
+            .collect();
         let mut s = Section::new("Run");
         s.paragraph(format!(
             "Wall time of the whole run: {:.1} s.",
@@ -687,6 +760,9 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
                 .map_err(|e| ctx_bad(&config, "data", e))?
         };
         let train_set = split.train.identifier_samples();
+        if index == 0 {
+            ctx.check_samples("the identifier", train_set.len(), net.parameter_count());
+        }
         let validation =
             (!split.validation.is_empty()).then(|| split.validation.identifier_samples());
         let init = if index == 0 {

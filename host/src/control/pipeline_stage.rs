@@ -166,6 +166,11 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     let upright = identify_upright(&plant, &ctx.integrator, &upright_settings)
         .map_err(stage_error)?
         .ok_or_else(|| stage_error("the upright records are empty"))?;
+    ctx.check_samples(
+        "the upright identifier",
+        upright.train_samples,
+        upright.net.parameter_count(),
+    );
     let upright_model = IdentifiedModel::new(&upright.net)
         .ok_or_else(|| stage_error("upright identifier shape"))?;
     let truth = |x: &[f64; 4], u: f64| plant.accelerations(x, u);
@@ -188,6 +193,26 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     .map_err(stage_error)?;
     bar.inc(1);
     bar.set_message("report");
+    for (net, training) in [("n_u", &stage.n_u_training), ("n_CR", &stage.n_cr_training)] {
+        ctx.check_samples(net, settings.samples, training.net.parameter_count());
+    }
+    let held = |experiment| {
+        stage
+            .rows
+            .iter()
+            .any(|r| r.case == "nominal" && r.experiment == experiment && r.metrics.stayed_up)
+    };
+    for experiment in super::experiment::Experiment::ALL {
+        if !held(experiment) {
+            ctx.warn(
+                true,
+                format!(
+                    "control: every controller lets the pendulum fall in the nominal {} run",
+                    experiment.name()
+                ),
+            );
+        }
+    }
     let upright_file = upright.net.to_model_file(
         "identifier_upright",
         "identifier around upright: short open-loop records from near-upright states, LM",

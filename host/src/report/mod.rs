@@ -84,6 +84,8 @@ pub fn markdown_table<S: AsRef<str>>(header: &[&str], rows: &[Vec<S>]) -> String
 pub struct Report {
     /// Level-1 title.
     pub title: String,
+    /// Warnings shown first, under the title, one per line.
+    pub banner: Vec<String>,
     /// Text under the title.
     pub preamble: String,
     /// Sections in order.
@@ -107,6 +109,12 @@ impl Report {
     /// The Markdown text.
     pub fn to_markdown(&self) -> String {
         let mut out = format!("# {}\n\n", self.title);
+        for line in &self.banner {
+            let _ = writeln!(out, "> {line}\n>");
+        }
+        if !self.banner.is_empty() {
+            out.push('\n');
+        }
         if !self.preamble.is_empty() {
             out.push_str(self.preamble.trim_end());
             out.push_str("\n\n");
