@@ -23,6 +23,7 @@ fn main() {
                  pub const SAMPLE_PERIOD: f64 = 0.01;\npub const SUBSTEPS: u32 = 10;\n\
                  pub const SCENARIOS: [Scenario; 0] = [];\n\
                  pub static N_U: &[u8] = &[];\npub static N_CR: &[u8] = &[];\n\
+                 pub static MODEL: &[u8] = &[];\n\
                  pub static CONTROLLERS: [(&str, &[u8]); 0] = [];\n",
             )
             .expect("write the empty trained module");

@@ -282,6 +282,31 @@ impl NctcConfig {
     }
 }
 
+/// Samples of sensor delay a [`Predictor`] can undo at most.
+pub const MAX_PREDICTED_DELAY: u8 = 4;
+
+/// A delay compensator in front of a law: the measurement arrives `delay` samples late, and
+/// the controller predicts the state its torque will meet by running the identified model
+/// (`[α̈, β̈] = n(u, α, β, α̇, β̇)`) forward over the torques it applied since.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Predictor {
+    /// Samples between measuring and the controller seeing the measurement (1 to
+    /// [`MAX_PREDICTED_DELAY`]).
+    pub delay: u8,
+}
+
+impl Predictor {
+    /// Check the delay.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if (1..=MAX_PREDICTED_DELAY).contains(&self.delay) {
+            Ok(())
+        } else {
+            Err(ConfigError::Limit("predictor.delay"))
+        }
+    }
+}
+
 /// One law with its whole configuration: what a controller file carries.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]

@@ -3,7 +3,7 @@
 //! checks of both decoders, and JSON.
 
 use neurocan_shared::control::{
-    ConfigError, EnvelopePolicy, LawConfig, LqrConfig, NctcConfig, PdConfig, SafeLaw,
+    ConfigError, EnvelopePolicy, LawConfig, LqrConfig, NctcConfig, PdConfig, Predictor, SafeLaw,
 };
 use neurocan_shared::model::controller::{decode_controller, ControllerFile, NetCrcs};
 use neurocan_shared::model::{
@@ -48,6 +48,7 @@ fn nctc(law: fn(NctcConfig) -> LawConfig, ki: f32, arm: [f32; 2]) -> ControllerF
         NetCrcs {
             n_u: Some(0x1234_5678),
             n_cr: Some(0x9ABC_DEF0),
+            model: None,
         },
     )
 }
@@ -56,12 +57,12 @@ fn nctc(law: fn(NctcConfig) -> LawConfig, ki: f32, arm: [f32; 2]) -> ControllerF
 fn golden_bytes_follow_the_postcard_rules() {
     // Body: kind (varint 5 = Controller), name "pd" (length 2), provenance "" (length 0),
     // law (variant 0 = Pd) with kp, kd, period, torque_limit as little-endian f32, then the
-    // two net CRCs as None (0).
+    // three net CRCs (n_u, n_cr, model) as None (0) and the predictor as None (0).
     let mut body = vec![5u8, 2, b'p', b'd', 0, 0];
     for v in [-2.0f32, -0.5, 0.25, 4.0] {
         body.extend(v.to_le_bytes());
     }
-    body.extend([0, 0]);
+    body.extend([0, 0, 0, 0]);
     let total = 10 + body.len() + 4;
     let mut expected = b"NCAN".to_vec();
     expected.extend(FORMAT_VERSION.to_le_bytes());
@@ -92,6 +93,7 @@ fn every_law_round_trips() {
         nctc(LawConfig::Nctc, 0.0, [0.0; 2]),
         nctc(LawConfig::NctcIntegral, 12.0, [0.0; 2]),
         nctc(LawConfig::NctcArm, 0.0, [1.5, 2.5]),
+        nctc(LawConfig::NctcArm, 0.0, [1.5, 2.5]).with_predictor(Predictor { delay: 2 }, 0xABCD),
     ];
     for file in files {
         let bytes = file.to_bytes().unwrap();
@@ -200,4 +202,30 @@ fn json_shows_crcs_in_hex_and_names_the_bad_field() {
     let unknown = json.replace("\"l0\"", "\"l_zero\"");
     let e = ControllerFile::from_json(&unknown).unwrap_err().to_string();
     assert!(e.contains("l_zero"), "{e}");
+}
+
+#[test]
+fn a_predictor_names_its_model_and_a_delay_it_can_undo() {
+    let ok = pd().with_predictor(Predictor { delay: 1 }, 7);
+    assert!(ok.to_bytes().is_ok());
+    let mut no_model = ok.clone();
+    no_model.nets.model = None;
+    assert!(matches!(
+        refused(no_model),
+        DecodeError::BadController(ConfigError::Law(_))
+    ));
+    let mut stray = pd();
+    stray.nets.model = Some(7);
+    assert!(matches!(
+        refused(stray),
+        DecodeError::BadController(ConfigError::Law(_))
+    ));
+    assert_eq!(
+        refused(pd().with_predictor(Predictor { delay: 0 }, 7)),
+        DecodeError::BadController(ConfigError::Limit("predictor.delay"))
+    );
+    assert_eq!(
+        refused(pd().with_predictor(Predictor { delay: 5 }, 7)),
+        DecodeError::BadController(ConfigError::Limit("predictor.delay"))
+    );
 }

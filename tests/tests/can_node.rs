@@ -559,6 +559,7 @@ fn running_nctc_integral(
         NetCrcs {
             n_u: Some(crc(&nets.n_u)),
             n_cr: Some(crc(&nets.n_cr)),
+            model: None,
         },
     )
     .to_bytes()

@@ -29,7 +29,7 @@ fn every_deployed_controller_runs_the_report_row_on_the_node() {
         arm_grid: vec![([1.0, 100.0, 1.0, 1.0], 1e-3)],
         ..StageSettings::default()
     };
-    let stage = run_stage(&model, None, &pendulum, &settings).unwrap();
+    let stage = run_stage(&model, None, None, &pendulum, &settings).unwrap();
     let dir = std::env::temp_dir().join(format!("neurocan-control-stage-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let context = OutputContext {
@@ -44,7 +44,8 @@ fn every_deployed_controller_runs_the_report_row_on_the_node() {
             actuation: Actuation::Torque,
         },
     };
-    let section = write_control_outputs(&stage, &settings.experiment, &context, &dir, 0.0).unwrap();
+    let section =
+        write_control_outputs(&stage, None, &settings.experiment, &context, &dir, 0.0).unwrap();
     assert!(section
         .body
         .contains("| setpoint | nominal | NCTC+LQR-arm |"));

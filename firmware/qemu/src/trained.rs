@@ -7,9 +7,9 @@
 //! trained-LAW-EXPERIMENT` section that `cargo xtask qemu` compares line by line with
 //! `neurocan twin`'s run of the same files on the host: the same code, so the same bits.
 
-use neurocan_firmware::control::{AnyController, NctcNets};
+use neurocan_firmware::control::{AnyController, ModelNet, NctcNets};
 use neurocan_firmware::twin::{self, Header};
-use neurocan_shared::model::controller::decode_controller;
+use neurocan_shared::model::{self, controller::decode_controller};
 use neurocan_shared::plant::{FurutaPendulum, Integrator};
 
 use crate::console::Console;
@@ -58,7 +58,13 @@ pub fn run(console: &mut Console) {
                 } else {
                     None
                 };
-                AnyController::from_file(&view, nets).map_err(|_| "controller and nets")
+                let model = if view.header.predictor.is_some() {
+                let view = model::decode(files::MODEL).map_err(|_| "model")?;
+                Some(ModelNet::from_model(&view).map_err(|_| "model")?)
+            } else {
+                None
+            };
+            AnyController::from_file(&view, nets, model).map_err(|_| "controller and nets")
             });
         let mut controller = match built {
             Ok(c) => c,

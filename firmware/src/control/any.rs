@@ -1,4 +1,5 @@
-//! One controller of any law, built from a [`LawConfig`] and, for an NCTC law, its two nets.
+//! One controller of any law, built from a [`LawConfig`] and, for an NCTC law, its two nets,
+//! with an optional delay compensator ([`DelayPredictor`]) in front.
 //!
 //! This is the type the CAN node runs and the type the host's experiments run, so a
 //! controller file behaves in the report exactly as on the node: the same constructor, the
@@ -9,9 +10,10 @@ use core::fmt;
 
 use neurocan_shared::model::controller::ControllerView;
 
+use super::predictor::{DelayPredictor, ModelNet};
 use super::{
     ConfigError, Controller, ControllerId, InverseNet, LawConfig, Lqr, Nctc, Pd, PendulumState,
-    Reference, StepOutput,
+    Predictor, Reference, StepOutput,
 };
 
 /// The two inverse nets an NCTC law runs.
@@ -31,6 +33,8 @@ pub enum BuildError {
     Config(ConfigError),
     /// An NCTC law without its nets.
     MissingNets,
+    /// A predictor without its model.
+    MissingModel,
     /// A net is not the one the controller file names.
     NetCrc {
         /// `n_u` or `n_cr`.
@@ -47,6 +51,7 @@ impl fmt::Display for BuildError {
         match self {
             Self::Config(e) => write!(f, "{e}"),
             Self::MissingNets => f.write_str("an NCTC law needs both inverse nets"),
+            Self::MissingModel => f.write_str("a predictor needs the identified model"),
             Self::NetCrc {
                 role,
                 expected,
@@ -61,13 +66,13 @@ impl fmt::Display for BuildError {
 
 impl core::error::Error for BuildError {}
 
-/// A PD, LQR or NCTC-family controller.
+/// A PD, LQR or NCTC-family law.
 ///
 /// The NCTC variant holds both nets inline (no heap on the target to box them); a node holds
 /// one running controller, so the size of the largest variant is what it costs anyway.
 #[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq)]
-pub enum AnyController {
+pub enum Law {
     /// [`ControllerId::Pd`].
     Pd(Pd),
     /// [`ControllerId::Lqr`].
@@ -81,60 +86,7 @@ pub enum AnyController {
     },
 }
 
-impl AnyController {
-    /// Build `law`; an NCTC law takes `nets`, the others ignore them.
-    pub fn new(law: &LawConfig, nets: Option<NctcNets>) -> Result<Self, BuildError> {
-        law.validate().map_err(BuildError::Config)?;
-        Ok(match law {
-            LawConfig::Pd(c) => Self::Pd(Pd::new(*c).map_err(BuildError::Config)?),
-            LawConfig::Lqr(c) => Self::Lqr(Lqr::new(*c).map_err(BuildError::Config)?),
-            LawConfig::Nctc(c) | LawConfig::NctcIntegral(c) | LawConfig::NctcArm(c) => {
-                let nets = nets.ok_or(BuildError::MissingNets)?;
-                Self::Nctc {
-                    law: law.id(),
-                    nctc: Nctc::new(*c, nets.n_cr, nets.n_u).map_err(BuildError::Config)?,
-                }
-            }
-        })
-    }
-
-    /// Build the controller of a decoded controller file with `nets`, which must be the
-    /// nets the file names.
-    pub fn from_file(
-        file: &ControllerView<'_>,
-        nets: Option<NctcNets>,
-    ) -> Result<Self, BuildError> {
-        if let Some(nets) = &nets {
-            let named = file.header.nets;
-            for (role, expected, net) in [
-                ("n_u", named.n_u, &nets.n_u),
-                ("n_cr", named.n_cr, &nets.n_cr),
-            ] {
-                if let Some(expected) = expected {
-                    if expected != net.model_crc() {
-                        return Err(BuildError::NetCrc {
-                            role,
-                            expected,
-                            found: net.model_crc(),
-                        });
-                    }
-                }
-            }
-        }
-        Self::new(&file.header.law, nets)
-    }
-
-    /// Which law.
-    pub fn id(&self) -> ControllerId {
-        match self {
-            Self::Pd(_) => ControllerId::Pd,
-            Self::Lqr(_) => ControllerId::Lqr,
-            Self::Nctc { law, .. } => *law,
-        }
-    }
-}
-
-impl Controller for AnyController {
+impl Controller for Law {
     fn step(&mut self, state: &PendulumState, reference: &Reference) -> StepOutput {
         match self {
             Self::Pd(c) => c.step(state, reference),
@@ -148,6 +100,116 @@ impl Controller for AnyController {
             Self::Pd(c) => c.reset(),
             Self::Lqr(c) => c.reset(),
             Self::Nctc { nctc, .. } => nctc.reset(),
+        }
+    }
+}
+
+/// A law and, optionally, the delay compensator in front of it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AnyController {
+    law: Law,
+    predictor: Option<DelayPredictor>,
+}
+
+impl AnyController {
+    /// Build `law`; an NCTC law takes `nets`, the others ignore them. No predictor.
+    pub fn new(law: &LawConfig, nets: Option<NctcNets>) -> Result<Self, BuildError> {
+        law.validate().map_err(BuildError::Config)?;
+        let law = match law {
+            LawConfig::Pd(c) => Law::Pd(Pd::new(*c).map_err(BuildError::Config)?),
+            LawConfig::Lqr(c) => Law::Lqr(Lqr::new(*c).map_err(BuildError::Config)?),
+            LawConfig::Nctc(c) | LawConfig::NctcIntegral(c) | LawConfig::NctcArm(c) => {
+                let nets = nets.ok_or(BuildError::MissingNets)?;
+                Law::Nctc {
+                    law: law.id(),
+                    nctc: Nctc::new(*c, nets.n_cr, nets.n_u).map_err(BuildError::Config)?,
+                }
+            }
+        };
+        Ok(Self {
+            law,
+            predictor: None,
+        })
+    }
+
+    /// Put a delay compensator running `model` in front of the law (at the law's period).
+    pub fn with_predictor(
+        mut self,
+        config: Predictor,
+        model: ModelNet,
+        period: f32,
+    ) -> Result<Self, BuildError> {
+        self.predictor =
+            Some(DelayPredictor::new(config, model, period).map_err(BuildError::Config)?);
+        Ok(self)
+    }
+
+    /// Build the controller of a decoded controller file with `nets` and, if the file has a
+    /// predictor, `model`; both must be the ones the file names.
+    pub fn from_file(
+        file: &ControllerView<'_>,
+        nets: Option<NctcNets>,
+        model: Option<ModelNet>,
+    ) -> Result<Self, BuildError> {
+        let named = file.header.nets;
+        let check = |role, expected: Option<u32>, found: u32| match expected {
+            Some(expected) if expected != found => Err(BuildError::NetCrc {
+                role,
+                expected,
+                found,
+            }),
+            _ => Ok(()),
+        };
+        if let Some(nets) = &nets {
+            check("n_u", named.n_u, nets.n_u.model_crc())?;
+            check("n_cr", named.n_cr, nets.n_cr.model_crc())?;
+        }
+        let built = Self::new(&file.header.law, nets)?;
+        match file.header.predictor {
+            None => Ok(built),
+            Some(predictor) => {
+                let model = model.ok_or(BuildError::MissingModel)?;
+                check("model", named.model, model.model_crc())?;
+                built.with_predictor(predictor, model, file.header.law.period())
+            }
+        }
+    }
+
+    /// Which law.
+    pub fn id(&self) -> ControllerId {
+        match &self.law {
+            Law::Pd(_) => ControllerId::Pd,
+            Law::Lqr(_) => ControllerId::Lqr,
+            Law::Nctc { law, .. } => *law,
+        }
+    }
+
+    /// The law.
+    pub fn law(&self) -> &Law {
+        &self.law
+    }
+
+    /// Whether a delay compensator runs in front of the law.
+    pub fn has_predictor(&self) -> bool {
+        self.predictor.is_some()
+    }
+}
+
+impl Controller for AnyController {
+    fn step(&mut self, state: &PendulumState, reference: &Reference) -> StepOutput {
+        let Some(predictor) = self.predictor.as_mut() else {
+            return self.law.step(state, reference);
+        };
+        let seen = predictor.predict(state);
+        let out = self.law.step(&seen.state, reference);
+        predictor.record(out.torque);
+        out
+    }
+
+    fn reset(&mut self) {
+        self.law.reset();
+        if let Some(p) = self.predictor.as_mut() {
+            p.reset();
         }
     }
 }

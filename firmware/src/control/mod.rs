@@ -13,8 +13,10 @@
 //! - [`lqr`]: state feedback on all four states (gains designed on the host).
 //! - [`nctc`]: neural computed-torque control (`n_CR` then `n_u`), optionally with integral
 //!   action and arm-state feedback, with envelope checks and a safe fallback law.
+//! - [`predictor`]: delay compensation through the identified model.
 //! - [`any`]: [`AnyController`], one of the above built from a [`LawConfig`] (what a
-//!   controller file carries): the type the CAN node and the host experiments both run.
+//!   controller file carries), with an optional predictor in front: the type the CAN node
+//!   and the host experiments both run.
 //!
 //! Every controller is built from a plain configuration struct (defined once, in
 //! `neurocan_shared::control`, and re-exported here) whose `validate` is checked by the
@@ -26,12 +28,14 @@ pub mod any;
 pub mod lqr;
 pub mod nctc;
 pub mod pd;
+pub mod predictor;
 
-pub use any::{AnyController, BuildError, NctcNets};
+pub use any::{AnyController, BuildError, Law, NctcNets};
 pub use lqr::{Lqr, LqrConfig};
 pub use nctc::{EnvelopePolicy, InverseNet, Nctc, NctcConfig, SafeLaw};
-pub use neurocan_shared::control::{ConfigError, ControllerId, LawConfig};
+pub use neurocan_shared::control::{ConfigError, ControllerId, LawConfig, Predictor};
 pub use pd::{Pd, PdConfig};
+pub use predictor::{DelayPredictor, ModelNet};
 
 /// Measured state of the rotary pendulum.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

@@ -274,6 +274,14 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         jac
     }
 
+    /// The training envelope `(min, max)` of input `index` (raw units), `None` past the inputs.
+    pub fn envelope(&self, index: usize) -> Option<(f32, f32)> {
+        Some((
+            *self.envelope_min.get(index)?,
+            *self.envelope_max.get(index)?,
+        ))
+    }
+
     /// The first input outside the training envelope, if any (NaN counts as outside).
     pub fn envelope_violation(&self, x: &SVector<f32, I>) -> Option<usize> {
         x.iter()

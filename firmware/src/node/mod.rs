@@ -20,8 +20,8 @@
 //!   trips it: mode `Fault`, fault flag set, and a zero-torque actuator frame with the
 //!   watchdog flag is sent at once. (Before the plant's first frame there is nothing to
 //!   watch: an armed node may wait for its plant as long as it takes.)
-//! - **Files.** Two slots per role ([`ModelRole`]): the NCTC nets `n_u` and `n_CR`, and the
-//!   controller file. An upload (begin, ISO-TP data) goes to the inactive slot of its role
+//! - **Files.** Two slots per role ([`ModelRole`]): the NCTC nets `n_u` and `n_CR`, the
+//!   identified model a predictor runs (`Mlp<5, 40, 2>`), and the controller file. An upload (begin, ISO-TP data) goes to the inactive slot of its role
 //!   and is checked completely (length, file CRC, decode, kind fits the role, net shape
 //!   `Mlp<5, 20, 1>` or the controller's configuration) before it is staged. Commit makes
 //!   every staged file active in one step between two control steps, and only if every net
@@ -57,8 +57,9 @@ use neurocan_shared::model::{self, DecodeError};
 use crate::control::lqr::LqrConfig;
 use crate::control::nctc::{InverseNet, NctcConfig};
 use crate::control::pd::PdConfig;
+use crate::control::predictor::ModelNet;
 use crate::control::{
-    AnyController, ConfigError, Controller, LawConfig, NctcNets, Reference, StepOutput,
+    AnyController, ConfigError, Controller, LawConfig, NctcNets, Predictor, Reference, StepOutput,
 };
 use crate::twin;
 use sensor::SensorDecoder;
@@ -221,11 +222,12 @@ impl<T> SlotPair<T> {
     }
 }
 
-/// A committed or staged controller file: its law and configuration, the nets it names,
-/// and its file CRC.
+/// A committed or staged controller file: its law and configuration, its predictor, the
+/// nets it names, and its file CRC.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct ControllerRecord {
     law: LawConfig,
+    predictor: Option<Predictor>,
     nets: NetCrcs,
     crc: u32,
 }
@@ -287,6 +289,7 @@ where
     running: Option<AnyController>,
     n_u: SlotPair<InverseNet<NCTC_HIDDEN>>,
     n_cr: SlotPair<InverseNet<NCTC_HIDDEN>>,
+    model: SlotPair<ModelNet>,
     controller_file: SlotPair<ControllerRecord>,
     decoder: SensorDecoder,
     /// The last sensor frame answered and the answer, for resends.
@@ -333,6 +336,7 @@ where
             running: None,
             n_u: SlotPair::new(),
             n_cr: SlotPair::new(),
+            model: SlotPair::new(),
             controller_file: SlotPair::new(),
             decoder: SensorDecoder::new(),
             last_answer: None,
@@ -395,6 +399,7 @@ where
             ModelRole::InverseDynamics => self.n_u.active().map(InverseNet::model_crc),
             ModelRole::ComputedReference => self.n_cr.active().map(InverseNet::model_crc),
             ModelRole::Controller => self.controller_file.active().map(|c| c.crc),
+            ModelRole::PlantModel => self.model.active().map(ModelNet::model_crc),
         }
     }
 
@@ -404,6 +409,7 @@ where
             ModelRole::InverseDynamics => self.n_u.staged,
             ModelRole::ComputedReference => self.n_cr.staged,
             ModelRole::Controller => self.controller_file.staged,
+            ModelRole::PlantModel => self.model.staged,
         }
     }
 
@@ -427,6 +433,7 @@ where
             ModelRole::InverseDynamics => (self.n_u.staged, self.n_u.active),
             ModelRole::ComputedReference => (self.n_cr.staged, self.n_cr.active),
             ModelRole::Controller => (self.controller_file.staged, self.controller_file.active),
+            ModelRole::PlantModel => (self.model.staged, self.model.active),
         }
     }
 
@@ -443,23 +450,24 @@ where
             .fold(0, |mask, r| mask | r.bit())
     }
 
-    /// The configuration of law `id` this node would run now: the committed controller
-    /// file's if there is one (and it is of that law), else the factory law.
-    fn law_config(&self, id: ControllerId) -> Option<LawConfig> {
+    /// The configuration of law `id` this node would run now and its predictor: the
+    /// committed controller file's if there is one (and it is of that law), else the
+    /// factory law, which has none.
+    fn law_config(&self, id: ControllerId) -> Option<(LawConfig, Option<Predictor>)> {
         match self.controller_file.active() {
-            Some(record) => (record.law.id() == id).then_some(record.law),
+            Some(record) => (record.law.id() == id).then_some((record.law, record.predictor)),
             None => match id {
-                ControllerId::Pd => Some(LawConfig::Pd(self.config.pd)),
-                ControllerId::Lqr => Some(LawConfig::Lqr(self.config.lqr)),
-                ControllerId::Nctc => Some(LawConfig::Nctc(self.config.nctc)),
+                ControllerId::Pd => Some((LawConfig::Pd(self.config.pd), None)),
+                ControllerId::Lqr => Some((LawConfig::Lqr(self.config.lqr), None)),
+                ControllerId::Nctc => Some((LawConfig::Nctc(self.config.nctc), None)),
                 ControllerId::NctcIntegral | ControllerId::NctcArm => None,
             },
         }
     }
 
-    /// Law `id` built with the active nets, or `None` if the node cannot run it.
+    /// Law `id` built with the active nets (and model), or `None` if the node cannot run it.
     fn build(&self, id: ControllerId) -> Option<AnyController> {
-        let law = self.law_config(id)?;
+        let (law, predictor) = self.law_config(id)?;
         let nets = match (self.n_cr.active(), self.n_u.active()) {
             (Some(n_cr), Some(n_u)) if id.needs_nets() => Some(NctcNets {
                 n_cr: n_cr.clone(),
@@ -467,7 +475,13 @@ where
             }),
             _ => None,
         };
-        AnyController::new(&law, nets).ok()
+        let built = AnyController::new(&law, nets).ok()?;
+        match predictor {
+            None => Some(built),
+            Some(p) => built
+                .with_predictor(p, self.model.active()?.clone(), law.period())
+                .ok(),
+        }
     }
 
     /// Read every pending frame (up to [`MAX_FRAMES_PER_POLL`]), then run the timers.
@@ -726,6 +740,7 @@ where
                 self.transfer = Transfer::Idle;
                 self.n_u.staged = false;
                 self.n_cr.staged = false;
+                self.model.staged = false;
                 self.controller_file.staged = false;
                 self.transfer_status(TransferOp::Abort, 0, TransferResult::Ok, 0);
             }
@@ -741,14 +756,22 @@ where
         let controller = self.controller_file.after_commit().copied();
         if let Some(record) = &controller {
             let nets = [
-                (record.nets.n_u, self.n_u.after_commit()),
-                (record.nets.n_cr, self.n_cr.after_commit()),
+                (
+                    record.nets.n_u,
+                    self.n_u.after_commit().map(InverseNet::model_crc),
+                ),
+                (
+                    record.nets.n_cr,
+                    self.n_cr.after_commit().map(InverseNet::model_crc),
+                ),
+                (
+                    record.nets.model,
+                    self.model.after_commit().map(ModelNet::model_crc),
+                ),
             ];
-            for (named, net) in nets {
-                if let Some(crc) = named {
-                    if net.map(InverseNet::model_crc) != Some(crc) {
-                        return TransferResult::NetMismatch;
-                    }
+            for (named, crc) in nets {
+                if named.is_some() && crc != named {
+                    return TransferResult::NetMismatch;
                 }
             }
             if self.mode == NodeMode::Running && record.law.id() != self.controller {
@@ -757,6 +780,7 @@ where
         }
         self.n_u.commit();
         self.n_cr.commit();
+        self.model.commit();
         self.controller_file.commit();
         if self.mode == NodeMode::Running {
             // The law is unchanged (checked above) and its files are consistent, so it
@@ -841,6 +865,7 @@ where
             }
             let record = ControllerRecord {
                 law: view.header.law,
+                predictor: view.header.predictor,
                 nets: view.header.nets,
                 crc: view.crc,
             };
@@ -854,6 +879,15 @@ where
         };
         if view.crc != file_crc {
             return TransferResult::CrcMismatch;
+        }
+        if role == ModelRole::PlantModel {
+            let model = match ModelNet::from_model(&view) {
+                Ok(model) => model,
+                Err(e) => return transfer_result(e.0),
+            };
+            *self.model.inactive_mut() = Some(model);
+            self.model.staged = true;
+            return TransferResult::Ok;
         }
         let net = match InverseNet::<NCTC_HIDDEN>::from_model(&view) {
             Ok(net) => net,

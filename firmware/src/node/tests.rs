@@ -558,9 +558,18 @@ fn nctc_law(id: ControllerId) -> LawConfig {
 }
 
 fn controller_file(law: LawConfig, n_u: Option<u32>, n_cr: Option<u32>) -> Vec<u8> {
-    ControllerFile::new("test", "", law, NetCrcs { n_u, n_cr })
-        .to_bytes()
-        .unwrap()
+    ControllerFile::new(
+        "test",
+        "",
+        law,
+        NetCrcs {
+            n_u,
+            n_cr,
+            model: None,
+        },
+    )
+    .to_bytes()
+    .unwrap()
 }
 
 fn send_file(
@@ -626,6 +635,7 @@ fn a_controller_file_replaces_the_factory_laws_with_its_own() {
             n_cr: net(&n_cr),
             n_u: net(&n_u),
         }),
+        None,
     )
     .unwrap();
     for (k, beta) in [0.01f32, 0.02, -0.01].into_iter().enumerate() {

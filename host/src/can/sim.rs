@@ -53,13 +53,23 @@ impl NodeThread {
     }
 }
 
-/// Upload the files of `controller` (its nets first, if it runs nets) and commit them.
+/// Upload the files of `controller` (its model and nets first, if it runs them) and commit
+/// them.
 pub fn deploy(
     link: &mut impl CanLink,
     node: NodeId,
     controller: &DeployedController,
 ) -> Result<Vec<UploadReport>, ToolError> {
     let mut uploads = Vec::new();
+    if let Some(model) = &controller.model {
+        uploads.push(tools::upload(
+            link,
+            node,
+            ModelRole::PlantModel,
+            model,
+            |_, _| {},
+        )?);
+    }
     if let Some((n_u, n_cr)) = &controller.nets {
         uploads.push(tools::upload(
             link,

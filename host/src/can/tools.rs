@@ -395,6 +395,9 @@ pub struct PlantOptions {
     pub reply_timeout: Duration,
     /// Lockstep: resends of one sensor frame before the run fails.
     pub retries: u32,
+    /// Samples of sensor delay: the frame of step `k` carries the state of step `k − delay`
+    /// (the first state until there is one), as the twin loop's delay does.
+    pub delay: u8,
 }
 
 impl Default for PlantOptions {
@@ -406,6 +409,7 @@ impl Default for PlantOptions {
             reference: None,
             reply_timeout: Duration::from_millis(20),
             retries: 20,
+            delay: 0,
         }
     }
 }
@@ -417,6 +421,7 @@ impl PlantOptions {
             steps: scenario.steps,
             initial: scenario.initial,
             reference: Some(scenario.reference),
+            delay: scenario.delay,
             ..Self::default()
         }
     }
@@ -526,7 +531,18 @@ pub fn run_plant<D: Dynamics<4>>(
             let t = f64::from(step) * period_s;
             send(link, node, Message::Reference(reference_message(&r, t)?))?;
         }
-        let (sensor, clipped) = SensorState::from_plant_state(&state, seq);
+        let seen = match usize::from(options.delay) {
+            0 => state,
+            delay => run
+                .states
+                .len()
+                .checked_sub(delay)
+                .and_then(|k| run.states.get(k))
+                .or(run.states.first())
+                .copied()
+                .unwrap_or(state),
+        };
+        let (sensor, clipped) = SensorState::from_plant_state(&seen, seq);
         run.out_of_range += u32::from(clipped);
         let answer = if options.lockstep {
             let mut answer = None;

@@ -91,6 +91,10 @@ pub struct PlantArgs {
     /// Real time (one sensor frame per period) instead of lockstep.
     #[arg(long)]
     realtime: bool,
+    /// Samples of sensor delay: each sensor frame carries the state of this many periods
+    /// before (default: the experiment's).
+    #[arg(long)]
+    delay: Option<u8>,
 }
 
 /// A plant, its integrator and the run options.
@@ -149,6 +153,12 @@ impl PlantArgs {
         };
         if let Some(steps) = self.steps {
             options.steps = steps;
+        }
+        if let Some(delay) = self.delay {
+            if usize::from(delay) > twin::MAX_DELAY {
+                bail!("--delay {delay}: at most {} samples", twin::MAX_DELAY);
+            }
+            options.delay = delay;
         }
         options.lockstep = !self.realtime;
         Ok(PlantSetup {
@@ -316,11 +326,13 @@ fn mode_command(name: &str) -> Result<ModeCommand> {
 fn role_of(path: &Path, file: &[u8], asked: Option<ModelRole>) -> Result<ModelRole> {
     let found = match model::file_kind(file) {
         Ok(NetworkKind::Controller) => Some(ModelRole::Controller),
-        Ok(_) => model::decode(file).ok().and_then(|view| {
-            ModelRole::NETS
-                .into_iter()
-                .find(|r| r.name() == view.header.name)
-        }),
+        Ok(_) => model::decode(file)
+            .ok()
+            .and_then(|view| match view.header.name {
+                // The identified model a predictor runs, as `neurocan train` names it.
+                "identifier_upright" | "identifier" => Some(ModelRole::PlantModel),
+                name => ModelRole::NETS.into_iter().find(|r| r.name() == name),
+            }),
         // A damaged file: the node says why; the role must be given.
         Err(_) => None,
     };
@@ -633,6 +645,9 @@ pub fn run(command: CanCommand) -> Result<()> {
 
 fn deployed_roles(controller: &DeployedController) -> Vec<ModelRole> {
     let mut roles = Vec::new();
+    if controller.model.is_some() {
+        roles.push(ModelRole::PlantModel);
+    }
     if controller.nets.is_some() {
         roles.extend(ModelRole::NETS);
     }
@@ -768,7 +783,13 @@ fn build_controller(deployed: &DeployedController) -> Result<AnyController> {
         }),
         None => None,
     };
-    Ok(AnyController::from_file(&view, nets)?)
+    let model = match &deployed.model {
+        Some(bytes) => Some(neurocan_firmware::control::ModelNet::from_model(
+            &model::decode(bytes)?,
+        )?),
+        None => None,
+    };
+    Ok(AnyController::from_file(&view, nets, model)?)
 }
 
 /// The Rust module the QEMU image includes: the deployment's plant, integrator and
@@ -821,6 +842,11 @@ fn rust_module(dir: &Path, deployment: &Deployment, plant: &Plant) -> Result<Str
         "pub static N_CR: &[u8] = {};",
         file(&deployment.n_cr.file)
     );
+    let model = deployment
+        .model
+        .as_ref()
+        .map_or("&[]".to_owned(), |m| file(&m.file));
+    let _ = writeln!(out, "pub static MODEL: &[u8] = {model};");
     let _ = writeln!(
         out,
         "pub static CONTROLLERS: [(&str, &[u8]); {}] = [",

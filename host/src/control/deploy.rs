@@ -33,6 +33,8 @@ pub const DEPLOYMENT_FORMAT: u32 = 1;
 pub const N_U_FILE: &str = "n_u.ncan";
 /// File name of the computed-reference net.
 pub const N_CR_FILE: &str = "n_cr.ncan";
+/// File name of the identified model a delay predictor runs (the upright identifier).
+pub const MODEL_FILE: &str = "identifier_upright.ncan";
 
 /// The file name of law `id`'s controller file.
 pub fn controller_file_name(id: ControllerId) -> String {
@@ -160,6 +162,9 @@ pub struct Deployment {
     pub n_u: FileEntry,
     /// `n_CR`.
     pub n_cr: FileEntry,
+    /// The identified model the controllers' delay predictors run (when they have one).
+    #[serde(default)]
+    pub model: Option<FileEntry>,
     /// Every designed controller, in table order.
     pub controllers: Vec<ControllerEntry>,
 }
@@ -173,6 +178,8 @@ pub struct DeployedController {
     pub controller: Vec<u8>,
     /// `n_u` and `n_CR`, if the law runs nets.
     pub nets: Option<(Vec<u8>, Vec<u8>)>,
+    /// The identified model, if the controller has a delay predictor.
+    pub model: Option<Vec<u8>>,
 }
 
 /// CRC-32 of the running executable, `0x…` (empty if it cannot be read).
@@ -223,6 +230,7 @@ impl Deployment {
         settings: ExperimentSettings,
         n_u: &ModelFile,
         n_cr: &ModelFile,
+        model: Option<&ModelFile>,
         controllers: Vec<(ControllerId, &ControllerFile, Vec<NominalResult>)>,
     ) -> Result<Self, String> {
         let crc = |bytes: Result<Vec<u8>, ModelFileError>| -> Result<u32, String> {
@@ -245,6 +253,9 @@ impl Deployment {
             settings,
             n_u: FileEntry::new(N_U_FILE, crc(n_u.to_bytes())?),
             n_cr: FileEntry::new(N_CR_FILE, crc(n_cr.to_bytes())?),
+            model: model
+                .map(|m| Ok::<_, String>(FileEntry::new(MODEL_FILE, crc(m.to_bytes())?)))
+                .transpose()?,
             controllers,
         })
     }
@@ -273,6 +284,9 @@ impl Deployment {
         }
         checked(dir, &deployment.n_u)?;
         checked(dir, &deployment.n_cr)?;
+        if let Some(model) = &deployment.model {
+            checked(dir, model)?;
+        }
         for c in &deployment.controllers {
             let bytes = checked(dir, &c.file)?;
             let view = decode_controller(&bytes).map_err(|e| DeployError::Mismatch {
@@ -353,10 +367,24 @@ impl Deployment {
         } else {
             None
         };
+        let predicted = decode_controller(&controller)
+            .map(|v| v.header.predictor.is_some())
+            .unwrap_or(false);
+        let model = match (&self.model, predicted) {
+            (Some(m), true) => Some(checked(dir, m)?),
+            (None, true) => {
+                return Err(DeployError::Mismatch {
+                    path: dir.join(&entry.file.file),
+                    message: format!("has a delay predictor but {DEPLOYMENT_FILE} names no model"),
+                })
+            }
+            (_, false) => None,
+        };
         Ok(DeployedController {
             entry,
             controller,
             nets,
+            model,
         })
     }
 
@@ -365,6 +393,7 @@ impl Deployment {
         Ok(NetCrcs {
             n_u: Some(stored_crc(&n_u.to_bytes()?)),
             n_cr: Some(stored_crc(&n_cr.to_bytes()?)),
+            model: None,
         })
     }
 }

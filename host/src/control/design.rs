@@ -185,6 +185,69 @@ pub fn nctc_arm_gains(
     Ok((config, design))
 }
 
+/// NCTC with arm-state feedback whose feedback-linearised loop has the characteristic
+/// polynomial `poly` (see [`super::lqr::characteristic_polynomial`]): typically the closed
+/// loop of the torque LQR, raised to the power `speed` (`z → z^speed` on its poles, so 2
+/// halves every time constant). `None` if the feedback-linearised model is not controllable.
+pub fn nctc_placed_gains(
+    virtual_model: &LinearModel<4>,
+    poles: &[nalgebra::Complex<f64>],
+    speed: f64,
+    limits: NctcLimits,
+    period: f64,
+    torque_limit: f64,
+    fallback: SafeLaw,
+) -> Option<NctcConfig> {
+    let moved: Vec<nalgebra::Complex<f64>> = poles.iter().map(|z| z.powf(speed)).collect();
+    let poly = polynomial_from_roots(&moved)?;
+    let k = virtual_model.discretise(period).ok()?.place(&poly)?;
+    Some(NctcConfig {
+        l0: k[1] as f32,
+        l1: k[3] as f32,
+        ki: 0.0,
+        integral_limit: limits.integral as f32,
+        arm_gains: [k[0] as f32, k[2] as f32],
+        pendulum_accel_limit: limits.pendulum_accel as f32,
+        arm_accel_limit: limits.arm_accel as f32,
+        period: period as f32,
+        torque_limit: torque_limit as f32,
+        fallback,
+        envelope_policy: EnvelopePolicy::Fallback,
+    })
+}
+
+/// The monic polynomial with roots `roots` (4 of them, complex ones in conjugate pairs) as
+/// `[c_0, …, c_3]`; `None` for another count or a complex result.
+pub fn polynomial_from_roots(roots: &[nalgebra::Complex<f64>]) -> Option<SVector<f64, 4>> {
+    if roots.len() != 4 {
+        return None;
+    }
+    let mut c = vec![nalgebra::Complex::new(1.0, 0.0)];
+    for r in roots {
+        let mut out = vec![nalgebra::Complex::new(0.0, 0.0); c.len() + 1];
+        for (i, a) in c.iter().enumerate() {
+            out[i + 1] += a;
+            out[i] -= a * r;
+        }
+        c = out;
+    }
+    if c.iter().any(|z| z.im.abs() > 1e-9 * z.norm().max(1.0)) {
+        return None;
+    }
+    Some(SVector::<f64, 4>::from_iterator(
+        c.iter().take(4).map(|z| z.re),
+    ))
+}
+
+/// The eigenvalues of a 4 × 4 loop matrix.
+pub fn poles(m: &SMatrix<f64, 4, 4>) -> Vec<nalgebra::Complex<f64>> {
+    nalgebra::DMatrix::from_fn(4, 4, |i, j| m[(i, j)])
+        .complex_eigenvalues()
+        .iter()
+        .copied()
+        .collect()
+}
+
 /// Four-state LQR gains for the firmware from the torque-input linearisation.
 pub fn lqr_gains(
     model: &LinearModel<4>,

@@ -12,7 +12,8 @@
 //!   ±20 %, Gaussian sensor noise, one sample of measurement delay.
 
 use neurocan_firmware::control::{
-    AnyController, BuildError, InverseNet, LawConfig, LqrConfig, NctcConfig, NctcNets, PdConfig,
+    AnyController, BuildError, InverseNet, LawConfig, LqrConfig, ModelNet, NctcConfig, NctcNets,
+    PdConfig, Predictor,
 };
 use neurocan_firmware::twin::{self, LoopError, ReferenceSignal};
 use neurocan_shared::plant::furuta::Actuation;
@@ -127,6 +128,10 @@ pub struct ExperimentSettings {
     pub noise_std: State,
     /// Relative perturbation of mass and friction (0.2 = ±20 %).
     pub perturbation: f64,
+    /// Samples between sensing and the controller seeing the measurement in the nominal
+    /// loop (the deployment's; a case's delay adds to it).
+    #[serde(default)]
+    pub delay: u8,
 }
 
 impl Default for ExperimentSettings {
@@ -144,6 +149,7 @@ impl Default for ExperimentSettings {
             // 10 ms are an order noisier.
             noise_std: [0.002, 0.002, 0.05, 0.05],
             perturbation: 0.2,
+            delay: 0,
         }
     }
 }
@@ -208,7 +214,7 @@ impl Experiment {
             reference: self.reference(s),
             steps: (self.duration(s) / s.period).round() as u32,
             noise_std: if case.noise { s.noise_std } else { [0.0; 4] },
-            delay: case.delay,
+            delay: s.delay.saturating_add(case.delay),
             seed: 7,
         }
     }
@@ -231,6 +237,10 @@ pub struct ControllerSet {
     pub n_cr: InverseNet,
     /// Inverse-dynamics net.
     pub n_u: InverseNet,
+    /// The identified model a delay predictor runs (the upright identifier), if known.
+    pub model: Option<ModelNet>,
+    /// The delay predictor every law of the set runs (with [`Self::model`]), if any.
+    pub predictor: Option<Predictor>,
 }
 
 /// A perturbation of the plant or the measurement.
@@ -244,7 +254,7 @@ pub struct Case {
     pub friction_factor: f64,
     /// Add sensor noise.
     pub noise: bool,
-    /// Samples of measurement delay.
+    /// Samples of measurement delay on top of the settings' nominal delay.
     pub delay: u8,
 }
 
@@ -294,6 +304,11 @@ impl Case {
             Self {
                 name: "1-sample delay".into(),
                 delay: 1,
+                ..n.clone()
+            },
+            Self {
+                name: "2-sample delay".into(),
+                delay: 2,
                 ..n
             },
         ]
@@ -333,16 +348,37 @@ impl ControllerSet {
         }
     }
 
-    /// Law `id` built as the node builds it (the firmware's [`AnyController`]).
+    /// Law `id` built as the node builds it (the firmware's [`AnyController`]), with the
+    /// set's predictor.
     pub fn controller(&self, id: ControllerId) -> Result<AnyController, ExperimentError> {
+        self.controller_with(id, self.predictor)
+    }
+
+    /// Law `id` with `predictor` in front (it needs [`Self::model`]) or none.
+    pub fn controller_with(
+        &self,
+        id: ControllerId,
+        predictor: Option<Predictor>,
+    ) -> Result<AnyController, ExperimentError> {
+        let built = |source| ExperimentError::Controller {
+            controller: id.label(),
+            source,
+        };
         let nets = id.needs_nets().then(|| NctcNets {
             n_cr: self.n_cr.clone(),
             n_u: self.n_u.clone(),
         });
-        AnyController::new(&self.law(id), nets).map_err(|source| ExperimentError::Controller {
-            controller: id.label(),
-            source,
-        })
+        let law = self.law(id);
+        let controller = AnyController::new(&law, nets).map_err(built)?;
+        match predictor {
+            None => Ok(controller),
+            Some(p) => {
+                let model = self.model.clone().ok_or(built(BuildError::MissingModel))?;
+                controller
+                    .with_predictor(p, model, law.period())
+                    .map_err(built)
+            }
+        }
     }
 
     /// Run controller `id` on `plant` in `experiment` with the measurement options of `case`.
@@ -354,7 +390,20 @@ impl ControllerSet {
         case: &Case,
         settings: &ExperimentSettings,
     ) -> Result<Trace, ExperimentError> {
-        let mut controller = self.controller(id)?;
+        self.run_with(id, self.predictor, plant, experiment, case, settings)
+    }
+
+    /// [`Self::run`] with `predictor` instead of the set's.
+    pub fn run_with(
+        &self,
+        id: ControllerId,
+        predictor: Option<Predictor>,
+        plant: &Plant,
+        experiment: Experiment,
+        case: &Case,
+        settings: &ExperimentSettings,
+    ) -> Result<Trace, ExperimentError> {
+        let mut controller = self.controller_with(id, predictor)?;
         run_closed_loop(
             &mut controller,
             &plant.pendulum,

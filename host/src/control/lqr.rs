@@ -91,7 +91,45 @@ pub fn spectral_radius<const N: usize>(m: &SMatrix<f64, N, N>) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// The coefficients `[c_0, …, c_{N−1}]` of the characteristic polynomial
+/// `det(zI − M) = z^N + c_{N−1} z^{N−1} + … + c_0`, by the Faddeev–LeVerrier recursion
+/// (exact arithmetic up to rounding; fine for the 4 × 4 loops here).
+pub fn characteristic_polynomial<const N: usize>(m: &SMatrix<f64, N, N>) -> SVector<f64, N> {
+    let mut coefficients = SVector::<f64, N>::zeros();
+    let mut acc = SMatrix::<f64, N, N>::zeros();
+    let mut c_prev = 1.0;
+    for k in 1..=N {
+        acc = m * acc + SMatrix::<f64, N, N>::identity() * c_prev;
+        let c = -(m * acc).trace() / k as f64;
+        coefficients[N - k] = c;
+        c_prev = c;
+    }
+    coefficients
+}
+
 impl<const N: usize> DiscreteModel<N> {
+    /// State feedback `u = −K·x` that gives the loop `Φ − Γ·K` the characteristic polynomial
+    /// `poly` (coefficients as [`characteristic_polynomial`] returns them), by Ackermann's
+    /// formula `K = e_Nᵀ · C⁻¹ · p(Φ)` with the controllability matrix `C = [Γ ΦΓ … Φ^{N−1}Γ]`.
+    /// `None` if the model is not controllable.
+    pub fn place(&self, poly: &SVector<f64, N>) -> Option<SVector<f64, N>> {
+        let mut controllability = SMatrix::<f64, N, N>::zeros();
+        let mut column = self.gamma;
+        for j in 0..N {
+            controllability.set_column(j, &column);
+            column = self.phi * column;
+        }
+        let inverse = controllability.try_inverse()?;
+        // p(Φ) = Φ^N + c_{N−1} Φ^{N−1} + … + c_0 I, by Horner's rule.
+        let mut p = SMatrix::<f64, N, N>::identity();
+        for k in (0..N).rev() {
+            p = p * self.phi + SMatrix::<f64, N, N>::identity() * poly[k];
+        }
+        let last = inverse.row(N - 1);
+        let gains = (last * p).transpose();
+        gains.iter().all(|g| g.is_finite()).then_some(gains)
+    }
+
     /// The closed loop `Φ − Γ·K` for `u = −K·x`.
     pub fn closed_loop(&self, gains: &SVector<f64, N>) -> SMatrix<f64, N, N> {
         self.phi - self.gamma * gains.transpose()
@@ -145,6 +183,42 @@ impl<const N: usize> DiscreteModel<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn placement_gives_the_wanted_characteristic_polynomial() {
+        let model = LinearModel::<4> {
+            a: SMatrix::<f64, 4, 4>::new(
+                0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -3.0, -16.0, 0.2, 0.0, 26.0, 12.0,
+                -1.4,
+            ),
+            b: SVector::<f64, 4>::new(0.0, 0.0, 8.0, -6.0),
+        };
+        let d = model.discretise(0.01).unwrap();
+        // Poles at 0.9, 0.95 and 0.8 ± 0.1i.
+        let poly = |roots: &[(f64, f64)]| {
+            // Multiply (z − r) for real roots and (z² − 2a z + a² + b²) for pairs.
+            let mut c = vec![1.0];
+            for &(re, im) in roots {
+                let factor: Vec<f64> = if im == 0.0 {
+                    vec![-re, 1.0]
+                } else {
+                    vec![re * re + im * im, -2.0 * re, 1.0]
+                };
+                let mut out = vec![0.0; c.len() + factor.len() - 1];
+                for (i, a) in c.iter().enumerate() {
+                    for (j, b) in factor.iter().enumerate() {
+                        out[i + j] += a * b;
+                    }
+                }
+                c = out;
+            }
+            SVector::<f64, 4>::from_iterator(c.into_iter().take(4))
+        };
+        let want = poly(&[(0.9, 0.0), (0.95, 0.0), (0.8, 0.1)]);
+        let k = d.place(&want).unwrap();
+        let got = characteristic_polynomial(&d.closed_loop(&k));
+        assert!((got - want).norm() < 1e-9, "{got} vs {want}");
+    }
 
     /// Double integrator: ZOH has a closed form, and the open loop is marginally stable.
     #[test]

@@ -17,6 +17,8 @@
 //! servo_frequency = 0.5   # Hz
 //! inverse_samples = 1500  # per inverse net
 //! max_epochs = 150        # LM epochs of the upright identifier and each inverse net
+//! delay = 0               # samples of sensor delay in the loop the controllers are for
+//! predictor = true        # with a delay: a predictor through the identified model in front
 //! ```
 //!
 //! The controllers command the plant's input: a torque (N·m), or for a voltage-driven plant
@@ -56,6 +58,11 @@ pub struct ControlConfig {
     pub inverse_samples: usize,
     /// LM epochs of the upright identifier and of each inverse net.
     pub max_epochs: usize,
+    /// Samples of sensor delay in the loop the controllers are designed for (0 to 4).
+    pub delay: u8,
+    /// With a delay, put a delay predictor (through the upright identifier) in front of
+    /// every designed law.
+    pub predictor: bool,
 }
 
 impl Default for ControlConfig {
@@ -69,6 +76,8 @@ impl Default for ControlConfig {
             servo_frequency: e.servo_frequency,
             inverse_samples: StageSettings::default().samples,
             max_epochs: 150,
+            delay: 0,
+            predictor: true,
         }
     }
 }
@@ -109,6 +118,13 @@ impl ControlConfig {
         if config.max_epochs == 0 {
             return Err(stage_error("[control] max_epochs must be at least 1"));
         }
+        if config.delay > neurocan_shared::control::MAX_PREDICTED_DELAY {
+            return Err(stage_error(format!(
+                "[control] delay = {} exceeds the {} samples the loop and the predictor handle",
+                config.delay,
+                neurocan_shared::control::MAX_PREDICTED_DELAY
+            )));
+        }
         Ok(config)
     }
 }
@@ -128,6 +144,7 @@ pub fn experiment_settings(
         start_deg: control.start_deg,
         servo_amplitude_deg: control.servo_amplitude_deg,
         servo_frequency: control.servo_frequency,
+        delay: control.delay,
         ..ExperimentSettings::default()
     })
 }
@@ -150,6 +167,7 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     };
     let torque_limit = settings.experiment.torque_limit;
     settings.samples = config.inverse_samples;
+    settings.predict_delay = config.predictor;
     settings.training.max_epochs = config.max_epochs;
     settings.training.seed = ctx.config.seed.wrapping_add(11);
     settings.seed = ctx.config.seed.wrapping_add(5);
@@ -184,9 +202,14 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         .map(|m| region_error(&m, &truth, &region, 2000, 1));
     bar.inc(1);
     bar.set_message("inverse nets, design, experiments");
+    let upright_file = upright.net.to_model_file(
+        "identifier_upright",
+        "identifier around upright: short open-loop records from near-upright states, LM",
+    );
     let stage = run_stage(
         &upright_model,
         Some(&upright_model.envelope()),
+        Some(&upright_file),
         &plant,
         &settings,
     )
@@ -213,13 +236,9 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
             );
         }
     }
-    let upright_file = upright.net.to_model_file(
-        "identifier_upright",
-        "identifier around upright: short open-loop records from near-upright states, LM",
-    );
-    let path = ctx.out_dir.join("identifier_upright.ncan");
+    let path = ctx.out_dir.join(super::deploy::MODEL_FILE);
     let bytes = upright_file.to_bytes().map_err(stage_error)?;
-    std::fs::write(&path, bytes).map_err(|source| PipelineError::Io {
+    crate::fs::write_atomic(&path, &bytes).map_err(|source| PipelineError::Io {
         path: path.clone(),
         source,
     })?;
@@ -237,6 +256,7 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     };
     let mut section = write_control_outputs(
         &stage,
+        Some(&upright_file),
         &settings.experiment,
         &context,
         &ctx.out_dir,

@@ -11,6 +11,7 @@
 use std::path::Path;
 
 use neurocan_shared::model::controller::{ControllerFile, NetCrcs};
+use neurocan_shared::model::ModelFile;
 use thiserror::Error;
 
 use super::deploy::{
@@ -57,6 +58,7 @@ fn write(dir: &Path, name: &str, bytes: &[u8]) -> Result<(), ControlReportError>
 /// stage's nets (for an NCTC law).
 pub fn controller_file(
     stage: &ControlStage,
+    model: Option<&ModelFile>,
     id: ControllerId,
     plant: &str,
 ) -> Result<ControllerFile, ControlReportError> {
@@ -87,12 +89,19 @@ pub fn controller_file(
         env!("CARGO_PKG_NAME"),
         env!("CARGO_PKG_VERSION"),
     );
-    let file = ControllerFile::new(
+    let mut file = ControllerFile::new(
         controller_file_name(id).trim_end_matches(".ncan"),
         &provenance,
         stage.set.law(id),
         nets,
     );
+    if let (Some(predictor), Some(model)) = (stage.set.predictor, model) {
+        let bytes = model.to_bytes().map_err(|e| ControlReportError::Model {
+            path: super::deploy::MODEL_FILE.into(),
+            message: e.to_string(),
+        })?;
+        file = file.with_predictor(predictor, stored_crc(&bytes));
+    }
     file.to_bytes().map_err(|e| ControlReportError::Model {
         path: controller_file_name(id),
         message: e.to_string(),
@@ -222,6 +231,71 @@ fn summary(rows: &[ResultRow], experiment: Experiment) -> String {
     text
 }
 
+/// The delay study as one table per experiment: each law with 0, 1 and 2 samples of sensor
+/// delay, without and with the delay predictor.
+fn delay_tables(s: &mut Section, stage: &ControlStage) {
+    use super::stage::DELAY_STUDY;
+    let has_predictor = stage.delay_rows.iter().any(|r| r.predicted);
+    let mut columns: Vec<(u8, bool)> = Vec::new();
+    for d in DELAY_STUDY {
+        columns.push((d, false));
+        if d > 0 && has_predictor {
+            columns.push((d, true));
+        }
+    }
+    s.paragraph(
+        "Delay: the same controllers with 0, 1 and 2 samples between sensing and the controller \
+         seeing the measurement (nominal plant), without and with the delay predictor (the \
+         upright identifier run forward over the torques applied since the measurement, on \
+         the firmware: `firmware::control::predictor`). Setpoint cells: settling time to 1°, \
+         or when the pendulum fell, and the arm drift; servo cells: RMS tracking error.",
+    );
+    for experiment in Experiment::ALL {
+        let mut header = vec!["controller".to_owned()];
+        for (d, p) in &columns {
+            header.push(if *p {
+                format!("{d} + predictor")
+            } else {
+                format!("{d} sample{}", if *d == 1 { "" } else { "s" })
+            });
+        }
+        let rows: Vec<Vec<String>> = ControllerId::ALL
+            .iter()
+            .map(|&id| {
+                let mut row = vec![id.label().to_owned()];
+                for &(d, p) in &columns {
+                    let m = stage.delay_rows.iter().find(|r| {
+                        r.experiment == experiment
+                            && r.controller == id
+                            && r.delay == d
+                            && r.predicted == p
+                    });
+                    row.push(m.map_or("-".to_owned(), |r| delay_cell(experiment, &r.metrics)));
+                }
+                row
+            })
+            .collect();
+        let header: Vec<&str> = header.iter().map(String::as_str).collect();
+        s.paragraph(format!("**{}**:", experiment.name()));
+        s.table(&header, &rows);
+    }
+}
+
+fn delay_cell(experiment: Experiment, m: &super::metrics::Metrics) -> String {
+    if !m.stayed_up {
+        return format!("falls at {:.2} s", m.time_up);
+    }
+    match experiment {
+        Experiment::Setpoint => format!(
+            "{}, drift {:.2}",
+            m.settling_time
+                .map_or("never settles".to_owned(), |t| format!("{t:.2} s")),
+            m.arm_drift
+        ),
+        Experiment::Servo => format!("{:.2}°", m.rms_error_deg),
+    }
+}
+
 /// Who wrote the stage's outputs and for which plant: what `deployment.json` records beyond
 /// the stage itself.
 #[derive(Clone, Debug, PartialEq)]
@@ -236,6 +310,7 @@ pub struct OutputContext {
 /// and return the report section.
 pub fn write_control_outputs(
     stage: &ControlStage,
+    model: Option<&ModelFile>,
     settings: &super::experiment::ExperimentSettings,
     context: &OutputContext,
     dir: &Path,
@@ -253,7 +328,7 @@ pub fn write_control_outputs(
     }
     let mut files = Vec::new();
     for id in ControllerId::ALL {
-        let file = controller_file(stage, id, &context.plant.description)?;
+        let file = controller_file(stage, model, id, &context.plant.description)?;
         let bytes = file.to_bytes().map_err(|e| ControlReportError::Model {
             path: controller_file_name(id),
             message: e.to_string(),
@@ -276,6 +351,7 @@ pub fn write_control_outputs(
         *settings,
         &stage.n_u_file,
         &stage.n_cr_file,
+        model.filter(|_| stage.set.predictor.is_some()),
         files
             .iter()
             .map(|(id, file, _, nominal)| (*id, file, nominal.clone()))
@@ -394,7 +470,30 @@ pub fn write_control_outputs(
         "Nominal runs (plant: the true Furuta model, RK4; the controller sees it through the CAN sensor and reference frames, as on a node; torque limit {} N·m; control period {} s). Every run is the firmware's closed loop, which `cargo xtask qemu` runs bit for bit on the Cortex-M4 and `cargo xtask hil` on the node over vcan:",
         stage.set.pd.torque_limit, stage.set.pd.period
     ));
-    s.paragraph(markdown_table(&rows_of(&stage.rows, true)));
+    let mut nominal_table = markdown_table(&rows_of(&stage.rows, true));
+    // The servo's baseline: not tracking at all (β ≡ 0) has the reference's own RMS.
+    if let Some((_, _, trace)) = stage
+        .traces
+        .iter()
+        .find(|(e, _, _)| *e == Experiment::Servo)
+    {
+        let rms = |from: usize| {
+            let part = &trace.reference[from.min(trace.reference.len())..];
+            (part.iter().map(|r| r.beta * r.beta).sum::<f64>() / part.len().max(1) as f64)
+                .sqrt()
+                .to_degrees()
+        };
+        nominal_table.push_str(&format!(
+            "| servo | nominal | baseline: no tracking (β ≡ 0) | - | - | {:.2} | {:.2} | - | - | - | - | - |\n",
+            rms(0),
+            rms(trace.reference.len() / 2)
+        ));
+    }
+    s.paragraph(nominal_table);
+    s.paragraph(
+        "The baseline row is the servo error of not tracking at all: a law whose servo RMS \
+         error is not below it does not track the sine.",
+    );
     s.paragraph(summary(&stage.rows, Experiment::Setpoint));
     s.paragraph(summary(&stage.rows, Experiment::Servo));
     s.paragraph(
@@ -465,9 +564,10 @@ pub fn write_control_outputs(
         &["controller", "largest recoverable angle (°)"],
         &angle_rows,
     );
+    delay_tables(&mut s, stage);
     s.paragraph(
         "Robustness (pendulum mass with its inertia and both frictions ±20 %, Gaussian sensor \
-         noise, one sample of measurement delay; gains and nets unchanged):",
+         noise, one and two samples of measurement delay; gains, nets and predictor unchanged):",
     );
     s.paragraph(markdown_table(&rows_of(&stage.rows, false)));
     s.paragraph(format!(

@@ -13,7 +13,7 @@
 //! 4. Run the setpoint and servo experiments, nominal and perturbed.
 
 use nalgebra::{SMatrix, SVector};
-use neurocan_firmware::control::{LqrConfig, NctcConfig, PdConfig, SafeLaw};
+use neurocan_firmware::control::{LqrConfig, ModelNet, NctcConfig, PdConfig, Predictor, SafeLaw};
 use neurocan_shared::model::ModelFile;
 use neurocan_shared::plant::FurutaPendulum;
 use thiserror::Error;
@@ -79,6 +79,12 @@ pub struct StageSettings {
     pub arm_grid: Vec<([f64; 4], f64)>,
     /// Which law the NCTCs fall back on.
     pub fallback_to_lqr: bool,
+    /// With a nominal delay (`experiment.delay > 0`) and an identified model, put a delay
+    /// predictor in front of every designed law.
+    pub predict_delay: bool,
+    /// NCTC+LQR-arm candidates that place the feedback-linearised loop's poles at the
+    /// chosen LQR loop's, `z → z^speed` (1: the LQR's own; 2: every time constant halved).
+    pub pole_speeds: Vec<f64>,
 }
 
 impl Default for StageSettings {
@@ -129,6 +135,8 @@ impl Default for StageSettings {
                 })
                 .collect(),
             fallback_to_lqr: true,
+            predict_delay: true,
+            pole_speeds: vec![0.7, 0.8, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 3.0],
         }
     }
 }
@@ -204,6 +212,27 @@ pub struct ControlStage {
     /// Per law, the largest initial pendulum angle (deg) it catches from and then holds with
     /// the arm still ([`recoverable_angle`]); `None` if not even the smallest tried.
     pub recoverable: Vec<(ControllerId, Option<f64>)>,
+    /// Every law with 0, 1 and 2 samples of delay, without and (if there is a model) with
+    /// the delay predictor ([`DELAY_STUDY`]).
+    pub delay_rows: Vec<DelayRow>,
+}
+
+/// The delays of the delay study (samples).
+pub const DELAY_STUDY: [u8; 3] = [0, 1, 2];
+
+/// One run of the delay study.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DelayRow {
+    /// Experiment.
+    pub experiment: Experiment,
+    /// Law.
+    pub controller: ControllerId,
+    /// Samples of sensor delay.
+    pub delay: u8,
+    /// Whether the delay predictor ran in front of the law.
+    pub predicted: bool,
+    /// The run's metrics.
+    pub metrics: Metrics,
 }
 
 /// Largest start angle tried (deg).
@@ -270,9 +299,27 @@ fn diag(w: [f64; 4]) -> SMatrix<f64, 4, 4> {
 pub fn run_stage(
     identified: &impl AccelerationModel,
     envelope: Option<&SampleBox>,
+    model_file: Option<&ModelFile>,
     plant: &FurutaPendulum,
     settings: &StageSettings,
 ) -> Result<ControlStage, StageError> {
+    let model = model_file
+        .map(|f| {
+            let bytes = f.to_bytes().map_err(|e| InverseError::Export {
+                net: "identified model",
+                message: e.to_string(),
+            })?;
+            let view =
+                neurocan_shared::model::decode(&bytes).map_err(|e| InverseError::Export {
+                    net: "identified model",
+                    message: e.to_string(),
+                })?;
+            ModelNet::from_model(&view).map_err(|e| InverseError::Export {
+                net: "identified model",
+                message: e.to_string(),
+            })
+        })
+        .transpose()?;
     let ex = &settings.experiment;
     let (period, limit) = (ex.period, ex.torque_limit);
     // 1. Linearisation and LQR.
@@ -420,6 +467,9 @@ pub fn run_stage(
         nctc_arm,
         n_cr,
         n_u,
+        predictor: (settings.predict_delay && ex.delay > 0 && model.is_some())
+            .then_some(Predictor { delay: ex.delay }),
+        model,
     };
     let mut tuning = Vec::new();
     // LQR weights first: the NCTCs fall back on the chosen LQR.
@@ -468,6 +518,32 @@ pub fn run_stage(
             best_arm = Some(m);
             set.nctc_arm = config;
             arm_lqr = design;
+        }
+    }
+    // The LQR's own closed loop, made exact by the nets: arm feedback that gives the
+    // feedback-linearised loop the LQR loop's poles, and faster variants of them.
+    let lqr_poles = linear
+        .discretise(period)
+        .map(|d| super::design::poles(&d.closed_loop(&lqr.gains)))
+        .unwrap_or_default();
+    for speed in &settings.pole_speeds {
+        let Some(config) = super::design::nctc_placed_gains(
+            &virtual_model,
+            &lqr_poles,
+            *speed,
+            limits,
+            period,
+            limit,
+            fallback,
+        ) else {
+            continue;
+        };
+        let mut trial = set.clone();
+        trial.nctc_arm = config;
+        let m = setpoint(&trial, ControllerId::NctcArm)?;
+        if better(&m, best_arm.as_ref()) {
+            best_arm = Some(m);
+            set.nctc_arm = config;
         }
     }
     if let Some(m) = best_arm {
@@ -523,13 +599,35 @@ pub fn run_stage(
             ));
         }
     }
-    let mut cases = vec![nominal];
+    let mut cases = vec![nominal.clone()];
     cases.extend(Case::robustness(ex));
     let rows = run_experiments(&set, &ControllerId::ALL, pendulum, &cases, ex)?;
     let recoverable = ControllerId::ALL
         .iter()
         .map(|&id| Ok((id, recoverable_angle(&set, id, &plant, ex)?)))
         .collect::<Result<Vec<_>, ExperimentError>>()?;
+    let mut delay_rows = Vec::new();
+    for delay in DELAY_STUDY {
+        for predicted in [false, true] {
+            if predicted && (delay == 0 || set.model.is_none()) {
+                continue;
+            }
+            let s = ExperimentSettings { delay, ..*ex };
+            let predictor = predicted.then_some(Predictor { delay });
+            for experiment in Experiment::ALL {
+                for id in ControllerId::ALL {
+                    let trace = set.run_with(id, predictor, &plant, experiment, &nominal, &s)?;
+                    delay_rows.push(DelayRow {
+                        experiment,
+                        controller: id,
+                        delay,
+                        predicted,
+                        metrics: metrics(&trace),
+                    });
+                }
+            }
+        }
+    }
     Ok(ControlStage {
         set,
         n_u_file,
@@ -545,6 +643,7 @@ pub fn run_stage(
         traces,
         sample_box,
         recoverable,
+        delay_rows,
     })
 }
 

@@ -302,17 +302,20 @@ pub enum ModelRole {
     ComputedReference = 1,
     /// The controller file: the law, its gains and limits, the CRCs of its nets.
     Controller = 2,
+    /// The identified plant model a controller's delay predictor runs (`Mlp<5, 40, 2>`).
+    PlantModel = 3,
 }
 
 impl ModelRole {
     /// Every role.
-    pub const ALL: [ModelRole; 3] = [
+    pub const ALL: [ModelRole; 4] = [
         Self::InverseDynamics,
         Self::ComputedReference,
         Self::Controller,
+        Self::PlantModel,
     ];
     /// Number of roles.
-    pub const COUNT: usize = 3;
+    pub const COUNT: usize = 4;
     /// The roles of the NCTC's nets.
     pub const NETS: [ModelRole; 2] = [Self::InverseDynamics, Self::ComputedReference];
 
@@ -332,6 +335,7 @@ impl ModelRole {
             Self::InverseDynamics => "n_u",
             Self::ComputedReference => "n_cr",
             Self::Controller => "controller",
+            Self::PlantModel => "model",
         }
     }
 }

@@ -13,14 +13,15 @@
 //!
 //! [`decode_controller`] never panics and never allocates. If it returns `Ok`, the law's
 //! configuration passed [`LawConfig::validate`] (the firmware builds it without failing) and
-//! the net CRCs agree with the law: an NCTC law names both nets, PD and LQR name none. The
+//! the net CRCs agree with the law: an NCTC law names both nets, PD and LQR name none, and a
+//! [`Predictor`] (any law may have one) names the identified model it runs. The
 //! CRC of the file ([`ControllerView::crc`]) is the controller's identity on the bus, as a
 //! net's file CRC is the net's.
 
 use serde::{Deserialize, Serialize};
 
 use super::{body_kind, checked_body, frame, DecodeError, EncodeError, NetworkKind, PREFIX_LEN};
-use crate::control::{ConfigError, LawConfig};
+use crate::control::{ConfigError, LawConfig, Predictor};
 
 /// The file CRCs of the nets a controller runs (`None`: the law runs no net).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -32,6 +33,10 @@ pub struct NetCrcs {
     /// CRC of the computed-reference net `n_CR`.
     #[serde(with = "crc_text")]
     pub n_cr: Option<u32>,
+    /// CRC of the identified model (`Mlp<5, 40, 2>`, `[u, α, β, α̇, β̇] → [α̈, β̈]`) the
+    /// [`Predictor`] runs.
+    #[serde(with = "crc_text", default)]
+    pub model: Option<u32>,
 }
 
 /// A CRC as `"0x1a2b3c4d"` in human-readable formats (JSON), as a plain `u32` in postcard.
@@ -88,6 +93,8 @@ pub struct ControllerHeader<'a> {
     pub law: LawConfig,
     /// The nets the law runs.
     pub nets: NetCrcs,
+    /// A delay compensator in front of the law (it needs [`NetCrcs::model`]).
+    pub predictor: Option<Predictor>,
 }
 
 impl ControllerHeader<'_> {
@@ -105,6 +112,16 @@ impl ControllerHeader<'_> {
             ))),
             (false, _) => Err(DecodeError::BadController(ConfigError::Law(
                 "PD and LQR name no nets",
+            ))),
+        }?;
+        match (&self.predictor, self.nets.model) {
+            (Some(p), Some(_)) => p.validate().map_err(DecodeError::BadController),
+            (None, None) => Ok(()),
+            (Some(_), None) => Err(DecodeError::BadController(ConfigError::Law(
+                "a predictor names the CRC of its model",
+            ))),
+            (None, Some(_)) => Err(DecodeError::BadController(ConfigError::Law(
+                "only a predictor runs a model",
             ))),
         }
     }

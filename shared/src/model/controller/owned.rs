@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use super::{
     decode_controller, encode_controller, encoded_controller_len, ControllerHeader, NetCrcs,
 };
-use crate::control::LawConfig;
+use crate::control::{LawConfig, Predictor};
 use crate::model::{ModelFileError, NetworkKind, FORMAT_VERSION};
 
 /// An owned controller file.
@@ -30,6 +30,9 @@ pub struct ControllerFile {
     pub law: LawConfig,
     /// The nets the law runs.
     pub nets: NetCrcs,
+    /// A delay compensator in front of the law.
+    #[serde(default)]
+    pub predictor: Option<Predictor>,
 }
 
 fn current_version() -> u16 {
@@ -46,7 +49,15 @@ impl ControllerFile {
             provenance: provenance.to_owned(),
             law,
             nets,
+            predictor: None,
         }
+    }
+
+    /// The same controller with a delay compensator running the model with CRC `model`.
+    pub fn with_predictor(mut self, predictor: Predictor, model: u32) -> Self {
+        self.predictor = Some(predictor);
+        self.nets.model = Some(model);
+        self
     }
 
     /// The borrowed header.
@@ -57,6 +68,7 @@ impl ControllerFile {
             provenance: &self.provenance,
             law: self.law,
             nets: self.nets,
+            predictor: self.predictor,
         }
     }
 
@@ -84,6 +96,7 @@ impl ControllerFile {
             provenance: h.provenance.to_owned(),
             law: h.law,
             nets: h.nets,
+            predictor: h.predictor,
         })
     }
 
