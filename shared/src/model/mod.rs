@@ -41,11 +41,18 @@
 //! A consumer that needs more (a kind, sizes, activations) checks the [`ModelView`] and
 //! reports [`DecodeError::WrongKind`], [`DecodeError::ShapeMismatch`] or
 //! [`DecodeError::UnsupportedActivation`], naming what it expected and what it found.
+//!
+//! The network family's kinds (perceptron, linear neuron, RBF, echo state, SOM, competitive,
+//! growing neural gas) have their own layout, parameter and weight rules, checked last by
+//! [`kinds`] (errors [`DecodeError::Kind`]); their parameters have names ([`param_specs`]).
 
 use core::fmt;
 
 use heapless::Vec;
 use serde::{Deserialize, Serialize};
+
+pub mod kinds;
+pub use kinds::{param_specs, KindError, ParamRange, ParamSpec};
 
 /// The first four bytes of every model file.
 pub const MAGIC: [u8; 4] = *b"NCAN";
@@ -55,8 +62,9 @@ pub const FORMAT_VERSION: u16 = 1;
 pub const PREFIX_LEN: usize = 10;
 /// Bytes of the trailing CRC.
 pub const CRC_LEN: usize = 4;
-/// Largest number of network inputs or outputs a model file can describe.
-pub const MAX_IO: usize = 16;
+/// Largest number of network inputs or outputs a model file can describe (64: the units of
+/// a competitive layer or the nodes of a growing neural gas are its outputs).
+pub const MAX_IO: usize = 64;
 /// Largest number of layers a model file can describe.
 pub const MAX_LAYERS: usize = 4;
 /// Largest number of kind-specific scalar parameters.
@@ -546,6 +554,8 @@ pub enum DecodeError {
         /// Index in the parameter list.
         index: u8,
     },
+    /// The file breaks its kind's layout, parameter or weight rules (see [`kinds`]).
+    Kind(KindError),
 }
 
 impl fmt::Display for DecodeError {
@@ -605,6 +615,7 @@ impl fmt::Display for DecodeError {
                 write!(f, "envelope entry {index} is not finite or has min > max")
             }
             Self::NonFiniteParam { index } => write!(f, "param {index} is not finite"),
+            Self::Kind(e) => e.fmt(f),
         }
     }
 }
@@ -737,6 +748,7 @@ pub fn decode(bytes: &[u8]) -> Result<ModelView<'_>, DecodeError> {
     let weights = WeightsView { bytes: raw };
     header.validate()?;
     validate_weights(&header, weights.iter())?;
+    kinds::validate(&header, &weights)?;
     Ok(ModelView {
         header,
         weights,
@@ -763,6 +775,7 @@ pub fn encode(
 ) -> Result<usize, EncodeError> {
     header.validate().map_err(EncodeError::Invalid)?;
     validate_weights(header, weights.iter().copied()).map_err(EncodeError::Invalid)?;
+    kinds::validate(header, weights).map_err(EncodeError::Invalid)?;
     let total = encoded_len(header, weights.len())?;
     if total > MAX_FILE_LEN {
         return Err(EncodeError::TooLarge {

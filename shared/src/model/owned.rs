@@ -4,12 +4,19 @@
 //! form. Its serde form is the JSON a user sees with `neurocan model export --json` and gives
 //! to `neurocan model import`; converting it to bytes always goes through [`super::encode`],
 //! so a JSON file that would make an invalid model is refused with the decoder's own error.
+//!
+//! In the JSON form the parameters of a kind that names them ([`super::param_specs`]) are an
+//! object, `"params": {"spectral_radius": 0.7, …}`, in file order; a list is accepted too.
+//! Importing an object checks the names: an unknown, repeated or missing name is an error
+//! that names it.
 
-use serde::{Deserialize, Serialize};
+use serde::de::{MapAccess, SeqAccess, Visitor};
+use serde::ser::{SerializeMap, SerializeStruct};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use super::{
-    decode, encode, encoded_len, Activation, Affine, DecodeError, EncodeError, Interval, Layer,
-    ModelHeader, NetworkKind, FORMAT_VERSION, MAX_IO, MAX_LAYERS, MAX_PARAMS,
+    decode, encode, encoded_len, param_specs, Activation, Affine, DecodeError, EncodeError,
+    Interval, Layer, ModelHeader, NetworkKind, FORMAT_VERSION, MAX_IO, MAX_LAYERS, MAX_PARAMS,
 };
 
 /// An owned model: header fields and weights.
@@ -34,8 +41,8 @@ pub struct ModelFile {
     pub output_denorm: Vec<Affine>,
     /// Training envelope, one per input.
     pub envelope: Vec<Interval>,
-    /// Kind-specific scalars.
-    #[serde(default)]
+    /// Kind-specific scalars, in file order (JSON: a list, or an object of named values).
+    #[serde(default, deserialize_with = "params_in_json_order")]
     pub params: Vec<f32>,
     /// Weights in file order (see the module doc of [`super`]).
     pub weights: Vec<f32>,
@@ -154,7 +161,7 @@ impl ModelFile {
     pub fn to_json(&self) -> String {
         // A ModelFile holds only strings, numbers, lists and unit enums: serialising it
         // cannot fail, but non-finite floats would become null, so callers validate first.
-        serde_json::to_string_pretty(self).unwrap_or_default()
+        serde_json::to_string_pretty(&JsonForm(self)).unwrap_or_default()
     }
 
     /// Parse the JSON form (no validation beyond the JSON schema; call [`Self::to_bytes`]
@@ -170,7 +177,7 @@ impl ModelFile {
             path: ".".to_owned(),
             message: e.to_string(),
         })?;
-        Ok(model)
+        named_params_in_file_order(text, model)
     }
 
     /// A two-layer MLP description with identity normalisation and an unbounded envelope,
@@ -216,4 +223,135 @@ impl ModelFile {
             weights,
         }
     }
+}
+
+/// The JSON form: the fields in declaration order, the parameters named where the kind names
+/// them.
+struct JsonForm<'a>(&'a ModelFile);
+
+impl Serialize for JsonForm<'_> {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let m = self.0;
+        let mut out = serializer.serialize_struct("ModelFile", 10)?;
+        out.serialize_field("format_version", &m.format_version)?;
+        out.serialize_field("kind", &m.kind)?;
+        out.serialize_field("name", &m.name)?;
+        out.serialize_field("provenance", &m.provenance)?;
+        out.serialize_field("layers", &m.layers)?;
+        out.serialize_field("input_norm", &m.input_norm)?;
+        out.serialize_field("output_denorm", &m.output_denorm)?;
+        out.serialize_field("envelope", &m.envelope)?;
+        out.serialize_field("params", &NamedParams(m.kind, &m.params))?;
+        out.serialize_field("weights", &m.weights)?;
+        out.end()
+    }
+}
+
+/// Parameters as an object in file order when the kind names exactly this many, else a list.
+struct NamedParams<'a>(NetworkKind, &'a [f32]);
+
+impl Serialize for NamedParams<'_> {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        let specs = param_specs(self.0);
+        if specs.is_empty() || specs.len() != self.1.len() {
+            return self.1.serialize(serializer);
+        }
+        let mut map = serializer.serialize_map(Some(specs.len()))?;
+        for (spec, value) in specs.iter().zip(self.1) {
+            map.serialize_entry(spec.name, value)?;
+        }
+        map.end()
+    }
+}
+
+/// Parameters as written in JSON: a list, or `(name, value)` pairs in the order given.
+enum ParamsForm {
+    List(Vec<f32>),
+    Named(Vec<(String, f32)>),
+}
+
+impl<'de> Deserialize<'de> for ParamsForm {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct Form;
+        impl<'de> Visitor<'de> for Form {
+            type Value = ParamsForm;
+            fn expecting(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                f.write_str("a list of numbers or an object of named numbers")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<ParamsForm, A::Error> {
+                let mut values = Vec::new();
+                while let Some(v) = seq.next_element()? {
+                    values.push(v);
+                }
+                Ok(ParamsForm::List(values))
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<ParamsForm, A::Error> {
+                let mut pairs = Vec::new();
+                while let Some(pair) = map.next_entry()? {
+                    pairs.push(pair);
+                }
+                Ok(ParamsForm::Named(pairs))
+            }
+        }
+        deserializer.deserialize_any(Form)
+    }
+}
+
+/// The values as given (names, if any, are checked by [`named_params_in_file_order`]).
+fn params_in_json_order<'de, D: Deserializer<'de>>(deserializer: D) -> Result<Vec<f32>, D::Error> {
+    Ok(match ParamsForm::deserialize(deserializer)? {
+        ParamsForm::List(values) => values,
+        ParamsForm::Named(pairs) => pairs.into_iter().map(|(_, v)| v).collect(),
+    })
+}
+
+/// If the JSON gave the parameters by name, put them in file order, refusing a name the kind
+/// does not have, one given twice, or one left out.
+fn named_params_in_file_order(
+    text: &str,
+    mut model: ModelFile,
+) -> Result<ModelFile, ModelFileError> {
+    #[derive(Deserialize)]
+    struct KindAndParams {
+        #[serde(default)]
+        params: Option<ParamsForm>,
+    }
+    let fail = |message: String| ModelFileError::Json {
+        path: "params".to_owned(),
+        message,
+    };
+    // The document parsed once already, so this parse of the same text succeeds.
+    let Ok(KindAndParams {
+        params: Some(ParamsForm::Named(pairs)),
+    }) = serde_json::from_str::<KindAndParams>(text)
+    else {
+        return Ok(model);
+    };
+    let specs = param_specs(model.kind);
+    let names = || specs.iter().map(|s| s.name).collect::<Vec<_>>().join(", ");
+    if specs.is_empty() {
+        return Err(fail(format!(
+            "{} has no named parameters; give them as a list",
+            model.kind
+        )));
+    }
+    let mut values: Vec<Option<f32>> = vec![None; specs.len()];
+    for (name, value) in pairs {
+        let Some(index) = specs.iter().position(|s| s.name == name) else {
+            return Err(fail(format!(
+                "unknown parameter `{name}` for {} (its parameters: {})",
+                model.kind,
+                names()
+            )));
+        };
+        if values[index].replace(value).is_some() {
+            return Err(fail(format!("parameter `{name}` given twice")));
+        }
+    }
+    model.params = values
+        .iter()
+        .zip(specs)
+        .map(|(v, spec)| v.ok_or_else(|| fail(format!("missing parameter `{}`", spec.name))))
+        .collect::<Result<_, _>>()?;
+    Ok(model)
 }
