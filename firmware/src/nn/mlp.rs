@@ -20,9 +20,10 @@
 use core::fmt;
 
 use nalgebra::{SMatrix, SVector};
-use neurocan_shared::model::{Activation, DecodeError, Field, ModelView, NetworkKind, WeightsView};
+use neurocan_shared::model::{Activation, DecodeError, Field, ModelView, NetworkKind};
 
 use super::activation::{DefaultKernel, Kernel};
+use super::load::{self, rows_from, vector_from};
 
 /// Hidden-layer activation an [`Mlp`] supports.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -79,35 +80,7 @@ pub struct Mlp<const I: usize, const H: usize, const O: usize> {
 }
 
 fn shape(field: Field, expected: usize, found: usize) -> MlpError {
-    MlpError(DecodeError::ShapeMismatch {
-        field,
-        expected: expected as u32,
-        found: found as u32,
-    })
-}
-
-/// `R × C` from `R·C` row-major weights (the file order), or `None` for another count.
-/// Never panics: the transpose of a column-major `C × R` fill is the row-major `R × C`.
-fn rows_from<const R: usize, const C: usize>(w: WeightsView<'_>) -> Option<SMatrix<f32, R, C>> {
-    if w.len() != R * C {
-        return None;
-    }
-    let mut transposed = SMatrix::<f32, C, R>::zeros();
-    for (slot, value) in transposed.iter_mut().zip(w.iter()) {
-        *slot = value;
-    }
-    Some(transposed.transpose())
-}
-
-/// A vector from exactly `N` values, or `None` for another count.
-fn vector_from<const N: usize>(values: impl Iterator<Item = f32>) -> Option<SVector<f32, N>> {
-    let mut v = SVector::<f32, N>::zeros();
-    let mut count = 0;
-    for value in values {
-        *v.get_mut(count)? = value;
-        count += 1;
-    }
-    (count == N).then_some(v)
+    MlpError(load::shape(field, expected, found))
 }
 
 impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
