@@ -10,6 +10,8 @@
 //!   the thesis, and Appendix E's comparisons.
 //! - [`control`]: inverse nets, controller design, closed-loop experiments.
 //! - [`demo`]: the network family and the robot neurocontrollers, one demo each.
+//! - [`family`]: the lecture's network family (perceptron … growing neural gas): training,
+//!   model files and demos.
 //! - [`pipeline`], [`report`]: the main job (`neurocan train`) and its Markdown/PNG report.
 //! - [`can`]: SocketCAN tools, the in-process bus with fault injection, the plant node.
 //! - [`cli`]: the `neurocan` command line.
@@ -20,6 +22,7 @@ pub mod cli;
 pub mod control;
 pub mod data;
 pub mod demo;
+pub mod family;
 pub mod identify;
 pub mod pipeline;
 pub mod plant;

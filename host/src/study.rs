@@ -52,15 +52,16 @@ impl Default for StudyOptions {
     }
 }
 
-struct FirstOrderNet<'a>(&'a ReferenceMlp);
+/// A model `q̇ = f(u, q)` of the first-order plant, integrated like the plant.
+struct FirstOrderModel<F>(F);
 
-impl Dynamics<1> for FirstOrderNet<'_> {
+impl<F: Fn(f64, f64) -> f64> Dynamics<1> for FirstOrderModel<F> {
     fn derivative(&self, x: &[f64; 1], u: f64) -> [f64; 1] {
-        [self.0.predict(&[u, x[0]])[0]]
+        [(self.0)(u, x[0])]
     }
 }
 
-/// `(time, u, q, q̇)` of the first-order plant under `input`.
+/// `(q, q̇)` of the first-order plant under `input`.
 fn first_order_record(input: &[f64], integrator: &Integrator) -> (Vec<f64>, Vec<f64>) {
     let plant = FirstOrderPlant::THESIS;
     let mut x = [0.0];
@@ -82,7 +83,71 @@ fn first_order_samples(input: &[f64], q: &[f64], rate: &[f64]) -> Samples {
     }
 }
 
-fn fit_percent(reference: &[f64], estimate: &[f64]) -> f64 {
+/// Study 1's data on the Appendix E plant: samples `(u, q) → q̇`.
+pub struct AppendixE {
+    /// Training samples (thesis torque, 501 samples, T0 = 0.01 s).
+    pub train: Samples,
+    /// Validation samples (another thesis torque, 150 samples).
+    pub valid: Samples,
+    /// The held-out multisine input (301 samples).
+    pub test_input: Vec<f64>,
+    /// The plant's `q` under it.
+    pub test_q: Vec<f64>,
+    /// The plant's `q̇` under it.
+    pub test_rate: Vec<f64>,
+}
+
+impl Default for AppendixE {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl AppendixE {
+    /// The setting of study 1.
+    pub fn new() -> Self {
+        let integrator = Integrator::DEFAULT;
+        let train_input = Signal::thesis(1.0, 7).sample(501, 0.01).unwrap_or_default();
+        let valid_input = Signal::thesis(1.0, 8).sample(150, 0.01).unwrap_or_default();
+        let test_input = Signal::Multisine {
+            amplitude: 1.0,
+            f_min: 0.1,
+            f_max: 1.5,
+            components: 6,
+            seed: 9,
+        }
+        .sample(301, 0.01)
+        .unwrap_or_default();
+        let (q, rate) = first_order_record(&train_input, &integrator);
+        let (vq, vrate) = first_order_record(&valid_input, &integrator);
+        let (test_q, test_rate) = first_order_record(&test_input, &integrator);
+        Self {
+            train: first_order_samples(&train_input, &q, &rate),
+            valid: first_order_samples(&valid_input, &vq, &vrate),
+            test_input,
+            test_q,
+            test_rate,
+        }
+    }
+
+    /// The simulation model: `q` from integrating `rate(u, q)` under the test input.
+    pub fn simulate(&self, rate: impl Fn(f64, f64) -> f64) -> Vec<f64> {
+        let integrator = Integrator::DEFAULT;
+        let model = FirstOrderModel(rate);
+        let mut x = [0.0];
+        self.test_input
+            .iter()
+            .map(|&u| {
+                let q = x[0];
+                x = integrator.step(&model, &x, u);
+                q
+            })
+            .collect()
+    }
+}
+
+/// The fit in percent of `estimate` to `reference`: `100 (1 − ‖r − e‖ / ‖r − mean(r)‖)`.
+pub fn fit_percent(reference: &[f64], estimate: &[f64]) -> f64 {
     let n = reference.len().min(estimate.len());
     if n == 0 {
         return f64::NAN;
@@ -148,23 +213,8 @@ type Curve = (String, Vec<f64>, Vec<f64>);
 pub fn optimiser_comparison(
     options: &StudyOptions,
 ) -> Result<(Vec<OptimiserResult>, Vec<Curve>), PipelineError> {
-    let integrator = Integrator::DEFAULT;
-    let train_input = Signal::thesis(1.0, 7).sample(501, 0.01).unwrap_or_default();
-    let valid_input = Signal::thesis(1.0, 8).sample(150, 0.01).unwrap_or_default();
-    let test_input = Signal::Multisine {
-        amplitude: 1.0,
-        f_min: 0.1,
-        f_max: 1.5,
-        components: 6,
-        seed: 9,
-    }
-    .sample(301, 0.01)
-    .unwrap_or_default();
-    let (q, rate) = first_order_record(&train_input, &integrator);
-    let train_set = first_order_samples(&train_input, &q, &rate);
-    let (vq, vrate) = first_order_record(&valid_input, &integrator);
-    let valid_set = first_order_samples(&valid_input, &vq, &vrate);
-    let (test_q, _) = first_order_record(&test_input, &integrator);
+    let data = AppendixE::new();
+    let (train_set, valid_set) = (&data.train, &data.valid);
     let methods = [
         (
             Optimizer::LevenbergMarquardt(LmSettings::default()),
@@ -207,7 +257,7 @@ pub fn optimiser_comparison(
                     ..TrainOptions::default()
                 };
                 let started = Instant::now();
-                let report = train::train(&mut net, &train_set, Some(&valid_set), &opts)
+                let report = train::train(&mut net, train_set, Some(valid_set), &opts)
                     .map_err(|source| PipelineError::Train { cycle: 0, source })?;
                 times.push(started.elapsed().as_secs_f64());
                 let h = &report.best().history;
@@ -216,16 +266,8 @@ pub fn optimiser_comparison(
                 at10.push(loss_at(10));
                 at100.push(loss_at(100));
                 fin.push(report.best().best_train_loss);
-                let mut x = [0.0];
-                let sim: Vec<f64> = test_input
-                    .iter()
-                    .map(|&u| {
-                        let q = x[0];
-                        x = integrator.step(&FirstOrderNet(&net), &x, u);
-                        q
-                    })
-                    .collect();
-                fits.push(fit_percent(&test_q, &sim));
+                let sim = data.simulate(|u, q| net.predict(&[u, q])[0]);
+                fits.push(fit_percent(&data.test_q, &sim));
                 if seed == 0 {
                     curves.push((
                         format!("{} / {}", optimizer.name(), init),

@@ -136,8 +136,20 @@ pub fn describe(view: &neurocan_shared::model::ModelView<'_>, len: usize) -> Str
             n.offset, n.scale
         );
     }
-    if !h.params.is_empty() {
+    let specs = neurocan_shared::model::param_specs(h.kind);
+    if specs.len() == h.params.len() && !specs.is_empty() {
+        for (spec, value) in specs.iter().zip(&h.params) {
+            let _ = writeln!(
+                s,
+                "param:       {} = {value}  ({}; {})",
+                spec.name, spec.range, spec.doc
+            );
+        }
+    } else if !h.params.is_empty() {
         let _ = writeln!(s, "params:      {:?}", h.params.as_slice());
+    }
+    if let Some(more) = crate::family::describe(view) {
+        s.push_str(&more);
     }
     let _ = writeln!(
         s,

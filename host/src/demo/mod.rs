@@ -61,7 +61,48 @@ pub struct Demo {
 }
 
 /// Every demo, in report order.
-pub const DEMOS: &[Demo] = &[];
+pub const DEMOS: &[Demo] = &[
+    Demo {
+        name: "perceptron",
+        summary: "Rosenblatt's rule: a separable set and XOR, host and device",
+        run: crate::family::perceptron::demo,
+    },
+    Demo {
+        name: "lms-predictor",
+        summary: "online 10-step signal predictor, NLMS neuron learning on the device",
+        run: crate::family::predictor::demo,
+    },
+    Demo {
+        name: "rbf",
+        summary: "RBF net (k-means, widths, least squares); MLP comparison on Appendix E",
+        run: crate::family::rbf::demo,
+    },
+    Demo {
+        name: "esn",
+        summary: "echo state network (5-75, radius 0.7) on Mackey-Glass, NRMSE per horizon",
+        run: crate::family::esn::demo,
+    },
+    Demo {
+        name: "competitive",
+        summary: "winner-take-all learning on the uniform square, host and device",
+        run: crate::family::competitive::demo,
+    },
+    Demo {
+        name: "som",
+        summary: "Kohonen maps 1-D and 2-D: quantisation and topographic error",
+        run: crate::family::som::demo,
+    },
+    Demo {
+        name: "gng",
+        summary: "growing neural gas learning a ring and a square, host and device",
+        run: crate::family::gng::demo,
+    },
+    Demo {
+        name: "backprop",
+        summary: "back-propagation with momentum: XOR and a sine",
+        run: crate::family::backprop::demo,
+    },
+];
 
 /// The demo called `name`.
 pub fn find(name: &str) -> Option<&'static Demo> {

@@ -3,6 +3,8 @@
 //!
 //! [`draw`] lays out one or more [`Panel`]s stacked vertically in one image. Non-finite
 //! points are skipped, so a diverged series still plots up to where it diverged.
+//! [`draw_maps`] draws 2-D point clouds with line segments over them, side by side (data,
+//! prototypes and the edges of a map or graph, a decision line), on equal x and y scales.
 
 use std::path::Path;
 
@@ -229,6 +231,165 @@ fn draw_panel(
     Ok(())
 }
 
+/// A straight segment between two points.
+pub type Segment = ((f64, f64), (f64, f64));
+
+/// Something drawn on a 2-D map.
+#[derive(Clone, Debug)]
+pub enum Layer<'a> {
+    /// Dots of `radius` pixels.
+    Points {
+        /// Legend label.
+        label: String,
+        /// `(x, y)` of each dot.
+        points: &'a [(f64, f64)],
+        /// Radius in pixels.
+        radius: u32,
+    },
+    /// Straight segments (graph edges, lattice links, a decision line).
+    Segments {
+        /// Legend label.
+        label: String,
+        /// End points of each segment.
+        segments: &'a [Segment],
+    },
+}
+
+/// One 2-D map of a figure.
+#[derive(Clone, Debug)]
+pub struct MapPanel<'a> {
+    /// Chart title.
+    pub title: String,
+    /// The layers, drawn in order (later on top), each in the next colour.
+    pub layers: Vec<Layer<'a>>,
+}
+
+/// The square box around every point of `panel`, padded by 5 %.
+fn map_range(panel: &MapPanel<'_>) -> ((f64, f64), (f64, f64)) {
+    let mut xs = Vec::new();
+    let mut ys = Vec::new();
+    for layer in &panel.layers {
+        match layer {
+            Layer::Points { points, .. } => {
+                for &(x, y) in points.iter() {
+                    xs.push(x);
+                    ys.push(y);
+                }
+            }
+            Layer::Segments { segments, .. } => {
+                for &((x0, y0), (x1, y1)) in segments.iter() {
+                    xs.extend([x0, x1]);
+                    ys.extend([y0, y1]);
+                }
+            }
+        }
+    }
+    let bounds = |v: &[f64]| {
+        v.iter()
+            .filter(|a| a.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &a| {
+                (lo.min(a), hi.max(a))
+            })
+    };
+    let ((x0, x1), (y0, y1)) = (bounds(&xs), bounds(&ys));
+    if !(x0.is_finite() && y0.is_finite()) {
+        return ((-1.0, 1.0), (-1.0, 1.0));
+    }
+    let half = 0.5 * (x1 - x0).max(y1 - y0).max(1e-9) * 1.05;
+    let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
+    ((cx - half, cx + half), (cy - half, cy + half))
+}
+
+/// Draw `panels` side by side into a PNG of (`size` · count) × `size` pixels.
+pub fn draw_maps(path: &Path, panels: &[MapPanel<'_>], size: u32) -> Result<(), PlotError> {
+    let fail = |e: String| PlotError {
+        path: path.display().to_string(),
+        message: e,
+    };
+    let width = size * panels.len().max(1) as u32;
+    let root = BitMapBackend::new(path, (width, size)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
+    let areas = root.split_evenly((1, panels.len().max(1)));
+    for (panel, area) in panels.iter().zip(areas.iter()) {
+        draw_map(panel, area).map_err(fail)?;
+    }
+    root.present().map_err(|e| fail(e.to_string()))?;
+    Ok(())
+}
+
+/// Light grey for the first layer (the data), then the line colours.
+fn map_colour(index: usize) -> RGBColor {
+    match index {
+        0 => RGBColor(170, 170, 170),
+        i => COLOURS[i % COLOURS.len()],
+    }
+}
+
+fn draw_map(
+    panel: &MapPanel<'_>,
+    area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+) -> Result<(), String> {
+    let ((x0, x1), (y0, y1)) = map_range(panel);
+    let mut chart = ChartBuilder::on(area)
+        .caption(&panel.title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(30)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_label_formatter(&|v: &f64| axis_label(*v, false))
+        .y_label_formatter(&|v: &f64| axis_label(*v, false))
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    for (index, layer) in panel.layers.iter().enumerate() {
+        let colour = map_colour(index);
+        let style = ShapeStyle::from(&colour).stroke_width(1);
+        match layer {
+            Layer::Points {
+                label,
+                points,
+                radius,
+            } => {
+                let r = *radius as i32;
+                chart
+                    .draw_series(
+                        points
+                            .iter()
+                            .filter(|(x, y)| x.is_finite() && y.is_finite())
+                            .map(|&p| Circle::new(p, r, style.filled())),
+                    )
+                    .map_err(|e| e.to_string())?
+                    .label(label.as_str())
+                    .legend(move |(x, y)| Circle::new((x + 8, y), r.max(3), style.filled()));
+            }
+            Layer::Segments { label, segments } => {
+                let line = ShapeStyle::from(&colour).stroke_width(2);
+                chart
+                    .draw_series(
+                        segments
+                            .iter()
+                            .map(|&(a, b)| PathElement::new(vec![a, b], line)),
+                    )
+                    .map_err(|e| e.to_string())?
+                    .label(label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], line));
+            }
+        }
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font(("sans-serif", 13))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -263,6 +424,38 @@ mod tests {
             300,
         )
         .unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn draws_a_map_with_points_and_segments() {
+        let dir = std::env::temp_dir().join(format!("neurocan-map-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("m.png");
+        let points: Vec<(f64, f64)> = (0..50)
+            .map(|i| (f64::from(i).cos(), f64::from(i).sin()))
+            .collect();
+        let segments = [((0.0, 0.0), (1.0, 1.0)), ((1.0, 0.0), (0.0, 1.0))];
+        let panel = MapPanel {
+            title: "Map".into(),
+            layers: vec![
+                Layer::Points {
+                    label: "data".into(),
+                    points: &points,
+                    radius: 2,
+                },
+                Layer::Segments {
+                    label: "edges".into(),
+                    segments: &segments,
+                },
+            ],
+        };
+        let ((x0, x1), (y0, y1)) = map_range(&panel);
+        assert!((x1 - x0 - (y1 - y0)).abs() < 1e-12, "square box");
+        assert!(x0 < -0.99 && x1 > 1.0 && y0 < -0.99 && y1 > 1.0);
+        draw_maps(&path, &[panel.clone(), panel], 300).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         assert_eq!(&bytes[1..4], b"PNG");
         std::fs::remove_dir_all(&dir).unwrap();
