@@ -12,6 +12,7 @@
 //! - `instructions`: instructions per forward pass, per control step and per node poll
 //!   (sensor frame in, actuator frame out, on the in-memory bus of [`bus`]); see [`icount`]
 //!   for the method and its limits.
+//! - `family` (golden and report): the lecture's network family, see [`family`].
 //!
 //! The image exits with status 1 if any check on the target failed, if a line could not be
 //! printed, or on a panic (which the firmware rules say cannot happen on any input).
@@ -21,6 +22,7 @@
 
 mod bus;
 mod console;
+mod family;
 mod icount;
 
 use core::hint::black_box;
@@ -552,6 +554,7 @@ fn main() -> ! {
             console.fail();
         }
     }
+    family::run(&mut console, &mut counter);
     console.finish()
 }
 

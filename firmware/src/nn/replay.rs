@@ -165,3 +165,23 @@ pub fn record<R: Replay>(net: &mut R, inputs: &[f32]) -> [f32; MAX_RECORD] {
     net.replay(inputs, outputs.get_mut(..R::OUTPUTS).unwrap_or(&mut []));
     outputs
 }
+
+/// Golden record of the MLP: inputs `x (I)`, outputs `y (O)` with the exact kernel (the
+/// family's golden files use it for the Appendix E comparison net).
+impl<const I: usize, const H: usize, const O: usize> Replay for super::Mlp<I, H, O> {
+    const INPUTS: usize = I;
+    const OUTPUTS: usize = O;
+
+    fn model_crc(&self) -> u32 {
+        super::Mlp::model_crc(self)
+    }
+
+    fn replay(&mut self, inputs: &[f32], outputs: &mut [f32]) {
+        let y = self
+            .forward_with::<super::Exact>(&vector::<I>(inputs))
+            .output;
+        for (slot, value) in outputs.iter_mut().zip(y.iter()) {
+            *slot = *value;
+        }
+    }
+}

@@ -638,7 +638,7 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
     s.paragraph(format!(
         "Function approximation: {} samples of sin(3x)·exp(−x²/4) on [−3, 3] with noise σ = {}, \
          {} Gaussian units. k-means++ and Lloyd's algorithm {} after {} iterations \
-         (objective {} → {}); widths by Moody and Darken's rule (RMS distance to the 2 nearest \
+         (objective {} → {}); widths by Moody and Darken's rule with overlap 2 (twice the RMS distance to the 2 nearest \
          centres); output weights by least squares. RMSE on the training samples {}, against \
          the noise-free function on a 1001-point grid {}.",
         config.samples,

@@ -324,7 +324,10 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
          error = mean distance of 5000 fresh samples to their best-matching unit; topographic \
          error (Kiviluoto) = fraction of samples whose best and second-best units are not \
          lattice neighbours. Host = f64 training; device = the firmware's `Som<2, N>::learn` \
-         from the same model file on the same samples.",
+         from the same model file on the same samples. A 2-D lattice cannot cover a ring \
+         without stretching across its hole (units and links in the hole, a large \
+         topographic error); the 1-D lattice, whose topology a ring's circumference shares, \
+         follows it.",
     );
     let mut rows = Vec::new();
     let mut panels_data = Vec::new();
@@ -440,9 +443,9 @@ mod tests {
         }
     }
 
-    /// A 1-D map on a ring closes into a loop: its first and last units end up neighbours in
-    /// the plane, so the chain's only long link is none; all links shorter than the ring's
-    /// width (0.2). Topographic error below 0.05.
+    /// A 1-D map on a ring follows it: consecutive units stay close (every lattice link
+    /// shorter than the ring's width 0.2, so the chain never cuts across the hole), and the
+    /// topographic error is below 0.05.
     #[test]
     fn the_1d_map_follows_the_ring() {
         let r = run_map(maps(true)[2], 1, 62).unwrap();
