@@ -236,3 +236,71 @@ fn bad_json_gives_one_line_naming_the_file_and_the_field() {
     let result = neurocan(&["model", "import", missing.to_str().unwrap(), "-o", out]);
     assert_one_line_error(&result, &missing, "cannot read");
 }
+
+/// A family kind: `inspect` names each parameter with its range, `export` writes them as a
+/// named object, `import` refuses a misspelt name naming it, and round-trips the rest.
+#[test]
+fn family_parameters_are_shown_and_read_by_name() {
+    use neurocan_host::family::som;
+    let dir = scratch("family-params");
+    let config = som::maps(true)[2];
+    let map = som::Map {
+        config,
+        prototypes: (0..30).map(|j| (f64::from(j) / 30.0, 0.5)).collect(),
+    };
+    let bytes = map
+        .to_model_file(7, "cli-som", "cli test")
+        .to_bytes()
+        .unwrap();
+    let path = dir.join("som.ncan");
+    std::fs::write(&path, &bytes).unwrap();
+    let p = path.to_str().unwrap();
+    let text = stdout(&neurocan(&["model", "inspect", p]));
+    for line in [
+        "kind:        som",
+        "param:       rows = 1  (an integer in [1, 65535]; lattice rows)",
+        "param:       cols = 30  (an integer in [1, 65535]; lattice columns)",
+        "param:       step = 7  (an integer in [0, 16777216]; where in the schedule the map is)",
+    ] {
+        assert!(
+            text.lines().any(|l| l == line),
+            "missing {line:?} in\n{text}"
+        );
+    }
+    let json = stdout(&neurocan(&["model", "export", p, "--json"]));
+    assert!(json.contains("\"radius_initial\": 10.0"), "{json}");
+    let back = dir.join("back.ncan");
+    let json_path = dir.join("som.json");
+    std::fs::write(&json_path, &json).unwrap();
+    let out = neurocan(&[
+        "model",
+        "import",
+        json_path.to_str().unwrap(),
+        "-o",
+        back.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(std::fs::read(&back).unwrap(), bytes);
+    let misspelt = dir.join("misspelt.json");
+    std::fs::write(
+        &misspelt,
+        json.replace("\"radius_initial\"", "\"radius_start\""),
+    )
+    .unwrap();
+    let out = neurocan(&[
+        "model",
+        "import",
+        misspelt.to_str().unwrap(),
+        "-o",
+        back.to_str().unwrap(),
+    ]);
+    assert_one_line_error(
+        &out,
+        &misspelt,
+        "field params: unknown parameter `radius_start` for som",
+    );
+}
