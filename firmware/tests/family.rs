@@ -73,7 +73,7 @@ fn perceptron_file(weights: Vec<f32>) -> ModelFile {
 fn perceptron_applies_the_lectures_worked_example() {
     // The lecture: x_i = 0.8, eta = 0.1, c = 1, o = -1 gives dw_i = 0.1 (1 - (-1)) 0.8 = 0.16.
     let model = perceptron_file(vec![-1.0, 0.0, 0.0]);
-    let mut p: Perceptron<2, 1> = with_view(&model, |v| Perceptron::from_model(v)).unwrap();
+    let mut p: Perceptron<2, 1> = with_view(&model, Perceptron::from_model).unwrap();
     let x = SVector::from([0.8, 0.5]);
     assert_eq!(p.predict(&x).x, -1.0);
     let o = p.learn(&x, &SVector::from([1.0]));
@@ -161,7 +161,7 @@ fn lms_and_nlms_take_the_widrow_hoff_step() {
         offset: 1.0,
         scale: 2.0,
     }];
-    let mut n: LinearNeuron<2, 1> = with_view(&model, |v| LinearNeuron::from_model(v)).unwrap();
+    let mut n: LinearNeuron<2, 1> = with_view(&model, LinearNeuron::from_model).unwrap();
     // Target 5 is 2 in normalised units; y_n = 0, so e = 2 and w += 0.5 * 2 * x.
     let y = n.learn(&SVector::from([1.0, -2.0]), &SVector::from([5.0]));
     assert_eq!(y.x, 1.0, "the output before the step, de-normalised");
@@ -170,7 +170,7 @@ fn lms_and_nlms_take_the_widrow_hoff_step() {
     params.normalised = true;
     params.regularisation = 4.0;
     let model = lms_file(params, 2);
-    let mut n: LinearNeuron<2, 1> = with_view(&model, |v| LinearNeuron::from_model(v)).unwrap();
+    let mut n: LinearNeuron<2, 1> = with_view(&model, LinearNeuron::from_model).unwrap();
     // NLMS: step 0.5 / (eps 4 + bias 1 + |x|^2 5) = 0.05 times e = 2.
     n.learn(&SVector::from([1.0, -2.0]), &SVector::from([2.0]));
     let (w, b) = n.weights();
@@ -188,8 +188,7 @@ fn the_predictor_forecasts_after_its_taps_and_learns_when_the_target_arrives() {
         horizon: 3,
     };
     let model = lms_file(params, 2);
-    let mut p: OnlinePredictor<2, 5> =
-        with_view(&model, |v| OnlinePredictor::from_model(v)).unwrap();
+    let mut p: OnlinePredictor<2, 5> = with_view(&model, OnlinePredictor::from_model).unwrap();
     let mut forecasts = Vec::new();
     for t in 0..8 {
         let f = p.step(t as f32);
@@ -223,7 +222,7 @@ fn rbf_computes_the_gaussian_sum() {
         &[],
         weights,
     );
-    let rbf: Rbf<2, 2, 1> = with_view(&model, |v| Rbf::from_model(v)).unwrap();
+    let rbf: Rbf<2, 2, 1> = with_view(&model, Rbf::from_model).unwrap();
     let x = [0.5f64, 1.0];
     let phi0 = (-(0.25 + 1.0) / (2.0 * 0.25f64)).exp();
     let phi1 = (-(0.25 + 1.0) / (2.0 * 4.0f64)).exp();
@@ -278,7 +277,7 @@ fn esn_file(leak_rate: f32) -> ModelFile {
 fn esn_follows_the_leaky_update_with_sparse_rows() {
     let a = 0.5f64;
     let model = esn_file(a as f32);
-    let mut esn: EchoState<1, 3, 1, 2> = with_view(&model, |v| EchoState::from_model(v)).unwrap();
+    let mut esn: EchoState<1, 3, 1, 2> = with_view(&model, EchoState::from_model).unwrap();
     assert_eq!(esn.connections(), 3);
     let w = &model.weights;
     let mut x = [0.0f64; 3];
@@ -337,7 +336,7 @@ fn competitive_file(prototypes: Vec<f32>, units: u16) -> ModelFile {
 #[test]
 fn the_winner_takes_all_with_a_decaying_rate() {
     let model = competitive_file(vec![0.0, 0.0, 1.0, 1.0, 0.0, 1.0], 3);
-    let mut c: Competitive<2, 3> = with_view(&model, |v| Competitive::from_model(v)).unwrap();
+    let mut c: Competitive<2, 3> = with_view(&model, Competitive::from_model).unwrap();
     let x = SVector::from([0.9, 0.8]);
     let winner = c.learn(&x).unwrap();
     assert_eq!(winner.unit, 1);
@@ -392,7 +391,7 @@ fn som_file(rows: u16, cols: u16, prototypes: Vec<f32>) -> ModelFile {
 #[test]
 fn som_moves_each_unit_by_its_gaussian_neighbourhood() {
     let model = som_file(1, 3, vec![0.0, 1.0, 2.0]);
-    let mut som: Som<1, 3> = with_view(&model, |v| Som::from_model(v)).unwrap();
+    let mut som: Som<1, 3> = with_view(&model, Som::from_model).unwrap();
     let bmu = som.learn(&SVector::from([0.2])).unwrap();
     assert_eq!((bmu.unit, bmu.second), (0, Some(1)));
     assert_eq!(bmu.position, (0.0, 0.0));
@@ -451,7 +450,7 @@ fn gng_file(
 #[test]
 fn gng_connects_moves_ages_and_inserts_as_fritzke_says() {
     let model = gng_file([0.0, 1.0, 0.0, 0.0], 2, &[], 2);
-    let mut g: Gng<1, 4> = with_view(&model, |v| Gng::from_model(v)).unwrap();
+    let mut g: Gng<1, 4> = with_view(&model, Gng::from_model).unwrap();
     // Signal 1 at 0.2: s1 = 0, s2 = 1; no edges yet, so only s1 moves (by 0.5).
     let step = g.learn(&SVector::from([0.2])).unwrap();
     assert_eq!((step.winner, step.second, step.inserted), (0, 1, None));
@@ -487,7 +486,7 @@ fn gng_connects_moves_ages_and_inserts_as_fritzke_says() {
 fn gng_removes_old_edges_and_the_nodes_they_leave_alone() {
     // Nodes at 0, 1, 10; edges 0-1 and 0-2. Signals near 0 age 0-2 past max_age = 2.
     let model = gng_file([0.0, 1.0, 10.0, 0.0], 3, &[(0, 1), (0, 2)], 1000);
-    let mut g: Gng<1, 4> = with_view(&model, |v| Gng::from_model(v)).unwrap();
+    let mut g: Gng<1, 4> = with_view(&model, Gng::from_model).unwrap();
     let mut removed = 0;
     for _ in 0..3 {
         removed += g.learn(&SVector::from([0.0])).unwrap().removed;
@@ -515,7 +514,7 @@ fn gng_removes_old_edges_and_the_nodes_they_leave_alone() {
 #[test]
 fn gng_stops_growing_at_its_capacity() {
     let model = gng_file([0.0, 1.0, 0.0, 0.0], 2, &[], 1);
-    let mut g: Gng<1, 4> = with_view(&model, |v| Gng::from_model(v)).unwrap();
+    let mut g: Gng<1, 4> = with_view(&model, Gng::from_model).unwrap();
     for k in 0..50 {
         g.learn(&SVector::from([(k % 7) as f32 / 7.0]));
         assert!(g.nodes() <= 4);
@@ -532,7 +531,7 @@ proptest! {
         ),
     ) {
         let mut p: Perceptron<2, 1> =
-            with_view(&perceptron_file(vec![0.0; 3]), |v| Perceptron::from_model(v)).unwrap();
+            with_view(&perceptron_file(vec![0.0; 3]), Perceptron::from_model).unwrap();
         let params = LinearNeuronParams {
             learning_rate: 0.5,
             normalised: true,
@@ -540,18 +539,18 @@ proptest! {
             horizon: 2,
         };
         let mut predictor: OnlinePredictor<2, 4> =
-            with_view(&lms_file(params, 2), |v| OnlinePredictor::from_model(v)).unwrap();
+            with_view(&lms_file(params, 2), OnlinePredictor::from_model).unwrap();
         let mut esn: EchoState<1, 3, 1, 2> =
-            with_view(&esn_file(1.0), |v| EchoState::from_model(v)).unwrap();
+            with_view(&esn_file(1.0), EchoState::from_model).unwrap();
         let mut c: Competitive<2, 3> = with_view(
             &competitive_file(vec![0.0, 0.0, 1.0, 1.0, 0.0, 1.0], 3),
-            |v| Competitive::from_model(v),
+            Competitive::from_model,
         )
         .unwrap();
         let mut som: Som<1, 3> =
-            with_view(&som_file(1, 3, vec![0.0, 1.0, 2.0]), |v| Som::from_model(v)).unwrap();
+            with_view(&som_file(1, 3, vec![0.0, 1.0, 2.0]), Som::from_model).unwrap();
         let mut g: Gng<1, 4> =
-            with_view(&gng_file([0.0, 1.0, 0.0, 0.0], 2, &[], 3), |v| Gng::from_model(v)).unwrap();
+            with_view(&gng_file([0.0, 1.0, 0.0, 0.0], 2, &[], 3), Gng::from_model).unwrap();
         for pair in values.windows(2) {
             let x2 = SVector::from([pair[0], pair[1]]);
             let x1 = SVector::from([pair[0]]);

@@ -492,8 +492,20 @@ fn weights_obey_their_kinds_rules() {
 
 #[test]
 fn the_limits_hold_the_family_sizes() {
-    // A 64-node growing neural gas and a 75-unit ESN with 5 inputs and 6 outputs fit.
-    assert!(MAX_FILE_LEN >= 26_600, "the demo ESN file is 26,531 bytes");
+    // A 75-unit ESN with 5 inputs and 6 outputs (the reservoir stored densely) fits.
+    let mut lecture = esn();
+    lecture.layers = vec![
+        layer(5, 75, Activation::Linear, true),
+        layer(75, 75, Activation::Tanh, false),
+        layer(75, 6, Activation::Linear, true),
+    ];
+    lecture.input_norm = vec![Affine::IDENTITY; 5];
+    lecture.envelope = vec![Interval { min: 0.0, max: 1.0 }; 5];
+    lecture.output_denorm = vec![Affine::IDENTITY; 6];
+    lecture.weights = vec![0.0; 5 * 75 + 75 + 75 * 75 + 75 * 6 + 6];
+    let bytes = lecture.to_bytes().unwrap();
+    assert_eq!(ModelFile::from_bytes(&bytes).unwrap(), lecture);
+    // And a 64-node growing neural gas.
     let mut big = gng();
     big.layers = vec![
         layer(2, 64, Activation::Linear, true),

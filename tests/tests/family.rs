@@ -269,8 +269,11 @@ fn firmware_reproduces_every_stored_sequence() {
     }
 }
 
-/// The stored vectors of `stem` as (inputs, outputs) in f64.
-fn stored_records(stem: &str) -> (ModelFile, Vec<(Vec<f64>, Vec<f64>)>) {
+/// One stored record in f64: inputs, outputs.
+type Record = (Vec<f64>, Vec<f64>);
+
+/// The stored vectors of `stem` as records in f64.
+fn stored_records(stem: &str) -> (ModelFile, Vec<Record>) {
     let s = stored(stem);
     let model = ModelFile::from_bytes(&s.model).unwrap();
     let v = GoldenVectors::parse(&s.vectors).unwrap();

@@ -19,7 +19,7 @@
 //!
 //! The rule every module keeps: f64 training, then `to_model_file`, the only place a trained
 //! value becomes an `f32`; the file is decoded again and built into the firmware type before
-//! a demo reports it ([`save_model`]), and device runs use the firmware types themselves.
+//! a demo reports it (`save_model`), and device runs use the firmware types themselves.
 
 pub mod backprop;
 pub mod competitive;
@@ -56,7 +56,7 @@ pub(crate) fn png(ctx: &DemoContext, name: &str, what: &str) -> (PathBuf, String
     (ctx.out_dir.join(&file), file)
 }
 
-/// A model file as written and checked by [`save_model`].
+/// A model file as written and checked by `save_model`.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct SavedModel {
     /// File name in the output folder.

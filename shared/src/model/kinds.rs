@@ -1,7 +1,7 @@
 //! Kind-specific rules of the model file: the layers, parameters and weights each member of
 //! the lecture's network family must have, and the names of its parameters.
 //!
-//! [`super::decode`] and [`super::encode`] call [`validate`] after the structural checks, so
+//! [`super::decode`] and [`super::encode`] call `validate` after the structural checks, so
 //! a file of one of the kinds below that decodes has exactly the layout of its row, every
 //! parameter in its range, and weights that obey the kind's rules. A consumer (the firmware
 //! types in `neurocan_firmware::nn`) then checks only its own sizes. Kinds not listed
