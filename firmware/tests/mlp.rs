@@ -142,8 +142,11 @@ fn error_of<const I: usize, const H: usize, const O: usize>(model: &ModelFile) -
 
 #[test]
 fn another_kind_is_refused_naming_both() {
+    // A valid RBF file of the same sizes: Gaussian units whose widths (the biases) are positive.
     let mut model = small(Activation::Tanh, true, true);
     model.kind = NetworkKind::Rbf;
+    model.layers[0].activation = Activation::Gaussian;
+    model.weights[6..9].copy_from_slice(&[0.5, 0.25, 1.0]);
     let err = error_of::<2, 3, 1>(&model);
     assert_eq!(
         err.0,

@@ -53,6 +53,14 @@ impl Scaling {
         scale: 1.0,
     };
 
+    /// The model file's map: offset and scale rounded to f32 (the one rounding).
+    pub fn to_affine(&self) -> Affine {
+        Affine {
+            offset: self.offset as f32,
+            scale: self.scale as f32,
+        }
+    }
+
     /// Maps `[min, max]` onto `[-1, 1]` (identity for a degenerate range).
     pub fn to_unit_range(min: f64, max: f64) -> Self {
         let half = 0.5 * (max - min);
@@ -64,6 +72,14 @@ impl Scaling {
         } else {
             Self::IDENTITY
         }
+    }
+}
+
+/// The model file's envelope entry for `(min, max)`, rounded to f32.
+pub fn interval((min, max): (f64, f64)) -> Interval {
+    Interval {
+        min: min as f32,
+        max: max as f32,
     }
 }
 
@@ -220,10 +236,6 @@ impl ReferenceMlp {
 
     /// The model file for this net: every value rounded to f32 here, once.
     pub fn to_model_file(&self, name: &str, provenance: &str) -> ModelFile {
-        let affine = |s: &Scaling| Affine {
-            offset: s.offset as f32,
-            scale: s.scale as f32,
-        };
         ModelFile {
             format_version: neurocan_shared::model::FORMAT_VERSION,
             kind: NetworkKind::Mlp,
@@ -243,16 +255,9 @@ impl ReferenceMlp {
                     bias: self.output_bias,
                 },
             ],
-            input_norm: self.input_norm.iter().map(affine).collect(),
-            output_denorm: self.output_denorm.iter().map(affine).collect(),
-            envelope: self
-                .envelope
-                .iter()
-                .map(|&(min, max)| Interval {
-                    min: min as f32,
-                    max: max as f32,
-                })
-                .collect(),
+            input_norm: self.input_norm.iter().map(Scaling::to_affine).collect(),
+            output_denorm: self.output_denorm.iter().map(Scaling::to_affine).collect(),
+            envelope: self.envelope.iter().copied().map(interval).collect(),
             params: Vec::new(),
             weights: self.parameters().iter().map(|&w| w as f32).collect(),
         }

@@ -260,7 +260,7 @@ fn family_parameters_are_shown_and_read_by_name() {
         "kind:        som",
         "param:       rows = 1  (an integer in [1, 65535]; lattice rows)",
         "param:       cols = 30  (an integer in [1, 65535]; lattice columns)",
-        "param:       step = 7  (an integer in [0, 16777216]; where in the schedule the map is)",
+        "param:       step = 7  (an integer in [0, 16777216]; inputs learnt so far (the position in the schedule))",
     ] {
         assert!(
             text.lines().any(|l| l == line),

@@ -9,7 +9,7 @@ use neurocan_shared::model::kinds::{
 };
 use neurocan_shared::model::{
     decode, Activation, Affine, DecodeError, EncodeError, Field, Interval, Layer, ModelFile,
-    ModelFileError, NetworkKind, FILE_CRC, FORMAT_VERSION, MAX_FILE_LEN, PREFIX_LEN,
+    ModelFileError, NetworkKind, FILE_CRC, FORMAT_VERSION, PREFIX_LEN,
 };
 
 fn layer(inputs: u16, outputs: u16, activation: Activation, bias: bool) -> Layer {
@@ -162,14 +162,9 @@ fn competitive() -> ModelFile {
 
 fn gng() -> ModelFile {
     let params = GngParams {
-        winner_rate: 0.2,
-        neighbour_rate: 0.006,
-        max_age: 50,
-        insertion_interval: 100,
-        error_reduction: 0.5,
-        error_decay: 0.995,
         nodes: 3,
         phase: 7,
+        ..GngParams::FRITZKE
     };
     let mut weights = vec![0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0]; // 4 prototypes
     weights.extend([0.5, 0.25, 0.0, 0.0]); // errors

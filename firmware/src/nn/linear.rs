@@ -14,9 +14,9 @@
 
 use nalgebra::{SMatrix, SVector};
 use neurocan_shared::model::kinds::{KindError, LinearNeuronParams, ParamRange};
-use neurocan_shared::model::{DecodeError, Field, ModelView, NetworkKind};
+use neurocan_shared::model::{DecodeError, ModelView, NetworkKind};
 
-use super::load::{self, rows_from, vector_from, InputMap, OutputMap};
+use super::load::{self, InputMap, OutputMap};
 use super::replay::Replay;
 
 /// A linear neuron (or `O` of them sharing the inputs) with the LMS or NLMS rule.
@@ -36,16 +36,10 @@ impl<const I: usize, const O: usize> LinearNeuron<I, O> {
         let header = &model.header;
         load::kind(header, NetworkKind::LinearNeuron)?;
         let params = LinearNeuronParams::from_params(&header.params)?;
-        load::sizes([
-            (Field::Layers, 1, header.layers.len()),
-            (Field::Inputs, I, header.inputs()),
-            (Field::Outputs, O, header.outputs()),
-        ])?;
-        let (w, b) = load::layer(model, 0)?;
-        let mismatch = load::shape(Field::Weights, O * I + O, w.len() + b.len());
+        let (w, b) = load::single_layer::<I, O>(model)?;
         Ok(Self {
-            w: rows_from(w).ok_or(mismatch)?,
-            b: vector_from(b.iter()).ok_or(mismatch)?,
+            w,
+            b,
             params,
             input: InputMap::from_header(header)?,
             output: OutputMap::from_header(header)?,

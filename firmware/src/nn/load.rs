@@ -97,6 +97,25 @@ pub(crate) fn layer<'a>(
         .ok_or(shape(Field::Weights, expected, model.weights.len()))
 }
 
+/// The weights `W` (`O × I`) and biases `b` of a one-layer file of `I` inputs and `O`
+/// outputs (perceptron, linear neuron): the sizes are checked, naming both sides.
+pub(crate) fn single_layer<const I: usize, const O: usize>(
+    model: &neurocan_shared::model::ModelView<'_>,
+) -> Result<(SMatrix<f32, O, I>, SVector<f32, O>), DecodeError> {
+    let header = &model.header;
+    sizes([
+        (Field::Layers, 1, header.layers.len()),
+        (Field::Inputs, I, header.inputs()),
+        (Field::Outputs, O, header.outputs()),
+    ])?;
+    let (w, b) = layer(model, 0)?;
+    let mismatch = shape(Field::Weights, O * I + O, w.len() + b.len());
+    Ok((
+        rows_from(w).ok_or(mismatch)?,
+        vector_from(b.iter()).ok_or(mismatch)?,
+    ))
+}
+
 /// Input normalisation `x_n = (x − offset) · scale` and the training envelope.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct InputMap<const I: usize> {

@@ -8,9 +8,9 @@
 
 use nalgebra::{SMatrix, SVector};
 use neurocan_shared::model::kinds::PerceptronParams;
-use neurocan_shared::model::{DecodeError, Field, ModelView, NetworkKind};
+use neurocan_shared::model::{DecodeError, ModelView, NetworkKind};
 
-use super::load::{self, rows_from, vector_from, InputMap};
+use super::load::{self, InputMap};
 use super::replay::{vector, Replay};
 
 /// `+1` for `z ≥ 0`, else `−1` (NaN gives `−1`).
@@ -40,16 +40,10 @@ impl<const I: usize, const O: usize> Perceptron<I, O> {
         let header = &model.header;
         load::kind(header, NetworkKind::Perceptron)?;
         let params = PerceptronParams::from_params(&header.params)?;
-        load::sizes([
-            (Field::Layers, 1, header.layers.len()),
-            (Field::Inputs, I, header.inputs()),
-            (Field::Outputs, O, header.outputs()),
-        ])?;
-        let (w, b) = load::layer(model, 0)?;
-        let mismatch = load::shape(Field::Weights, O * I + O, w.len() + b.len());
+        let (w, b) = load::single_layer::<I, O>(model)?;
         Ok(Self {
-            w: rows_from(w).ok_or(mismatch)?,
-            b: vector_from(b.iter()).ok_or(mismatch)?,
+            w,
+            b,
             learning_rate: params.learning_rate,
             input: InputMap::from_header(header)?,
             crc: model.crc,

@@ -120,20 +120,18 @@ fn fit(
 /// XOR (2-2-1 sigmoid) and sin (1-10-1 tanh), each with momentum and with steepest descent;
 /// sin also with Levenberg–Marquardt.
 pub fn run(config: &Config) -> Result<(Vec<Run>, Vec<Run>), String> {
-    let momentum = Optimizer::Momentum {
-        learning_rate: config.learning_rate,
-        momentum: config.momentum,
+    // The lecture's rule and the same without momentum, at learning rate `eta`.
+    let rules = |eta: f64| {
+        (
+            Optimizer::Momentum {
+                learning_rate: eta,
+                momentum: config.momentum,
+            },
+            Optimizer::SteepestDescent { learning_rate: eta },
+        )
     };
-    let plain = Optimizer::SteepestDescent {
-        learning_rate: config.learning_rate,
-    };
-    let sine_momentum = Optimizer::Momentum {
-        learning_rate: config.sine_learning_rate,
-        momentum: config.momentum,
-    };
-    let sine_plain = Optimizer::SteepestDescent {
-        learning_rate: config.sine_learning_rate,
-    };
+    let (momentum, plain) = rules(config.learning_rate);
+    let (sine_momentum, sine_plain) = rules(config.sine_learning_rate);
     let xor = xor_samples();
     let sine = sine_samples();
     let xor_runs = vec![

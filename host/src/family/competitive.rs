@@ -11,10 +11,12 @@
 use nalgebra::SVector;
 use neurocan_firmware::nn::Competitive;
 use neurocan_shared::model::kinds::{CompetitiveParams, Decay};
-use neurocan_shared::model::{Activation, Affine, Interval, Layer, ModelFile, NetworkKind};
+use neurocan_shared::model::{Activation, ModelFile, NetworkKind};
 
 use super::data::{Rng, Shape};
-use super::{decay, png, quantisation_error, save_model, square_cell_mean_distance};
+use super::{
+    decay, identity_file, layer, png, quantisation_error, save_model, square_cell_mean_distance,
+};
 use crate::demo::{DemoContext, DemoError};
 use crate::report::plot::{self, Layer as MapLayer, MapPanel};
 use crate::report::{num, Section};
@@ -83,32 +85,18 @@ pub fn to_model_file(
         steps: config.steps,
         step,
     };
-    ModelFile {
-        format_version: neurocan_shared::model::FORMAT_VERSION,
-        kind: NetworkKind::Competitive,
-        name: name.to_owned(),
-        provenance: provenance.to_owned(),
-        layers: vec![Layer {
-            inputs: 2,
-            outputs: prototypes.len() as u16,
-            activation: Activation::Linear,
-            bias: false,
-        }],
-        input_norm: vec![Affine::IDENTITY; 2],
-        output_denorm: vec![Affine::IDENTITY; prototypes.len()],
-        envelope: vec![
-            Interval {
-                min: -10.0,
-                max: 10.0
-            };
-            2
-        ],
-        params: params.to_params().to_vec(),
-        weights: prototypes
+    identity_file(
+        NetworkKind::Competitive,
+        name,
+        provenance,
+        vec![layer(2, prototypes.len(), Activation::Linear, false)],
+        (-10.0, 10.0),
+        &params.to_params(),
+        prototypes
             .iter()
             .flat_map(|&(x, y)| [x as f32, y as f32])
             .collect(),
-    }
+    )
 }
 
 /// Everything the demo measures.

@@ -17,15 +17,13 @@
 use nalgebra::{DMatrix, DVector, SVector};
 use neurocan_firmware::nn::{EchoState, Exact};
 use neurocan_shared::model::kinds::EchoStateParams;
-use neurocan_shared::model::{
-    Activation, Affine, Interval, Layer, ModelFile, ModelView, NetworkKind,
-};
+use neurocan_shared::model::{Activation, ModelFile, ModelView, NetworkKind};
 
 use super::data::{MackeyGlass, Rng};
 use super::rbf::{output_scaling, range_of};
-use super::{failed, png, save_model};
+use super::{failed, identity_file, layer, png, save_model};
 use crate::demo::{DemoContext, DemoError};
-use crate::reference::Scaling;
+use crate::reference::{interval, Scaling};
 use crate::report::plot::{self, Panel, Series};
 use crate::report::{num, Section};
 
@@ -240,47 +238,23 @@ impl EsnNet {
             connectivity: CONNECTIVITY as u16,
             washout: self.washout as u32,
         };
-        let affine = |s: &Scaling| Affine {
-            offset: s.offset as f32,
-            scale: s.scale as f32,
-        };
         ModelFile {
-            format_version: neurocan_shared::model::FORMAT_VERSION,
-            kind: NetworkKind::EchoState,
-            name: name.to_owned(),
-            provenance: provenance.to_owned(),
-            layers: vec![
-                Layer {
-                    inputs: INPUTS as u16,
-                    outputs: UNITS as u16,
-                    activation: Activation::Linear,
-                    bias: true,
-                },
-                Layer {
-                    inputs: UNITS as u16,
-                    outputs: UNITS as u16,
-                    activation: Activation::Tanh,
-                    bias: false,
-                },
-                Layer {
-                    inputs: UNITS as u16,
-                    outputs: OUTPUTS as u16,
-                    activation: Activation::Linear,
-                    bias: true,
-                },
-            ],
-            input_norm: self.input_norm.iter().map(affine).collect(),
-            output_denorm: self.output_denorm.iter().map(affine).collect(),
-            envelope: self
-                .envelope
-                .iter()
-                .map(|&(min, max)| Interval {
-                    min: min as f32,
-                    max: max as f32,
-                })
-                .collect(),
-            params: params.to_params().to_vec(),
-            weights,
+            input_norm: self.input_norm.iter().map(Scaling::to_affine).collect(),
+            output_denorm: self.output_denorm.iter().map(Scaling::to_affine).collect(),
+            envelope: self.envelope.iter().copied().map(interval).collect(),
+            ..identity_file(
+                NetworkKind::EchoState,
+                name,
+                provenance,
+                vec![
+                    layer(INPUTS, UNITS, Activation::Linear, true),
+                    layer(UNITS, UNITS, Activation::Tanh, false),
+                    layer(UNITS, OUTPUTS, Activation::Linear, true),
+                ],
+                (0.0, 0.0),
+                &params.to_params(),
+                weights,
+            )
         }
     }
 }

@@ -16,12 +16,10 @@
 use nalgebra::SVector;
 use neurocan_firmware::nn::Gng;
 use neurocan_shared::model::kinds::{GngParams, NO_EDGE};
-use neurocan_shared::model::{
-    Activation, Affine, Interval, Layer, ModelFile, ModelView, NetworkKind,
-};
+use neurocan_shared::model::{Activation, ModelFile, ModelView, NetworkKind};
 
 use super::data::{Rng, Shape, RING_CENTRE, RING_INNER};
-use super::{distance, png, quantisation_error, save_model};
+use super::{distance, identity_file, layer, png, quantisation_error, save_model};
 use crate::demo::{DemoContext, DemoError};
 use crate::report::plot::{self, Layer as MapLayer, MapPanel};
 use crate::report::{num, Section};
@@ -31,16 +29,7 @@ pub const CAPACITY: usize = 64;
 
 /// Fritzke's parameters with two nodes and phase 0.
 pub fn fritzke() -> GngParams {
-    GngParams {
-        winner_rate: 0.2,
-        neighbour_rate: 0.006,
-        max_age: 50,
-        insertion_interval: 100,
-        error_reduction: 0.5,
-        error_decay: 0.995,
-        nodes: 2,
-        phase: 0,
-    }
+    GngParams::FRITZKE
 }
 
 /// A growing neural gas in f64.
@@ -209,37 +198,18 @@ impl Graph {
             phase: self.phase,
             ..self.params
         };
-        ModelFile {
-            format_version: neurocan_shared::model::FORMAT_VERSION,
-            kind: NetworkKind::GrowingNeuralGas,
-            name: name.to_owned(),
-            provenance: provenance.to_owned(),
-            layers: vec![
-                Layer {
-                    inputs: 2,
-                    outputs: cap as u16,
-                    activation: Activation::Linear,
-                    bias: true,
-                },
-                Layer {
-                    inputs: cap as u16,
-                    outputs: cap as u16,
-                    activation: Activation::Linear,
-                    bias: false,
-                },
+        identity_file(
+            NetworkKind::GrowingNeuralGas,
+            name,
+            provenance,
+            vec![
+                layer(2, cap, Activation::Linear, true),
+                layer(cap, cap, Activation::Linear, false),
             ],
-            input_norm: vec![Affine::IDENTITY; 2],
-            output_denorm: vec![Affine::IDENTITY; cap],
-            envelope: vec![
-                Interval {
-                    min: -10.0,
-                    max: 10.0
-                };
-                2
-            ],
-            params: params.to_params().to_vec(),
+            (-10.0, 10.0),
+            &params.to_params(),
             weights,
-        }
+        )
     }
 }
 
@@ -398,6 +368,34 @@ pub fn describe(view: &ModelView<'_>) -> Option<String> {
     ))
 }
 
+/// A map of a graph over its data.
+fn graph_panel<'a>(
+    title: String,
+    samples: &'a [(f64, f64)],
+    nodes: &'a [(f64, f64)],
+    edges: &'a [plot::Segment],
+) -> MapPanel<'a> {
+    MapPanel {
+        title,
+        layers: vec![
+            MapLayer::Points {
+                label: "samples".into(),
+                points: samples,
+                radius: 1,
+            },
+            MapLayer::Segments {
+                label: "edges".into(),
+                segments: edges,
+            },
+            MapLayer::Points {
+                label: "nodes".into(),
+                points: nodes,
+                radius: 3,
+            },
+        ],
+    }
+}
+
 /// `neurocan demo gng`.
 pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
     let config = Config::new(ctx.quick);
@@ -482,44 +480,18 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
     plot::draw_maps(
         &path,
         &[
-            MapPanel {
-                title: format!("host f64: {} nodes", r.topology[0].nodes),
-                layers: vec![
-                    MapLayer::Points {
-                        label: "samples".into(),
-                        points: &r.samples,
-                        radius: 1,
-                    },
-                    MapLayer::Segments {
-                        label: "edges".into(),
-                        segments: &host_edges,
-                    },
-                    MapLayer::Points {
-                        label: "nodes".into(),
-                        points: &r.host.nodes,
-                        radius: 3,
-                    },
-                ],
-            },
-            MapPanel {
-                title: format!("device f32: {} nodes", r.topology[1].nodes),
-                layers: vec![
-                    MapLayer::Points {
-                        label: "samples".into(),
-                        points: &r.samples,
-                        radius: 1,
-                    },
-                    MapLayer::Segments {
-                        label: "edges".into(),
-                        segments: &device_edges,
-                    },
-                    MapLayer::Points {
-                        label: "nodes".into(),
-                        points: &r.device_nodes,
-                        radius: 3,
-                    },
-                ],
-            },
+            graph_panel(
+                format!("host f64: {} nodes", r.topology[0].nodes),
+                &r.samples,
+                &r.host.nodes,
+                &host_edges,
+            ),
+            graph_panel(
+                format!("device f32: {} nodes", r.topology[1].nodes),
+                &r.samples,
+                &r.device_nodes,
+                &device_edges,
+            ),
         ],
         520,
     )?;

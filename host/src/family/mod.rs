@@ -34,7 +34,9 @@ pub mod som;
 use std::path::PathBuf;
 
 use neurocan_shared::model::kinds::Decay;
-use neurocan_shared::model::{decode, ModelFile, ModelView};
+use neurocan_shared::model::{
+    decode, Activation, Affine, Interval, Layer, ModelFile, ModelView, NetworkKind,
+};
 
 use crate::demo::{DemoContext, DemoError};
 use crate::report::plot::PlotError;
@@ -93,6 +95,49 @@ pub(crate) fn save_model<T, E: std::fmt::Display>(
     ))
 }
 
+/// A layer of a model file.
+pub(crate) fn layer(inputs: usize, outputs: usize, activation: Activation, bias: bool) -> Layer {
+    Layer {
+        inputs: inputs as u16,
+        outputs: outputs as u16,
+        activation,
+        bias,
+    }
+}
+
+/// A model file of `kind` with identity input and output maps and the envelope `[lo, hi]`
+/// on every input; the weights are already rounded (each kind's `to_model_file` does it).
+pub(crate) fn identity_file(
+    kind: NetworkKind,
+    name: &str,
+    provenance: &str,
+    layers: Vec<Layer>,
+    envelope: (f32, f32),
+    params: &[f32],
+    weights: Vec<f32>,
+) -> ModelFile {
+    let inputs = layers.first().map_or(0, |l| usize::from(l.inputs));
+    let outputs = layers.last().map_or(0, |l| usize::from(l.outputs));
+    ModelFile {
+        format_version: neurocan_shared::model::FORMAT_VERSION,
+        kind,
+        name: name.to_owned(),
+        provenance: provenance.to_owned(),
+        layers,
+        input_norm: vec![Affine::IDENTITY; inputs],
+        output_denorm: vec![Affine::IDENTITY; outputs],
+        envelope: vec![
+            Interval {
+                min: envelope.0,
+                max: envelope.1,
+            };
+            inputs
+        ],
+        params: params.to_vec(),
+        weights,
+    }
+}
+
 /// Mean Euclidean distance from each point to its nearest prototype (the quantisation error).
 pub fn quantisation_error(points: &[(f64, f64)], prototypes: &[(f64, f64)]) -> f64 {
     let sum: f64 = points
@@ -135,8 +180,8 @@ pub fn square_cell_mean_distance() -> f64 {
 /// such as the reservoir's measured spectral radius), or `None` for other kinds.
 pub fn describe(view: &ModelView<'_>) -> Option<String> {
     match view.header.kind {
-        neurocan_shared::model::NetworkKind::EchoState => esn::describe(view),
-        neurocan_shared::model::NetworkKind::GrowingNeuralGas => gng::describe(view),
+        NetworkKind::EchoState => esn::describe(view),
+        NetworkKind::GrowingNeuralGas => gng::describe(view),
         _ => None,
     }
 }

@@ -12,10 +12,10 @@
 use nalgebra::SVector;
 use neurocan_firmware::nn::Perceptron;
 use neurocan_shared::model::kinds::PerceptronParams;
-use neurocan_shared::model::{Activation, Affine, Interval, Layer, ModelFile, NetworkKind};
+use neurocan_shared::model::{Activation, ModelFile, NetworkKind};
 
 use super::data::Rng;
-use super::{failed, png, save_model};
+use super::{failed, identity_file, layer, png, save_model};
 use crate::demo::{DemoContext, DemoError};
 use crate::report::plot::{self, Layer as MapLayer, MapPanel};
 use crate::report::{num, Section};
@@ -149,33 +149,18 @@ pub fn novikoff_bound(samples: &[Labelled], w_star: [f64; 3]) -> (f64, f64, f64)
 /// The model file for `weights` (identity maps; rounded to f32 here, once).
 pub fn to_model_file(weights: &Weights, eta: f64, name: &str, provenance: &str) -> ModelFile {
     let [b, w1, w2] = weights.0;
-    ModelFile {
-        format_version: neurocan_shared::model::FORMAT_VERSION,
-        kind: NetworkKind::Perceptron,
-        name: name.to_owned(),
-        provenance: provenance.to_owned(),
-        layers: vec![Layer {
-            inputs: 2,
-            outputs: 1,
-            activation: Activation::Sign,
-            bias: true,
-        }],
-        input_norm: vec![Affine::IDENTITY; 2],
-        output_denorm: vec![Affine::IDENTITY],
-        envelope: vec![
-            Interval {
-                min: -1.0,
-                max: 1.0
-            };
-            2
-        ],
-        params: PerceptronParams {
+    identity_file(
+        NetworkKind::Perceptron,
+        name,
+        provenance,
+        vec![layer(2, 1, Activation::Sign, true)],
+        (-1.0, 1.0),
+        &PerceptronParams {
             learning_rate: eta as f32,
         }
-        .to_params()
-        .to_vec(),
-        weights: vec![w1 as f32, w2 as f32, b as f32],
-    }
+        .to_params(),
+        vec![w1 as f32, w2 as f32, b as f32],
+    )
 }
 
 /// The device's learning run: the firmware perceptron from a zero model file, through the

@@ -15,10 +15,10 @@
 use nalgebra::{DMatrix, DVector};
 use neurocan_firmware::nn::OnlinePredictor;
 use neurocan_shared::model::kinds::LinearNeuronParams;
-use neurocan_shared::model::{Activation, Affine, Interval, Layer, ModelFile, NetworkKind};
+use neurocan_shared::model::{Activation, ModelFile, NetworkKind};
 
 use super::data::{Rng, TwoTones};
-use super::{failed, png, save_model};
+use super::{failed, identity_file, layer, png, save_model};
 use crate::demo::{DemoContext, DemoError};
 use crate::report::plot::{self, Panel, Series};
 use crate::report::{num, Section};
@@ -157,29 +157,15 @@ pub fn to_model_file(config: &Config, name: &str, provenance: &str) -> ModelFile
         regularisation: config.epsilon as f32,
         horizon: config.horizon as u32,
     };
-    ModelFile {
-        format_version: neurocan_shared::model::FORMAT_VERSION,
-        kind: NetworkKind::LinearNeuron,
-        name: name.to_owned(),
-        provenance: provenance.to_owned(),
-        layers: vec![Layer {
-            inputs: TAPS as u16,
-            outputs: 1,
-            activation: Activation::Linear,
-            bias: true,
-        }],
-        input_norm: vec![Affine::IDENTITY; TAPS],
-        output_denorm: vec![Affine::IDENTITY],
-        envelope: vec![
-            Interval {
-                min: -2.0,
-                max: 2.0
-            };
-            TAPS
-        ],
-        params: params.to_params().to_vec(),
-        weights: vec![0.0; TAPS + 1],
-    }
+    identity_file(
+        NetworkKind::LinearNeuron,
+        name,
+        provenance,
+        vec![layer(TAPS, 1, Activation::Linear, true)],
+        (-2.0, 2.0),
+        &params.to_params(),
+        vec![0.0; TAPS + 1],
+    )
 }
 
 /// Run the experiment on a device predictor built from `model`.

@@ -19,12 +19,12 @@
 
 use nalgebra::{DMatrix, DVector, SVector};
 use neurocan_firmware::nn::{Exact, Mlp, Rbf};
-use neurocan_shared::model::{Activation, Affine, Interval, Layer, ModelFile, NetworkKind};
+use neurocan_shared::model::{Activation, ModelFile, NetworkKind};
 
 use super::data::Rng;
-use super::{failed, png, save_model, SavedModel};
+use super::{failed, identity_file, layer, png, save_model, SavedModel};
 use crate::demo::{DemoContext, DemoError};
-use crate::reference::{ReferenceMlp, Scaling};
+use crate::reference::{interval, ReferenceMlp, Scaling};
 use crate::report::plot::{self, Panel, Series};
 use crate::report::{num, Section};
 use crate::study::{fit_percent, AppendixE};
@@ -222,52 +222,27 @@ impl RbfNet {
 
     /// The model file (every value rounded to f32 here, once).
     pub fn to_model_file(&self, name: &str, provenance: &str) -> ModelFile {
-        let (k, i) = (self.units() as u16, self.input_norm.len() as u16);
+        let (k, i) = (self.units(), self.input_norm.len());
         let mut weights: Vec<f32> = self.centres.iter().flatten().map(|&c| c as f32).collect();
         weights.extend(self.widths.iter().map(|&s| s as f32));
         weights.extend(self.weights.iter().map(|&w| w as f32));
         weights.push(self.bias as f32);
         ModelFile {
-            format_version: neurocan_shared::model::FORMAT_VERSION,
-            kind: NetworkKind::Rbf,
-            name: name.to_owned(),
-            provenance: provenance.to_owned(),
-            layers: vec![
-                Layer {
-                    inputs: i,
-                    outputs: k,
-                    activation: Activation::Gaussian,
-                    bias: true,
-                },
-                Layer {
-                    inputs: k,
-                    outputs: 1,
-                    activation: Activation::Linear,
-                    bias: true,
-                },
-            ],
-            input_norm: self
-                .input_norm
-                .iter()
-                .map(|s| Affine {
-                    offset: s.offset as f32,
-                    scale: s.scale as f32,
-                })
-                .collect(),
-            output_denorm: vec![Affine {
-                offset: self.output_denorm.offset as f32,
-                scale: self.output_denorm.scale as f32,
-            }],
-            envelope: self
-                .envelope
-                .iter()
-                .map(|&(min, max)| Interval {
-                    min: min as f32,
-                    max: max as f32,
-                })
-                .collect(),
-            params: Vec::new(),
-            weights,
+            input_norm: self.input_norm.iter().map(Scaling::to_affine).collect(),
+            output_denorm: vec![self.output_denorm.to_affine()],
+            envelope: self.envelope.iter().copied().map(interval).collect(),
+            ..identity_file(
+                NetworkKind::Rbf,
+                name,
+                provenance,
+                vec![
+                    layer(i, k, Activation::Gaussian, true),
+                    layer(k, 1, Activation::Linear, true),
+                ],
+                (0.0, 0.0),
+                &[],
+                weights,
+            )
         }
     }
 }

@@ -14,10 +14,13 @@
 use nalgebra::SVector;
 use neurocan_firmware::nn::Som;
 use neurocan_shared::model::kinds::{Decay, SomParams};
-use neurocan_shared::model::{Activation, Affine, Interval, Layer, ModelFile, NetworkKind};
+use neurocan_shared::model::{Activation, ModelFile, NetworkKind};
 
 use super::data::{Rng, Shape};
-use super::{decay, png, quantisation_error, save_model, square_cell_mean_distance, SavedModel};
+use super::{
+    decay, identity_file, layer, png, quantisation_error, save_model, square_cell_mean_distance,
+    SavedModel,
+};
 use crate::demo::{DemoContext, DemoError};
 use crate::report::plot::{self, Layer as MapLayer, MapPanel};
 use crate::report::{num, Section};
@@ -68,40 +71,34 @@ pub fn maps(quick: bool) -> [MapConfig; 3] {
         initial: 0.5,
         final_value: 0.01,
     };
+    let square = MapConfig {
+        rows: 10,
+        cols: 10,
+        rate,
+        radius: Decay {
+            initial: 5.0,
+            final_value: 0.5,
+        },
+        steps,
+        shape: Shape::Square,
+    };
+    let chain = MapConfig {
+        rows: 1,
+        cols: 30,
+        radius: Decay {
+            initial: 10.0,
+            final_value: 0.5,
+        },
+        shape: ring,
+        ..square
+    };
     [
+        square,
         MapConfig {
-            rows: 10,
-            cols: 10,
-            rate,
-            radius: Decay {
-                initial: 5.0,
-                final_value: 0.5,
-            },
-            steps,
-            shape: Shape::Square,
-        },
-        MapConfig {
-            rows: 10,
-            cols: 10,
-            rate,
-            radius: Decay {
-                initial: 5.0,
-                final_value: 0.5,
-            },
-            steps,
             shape: ring,
+            ..square
         },
-        MapConfig {
-            rows: 1,
-            cols: 30,
-            rate,
-            radius: Decay {
-                initial: 10.0,
-                final_value: 0.5,
-            },
-            steps,
-            shape: ring,
-        },
+        chain,
     ]
 }
 
@@ -196,37 +193,18 @@ impl Map {
             weights.extend((0..units).map(|j| params.position(j).0));
         }
         weights.extend((0..units).map(|j| params.position(j).1));
-        ModelFile {
-            format_version: neurocan_shared::model::FORMAT_VERSION,
-            kind: NetworkKind::Som,
-            name: name.to_owned(),
-            provenance: provenance.to_owned(),
-            layers: vec![
-                Layer {
-                    inputs: 2,
-                    outputs: units as u16,
-                    activation: Activation::Linear,
-                    bias: false,
-                },
-                Layer {
-                    inputs: units as u16,
-                    outputs: dims as u16,
-                    activation: Activation::Linear,
-                    bias: false,
-                },
+        identity_file(
+            NetworkKind::Som,
+            name,
+            provenance,
+            vec![
+                layer(2, units, Activation::Linear, false),
+                layer(units, dims, Activation::Linear, false),
             ],
-            input_norm: vec![Affine::IDENTITY; 2],
-            output_denorm: vec![Affine::IDENTITY; dims],
-            envelope: vec![
-                Interval {
-                    min: -10.0,
-                    max: 10.0
-                };
-                2
-            ],
-            params: params.to_params().to_vec(),
+            (-10.0, 10.0),
+            &params.to_params(),
             weights,
-        }
+        )
     }
 }
 

@@ -166,19 +166,32 @@ const ECHO_STATE: [ParamSpec; 5] = [
     ),
 ];
 
+const RATE_INITIAL: ParamSpec = spec(
+    "learning_rate_initial",
+    ParamRange::Rate,
+    "learning rate at step 0",
+);
+const RATE_FINAL: ParamSpec = spec(
+    "learning_rate_final",
+    ParamRange::Rate,
+    "learning rate from `steps` on (exponential decay in between)",
+);
+const STEPS: ParamSpec = spec(
+    "steps",
+    integer(1, MAX_INTEGER_PARAM),
+    "length of the decay schedule",
+);
+const STEP: ParamSpec = spec(
+    "step",
+    integer(0, MAX_INTEGER_PARAM),
+    "inputs learnt so far (the position in the schedule)",
+);
+
 const SOM: [ParamSpec; 8] = [
     spec("rows", integer(1, u16::MAX as u32), "lattice rows"),
     spec("cols", integer(1, u16::MAX as u32), "lattice columns"),
-    spec(
-        "learning_rate_initial",
-        ParamRange::Rate,
-        "learning rate at step 0",
-    ),
-    spec(
-        "learning_rate_final",
-        ParamRange::Rate,
-        "learning rate from `steps` on (exponential decay in between)",
-    ),
+    RATE_INITIAL,
+    RATE_FINAL,
     spec(
         "radius_initial",
         ParamRange::Positive,
@@ -189,40 +202,11 @@ const SOM: [ParamSpec; 8] = [
         ParamRange::Positive,
         "neighbourhood width from `steps` on",
     ),
-    spec(
-        "steps",
-        integer(1, MAX_INTEGER_PARAM),
-        "length of the decay schedule",
-    ),
-    spec(
-        "step",
-        integer(0, MAX_INTEGER_PARAM),
-        "where in the schedule the map is",
-    ),
+    STEPS,
+    STEP,
 ];
 
-const COMPETITIVE: [ParamSpec; 4] = [
-    spec(
-        "learning_rate_initial",
-        ParamRange::Rate,
-        "learning rate at step 0",
-    ),
-    spec(
-        "learning_rate_final",
-        ParamRange::Rate,
-        "learning rate from `steps` on (exponential decay in between)",
-    ),
-    spec(
-        "steps",
-        integer(1, MAX_INTEGER_PARAM),
-        "length of the decay schedule",
-    ),
-    spec(
-        "step",
-        integer(0, MAX_INTEGER_PARAM),
-        "where in the schedule the layer is",
-    ),
-];
+const COMPETITIVE: [ParamSpec; 4] = [RATE_INITIAL, RATE_FINAL, STEPS, STEP];
 
 const GNG: [ParamSpec; 8] = [
     spec(
@@ -1012,6 +996,18 @@ pub struct GngParams {
 }
 
 impl GngParams {
+    /// Fritzke's values (1995), with two nodes and phase 0: a new graph.
+    pub const FRITZKE: Self = Self {
+        winner_rate: 0.2,
+        neighbour_rate: 0.006,
+        max_age: 50,
+        insertion_interval: 100,
+        error_reduction: 0.5,
+        error_decay: 0.995,
+        nodes: 2,
+        phase: 0,
+    };
+
     /// Read and check a file's parameters.
     pub fn from_params(params: &[f32]) -> Result<Self, DecodeError> {
         let kind = NetworkKind::GrowingNeuralGas;
@@ -1108,16 +1104,7 @@ mod tests {
         };
         assert_eq!(SomParams::from_params(&som.to_params()), Ok(som));
         assert_eq!(som.position(13), (1.0, 1.0));
-        let gng = GngParams {
-            winner_rate: 0.2,
-            neighbour_rate: 0.006,
-            max_age: 50,
-            insertion_interval: 100,
-            error_reduction: 0.5,
-            error_decay: 0.995,
-            nodes: 2,
-            phase: 0,
-        };
+        let gng = GngParams::FRITZKE;
         assert_eq!(GngParams::from_params(&gng.to_params()), Ok(gng));
         let mut late = gng;
         late.phase = 100;
