@@ -224,13 +224,23 @@ pub fn run(console: &mut Console, counter: &mut InstructionCounter) {
     if let Some(mut e) = esn {
         let mut inputs = Cycle::<5>::new(ESN.2);
         let connections = e.connections();
-        let count = counter.measure(200, || e.step_with::<Exact>(black_box(&inputs.next())));
+        let full = counter.measure(200, || e.step_with::<Exact>(black_box(&inputs.next())));
+        // The same step without the activations: what the multiply-adds and the leaky
+        // update cost (the state it leaves is not used again).
+        let linear = counter.measure(200, || {
+            e.step_with::<crate::Identity>(black_box(&inputs.next()))
+        });
         report(
             console,
             format_args!(
                 "EchoState<5,75,6,10> step ({connections} reservoir connections), exact kernel"
             ),
-            count,
+            full,
+        );
+        report(
+            console,
+            format_args!("EchoState<5,75,6,10> step, identity activation (the part without tanh)"),
+            linear,
         );
     }
     if let Some(mut c) = competitive {

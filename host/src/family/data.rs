@@ -108,6 +108,15 @@ impl Shape {
         }
     }
 
+    /// A short name for file names.
+    pub fn slug(self) -> &'static str {
+        match self {
+            Self::Square => "square",
+            Self::Ring { .. } => "ring",
+            Self::RingAndSquare => "ring-and-square",
+        }
+    }
+
     /// A name for reports.
     pub fn name(self) -> String {
         match self {

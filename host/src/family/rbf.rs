@@ -19,7 +19,7 @@
 
 use nalgebra::{DMatrix, DVector, SVector};
 use neurocan_firmware::nn::{Exact, Mlp, Rbf};
-use neurocan_shared::model::{Activation, ModelFile, NetworkKind};
+use neurocan_shared::model::{Activation, DecodeError, ModelFile, NetworkKind};
 
 use super::data::Rng;
 use super::{failed, identity_file, layer, png, save_model, SavedModel};
@@ -592,6 +592,18 @@ pub fn run(config: &Config, seed: u64) -> Result<Results, DemoError> {
     })
 }
 
+/// Build the firmware type of an Appendix E model file (the sizes this demo uses).
+fn build_plant_model(view: &neurocan_shared::model::ModelView<'_>) -> Result<(), DecodeError> {
+    let units = view.header.layers.first().map_or(0, |l| l.outputs);
+    match (view.header.kind, units) {
+        (NetworkKind::Mlp, _) => Mlp::<2, 5, 1>::from_model(view)
+            .map(drop)
+            .map_err(DecodeError::from),
+        (_, 5) => Rbf::<2, 5, 1>::from_model(view).map(drop),
+        _ => Rbf::<2, 20, 1>::from_model(view).map(drop),
+    }
+}
+
 /// Lines of `target/qemu/report.txt` about the Appendix E nets, if `cargo xtask qemu` ran.
 fn qemu_lines() -> Vec<String> {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/qemu/report.txt");
@@ -632,8 +644,8 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
     ));
     let mut saved: Vec<SavedModel> = Vec::new();
     for m in &r.plant {
-        let name = m.file.name.clone();
-        let (file, ()) = save_model(ctx, &name, &m.file, |_| Ok::<(), String>(()))?;
+        let name = format!("rbf-{}", m.file.name);
+        let (file, ()) = save_model(ctx, &name, &m.file, build_plant_model)?;
         saved.push(file);
     }
     s.paragraph(

@@ -312,7 +312,12 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
     for (index, config) in maps(ctx.quick).into_iter().enumerate() {
         let r =
             run_map(config, ctx.seed, 60 + index as u64).map_err(|e| super::failed("som", e))?;
-        let name = format!("som-{}x{}-{}", config.rows, config.cols, index);
+        let name = format!(
+            "som-{}x{}-{}",
+            config.rows,
+            config.cols,
+            config.shape.slug()
+        );
         let trained = r.host.to_model_file(
             config.steps,
             &name,
