@@ -522,6 +522,23 @@ fn gng_stops_growing_at_its_capacity() {
     assert_eq!(g.nodes(), 4);
 }
 
+#[test]
+fn infinite_inputs_move_no_prototype() {
+    let model = competitive_file(vec![0.0, 0.0, 1.0, 1.0, 0.0, 1.0], 3);
+    let mut c: Competitive<2, 3> = with_view(&model, Competitive::from_model).unwrap();
+    let mut som: Som<1, 3> =
+        with_view(&som_file(1, 3, vec![0.0, 1.0, 2.0]), Som::from_model).unwrap();
+    let mut g: Gng<1, 4> =
+        with_view(&gng_file([0.0, 1.0, 0.0, 0.0], 2, &[], 3), Gng::from_model).unwrap();
+    let (c0, som0, g0) = (c.clone(), som.clone(), g.clone());
+    for bad in [f32::INFINITY, f32::NEG_INFINITY, f32::NAN] {
+        assert!(c.learn(&SVector::from([bad, 0.0])).is_none());
+        assert!(som.learn(&SVector::from([bad])).is_none());
+        assert!(g.learn(&SVector::from([bad])).is_none());
+    }
+    assert_eq!((c, som, g), (c0, som0, g0));
+}
+
 proptest! {
     #[test]
     fn no_input_makes_any_type_panic(
@@ -562,5 +579,9 @@ proptest! {
             g.learn(&x1);
             prop_assert!(g.nodes() >= 2 && g.nodes() <= 4);
         }
+        // Whatever came in, the prototypes stay finite (non-finite inputs are skipped).
+        prop_assert!(c.prototypes().iter().all(|p| p.iter().all(|v| v.is_finite())));
+        prop_assert!(som.prototypes().iter().all(|p| p.x.is_finite()));
+        prop_assert!(g.prototypes().iter().all(|p| p.x.is_finite()));
     }
 }

@@ -1,8 +1,9 @@
 //! What the prototype-based nets (competitive layer, SOM, growing neural gas) share: squared
 //! Euclidean distances, the search for the nearest prototypes, and the decaying schedules.
 //!
-//! The rule callers rely on: a search never panics; ties go to the lower index; a NaN
-//! distance never wins, so an input that is not finite has no winner (`None`).
+//! The rule callers rely on: a search never panics; ties go to the lower index; there is no
+//! winner (`None`) when the nearest distance is not finite, so an input that is not finite
+//! (NaN, or infinite, whose distances are all infinite) never moves a prototype.
 
 use nalgebra::SVector;
 use neurocan_shared::model::kinds::Decay;
@@ -37,10 +38,10 @@ pub fn two_nearest<'a, const I: usize>(
         }
     }
     // A NaN distance sets `first` only as the very first candidate and is never replaced
-    // by a comparison; report no winner then.
+    // by a comparison; an infinite one is the nearest only if all are. No winner then.
     match first {
-        Some((_, d)) if d.is_nan() => None,
-        Some(best) => Some((best, second.filter(|(_, d)| !d.is_nan()))),
+        Some((_, d)) if !d.is_finite() => None,
+        Some(best) => Some((best, second.filter(|(_, d)| d.is_finite()))),
         None => None,
     }
 }
