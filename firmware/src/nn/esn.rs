@@ -153,23 +153,27 @@ impl<const I: usize, const N: usize, const O: usize, const C: usize> EchoState<I
 
     /// One step with kernel `K`'s tanh.
     pub fn step_with<K: Kernel>(&mut self, u: &SVector<f32, I>) -> SVector<f32, O> {
-        let mut pre = self.w_in * self.input.normalise(u) + self.b_in;
-        for (p, ((columns, values), &count)) in pre.iter_mut().zip(
-            self.columns
-                .iter()
-                .zip(self.values.iter())
-                .zip(self.connections.iter()),
-        ) {
-            for (&c, &w) in columns.iter().zip(values).take(count.into()) {
-                *p += w * self.state.get(usize::from(c)).copied().unwrap_or(0.0);
+        let mut pre = &self.w_in * self.input.normalise(u) + self.b_in;
+        // Every row runs all C slots: unused ones hold weight 0 from column 0, so the loop
+        // has a fixed length the compiler unrolls (adding 0·x changes nothing but the sign
+        // of a zero sum).
+        let state = self.state.as_slice();
+        for (p, (columns, values)) in pre
+            .iter_mut()
+            .zip(self.columns.iter().zip(self.values.iter()))
+        {
+            let mut sum = 0.0;
+            for (&c, &w) in columns.iter().zip(values) {
+                sum += w * state.get(usize::from(c)).copied().unwrap_or(0.0);
             }
+            *p += sum;
         }
         let a = self.params.leak_rate;
         for (x, p) in self.state.iter_mut().zip(pre.iter()) {
             *x = (1.0 - a) * *x + a * K::tanh(*p);
         }
         self.steps = self.steps.saturating_add(1);
-        self.output.apply(&(self.w_out * self.state + self.b_out))
+        self.output.apply(&(&self.w_out * &self.state + self.b_out))
     }
 }
 

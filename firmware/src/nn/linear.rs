@@ -66,14 +66,14 @@ impl<const I: usize, const O: usize> LinearNeuron<I, O> {
     #[inline]
     pub fn predict(&self, x: &SVector<f32, I>) -> SVector<f32, O> {
         self.output
-            .apply(&(self.w * self.input.normalise(x) + self.b))
+            .apply(&(&self.w * self.input.normalise(x) + self.b))
     }
 
     /// One LMS (or NLMS) step towards raw targets `t`; returns the outputs before the
     /// update. No update when `x` or `t` is not finite.
     pub fn learn(&mut self, x: &SVector<f32, I>, t: &SVector<f32, O>) -> SVector<f32, O> {
         let xn = self.input.normalise(x);
-        let yn = self.w * xn + self.b;
+        let yn = &self.w * xn + self.b;
         let tn = self.output.invert(t);
         if xn.iter().chain(tn.iter()).all(|v| v.is_finite()) {
             let mu = if self.params.normalised {

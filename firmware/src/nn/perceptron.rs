@@ -63,7 +63,7 @@ impl<const I: usize, const O: usize> Perceptron<I, O> {
     /// `W · N(x) + b`, before the threshold.
     #[inline]
     pub fn activation(&self, x: &SVector<f32, I>) -> SVector<f32, O> {
-        self.w * self.input.normalise(x) + self.b
+        &self.w * self.input.normalise(x) + self.b
     }
 
     /// The class outputs, each `+1` or `−1`.
@@ -76,7 +76,7 @@ impl<const I: usize, const O: usize> Perceptron<I, O> {
     /// returns the outputs before the update. No update when `x` or `c` is not finite.
     pub fn learn(&mut self, x: &SVector<f32, I>, c: &SVector<f32, O>) -> SVector<f32, O> {
         let xn = self.input.normalise(x);
-        let o = (self.w * xn + self.b).map(sign);
+        let o = (&self.w * xn + self.b).map(sign);
         if !(xn.iter().all(|v| v.is_finite()) && c.iter().all(|v| v.is_finite())) {
             return o;
         }

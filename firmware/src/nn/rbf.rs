@@ -95,7 +95,7 @@ impl<const I: usize, const K: usize, const O: usize> Rbf<I, K, O> {
             });
             *phi = K2::exp(-distance_sq * spread);
         }
-        let output = self.output.apply(&(self.w * activations + self.b));
+        let output = self.output.apply(&(&self.w * &activations + self.b));
         RbfForward {
             activations,
             output,
