@@ -152,6 +152,9 @@ impl<const I: usize, const N: usize, const O: usize, const C: usize> EchoState<I
     }
 
     /// One step with kernel `K`'s tanh.
+    // `&W * x`: nalgebra's `W * x` takes a fixed-size `W` by value, which copies it to the
+    // stack on every call on the Cortex-M4 (measured in firmware/qemu/README.md).
+    #[allow(clippy::op_ref)]
     pub fn step_with<K: Kernel>(&mut self, u: &SVector<f32, I>) -> SVector<f32, O> {
         let mut pre = &self.w_in * self.input.normalise(u) + self.b_in;
         // Every row runs all C slots: unused ones hold weight 0 from column 0, so the loop

@@ -63,6 +63,9 @@ impl<const I: usize, const O: usize> LinearNeuron<I, O> {
     }
 
     /// The outputs for raw inputs `x`.
+    // `&W * x`: nalgebra's `W * x` takes a fixed-size `W` by value, which copies it to the
+    // stack on every call on the Cortex-M4 (measured in firmware/qemu/README.md).
+    #[allow(clippy::op_ref)]
     #[inline]
     pub fn predict(&self, x: &SVector<f32, I>) -> SVector<f32, O> {
         self.output
@@ -71,6 +74,9 @@ impl<const I: usize, const O: usize> LinearNeuron<I, O> {
 
     /// One LMS (or NLMS) step towards raw targets `t`; returns the outputs before the
     /// update. No update when `x` or `t` is not finite.
+    // `&W * x`: nalgebra's `W * x` takes a fixed-size `W` by value, which copies it to the
+    // stack on every call on the Cortex-M4 (measured in firmware/qemu/README.md).
+    #[allow(clippy::op_ref)]
     pub fn learn(&mut self, x: &SVector<f32, I>, t: &SVector<f32, O>) -> SVector<f32, O> {
         let xn = self.input.normalise(x);
         let yn = &self.w * xn + self.b;

@@ -61,6 +61,9 @@ impl<const I: usize, const O: usize> Perceptron<I, O> {
     }
 
     /// `W · N(x) + b`, before the threshold.
+    // `&W * x`: nalgebra's `W * x` takes a fixed-size `W` by value, which copies it to the
+    // stack on every call on the Cortex-M4 (measured in firmware/qemu/README.md).
+    #[allow(clippy::op_ref)]
     #[inline]
     pub fn activation(&self, x: &SVector<f32, I>) -> SVector<f32, O> {
         &self.w * self.input.normalise(x) + self.b
@@ -74,6 +77,9 @@ impl<const I: usize, const O: usize> Perceptron<I, O> {
 
     /// One step of Rosenblatt's rule for input `x` and targets `c` (each read as its sign);
     /// returns the outputs before the update. No update when `x` or `c` is not finite.
+    // `&W * x`: nalgebra's `W * x` takes a fixed-size `W` by value, which copies it to the
+    // stack on every call on the Cortex-M4 (measured in firmware/qemu/README.md).
+    #[allow(clippy::op_ref)]
     pub fn learn(&mut self, x: &SVector<f32, I>, c: &SVector<f32, O>) -> SVector<f32, O> {
         let xn = self.input.normalise(x);
         let o = (&self.w * xn + self.b).map(sign);

@@ -81,6 +81,9 @@ impl<const I: usize, const K: usize, const O: usize> Rbf<I, K, O> {
     }
 
     /// Forward pass with kernel `K2`'s exponential.
+    // `&W * x`: nalgebra's `W * x` takes a fixed-size `W` by value, which copies it to the
+    // stack on every call on the Cortex-M4 (measured in firmware/qemu/README.md).
+    #[allow(clippy::op_ref)]
     pub fn forward_with<K2: Kernel>(&self, x: &SVector<f32, I>) -> RbfForward<K, O> {
         let xn = self.input.normalise(x);
         let mut activations = SVector::<f32, K>::zeros();
