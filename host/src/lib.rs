@@ -13,6 +13,8 @@
 //! - [`demo`]: the network family and the robot neurocontrollers, one demo each.
 //! - [`robot`]: kinematics, learned and adaptive inverse kinematics, head stabilisation,
 //!   motion planning, movement primitives: the robot demos.
+//! - [`family`]: the lecture's network family (perceptron … growing neural gas): training,
+//!   model files and demos.
 //! - [`pipeline`], [`report`]: the main job (`neurocan train`) and its Markdown/PNG report.
 //! - [`can`]: SocketCAN tools, the in-process bus with fault injection, the plant node.
 //! - [`cli`]: the `neurocan` command line.
@@ -23,6 +25,7 @@ pub mod cli;
 pub mod control;
 pub mod data;
 pub mod demo;
+pub mod family;
 pub mod fs;
 pub mod identify;
 pub mod pipeline;

@@ -69,6 +69,46 @@ pub const DEMOS: &[Demo] = &[
     Demo { name: "plan", summary: "RRT-Connect and PRM + A* in the 2-link arm's configuration space", run: crate::robot::plan::demo },
     Demo { name: "dmp", summary: "movement primitives: planned path, phase stopping, goal filter, rhythmic with discrete start", run: crate::robot::dmp::demo },
     Demo { name: "chain", summary: "plan -> primitive -> firmware rollout -> learned IK -> joint references", run: crate::robot::chain::demo },
+    Demo {
+        name: "perceptron",
+        summary: "Rosenblatt's rule: a separable set and XOR, host and device",
+        run: crate::family::perceptron::demo,
+    },
+    Demo {
+        name: "lms-predictor",
+        summary: "online 10-step signal predictor, NLMS neuron learning on the device",
+        run: crate::family::predictor::demo,
+    },
+    Demo {
+        name: "rbf",
+        summary: "RBF net (k-means, widths, least squares); MLP comparison on Appendix E",
+        run: crate::family::rbf::demo,
+    },
+    Demo {
+        name: "esn",
+        summary: "echo state network (5-75, radius 0.7) on Mackey-Glass, NRMSE per horizon",
+        run: crate::family::esn::demo,
+    },
+    Demo {
+        name: "competitive",
+        summary: "winner-take-all learning on the uniform square, host and device",
+        run: crate::family::competitive::demo,
+    },
+    Demo {
+        name: "som",
+        summary: "Kohonen maps 1-D and 2-D: quantisation and topographic error",
+        run: crate::family::som::demo,
+    },
+    Demo {
+        name: "gng",
+        summary: "growing neural gas learning a ring and a square, host and device",
+        run: crate::family::gng::demo,
+    },
+    Demo {
+        name: "backprop",
+        summary: "back-propagation with momentum: XOR and a sine",
+        run: crate::family::backprop::demo,
+    },
 ];
 
 /// The demo called `name`.

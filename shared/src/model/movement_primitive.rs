@@ -424,8 +424,8 @@ mod tests {
         type Damage = fn(&mut ModelFile);
         let cases: [(Damage, &str); 9] = [
             (
-                |f| f.kind = NetworkKind::Rbf,
-                "wrong network kind: expected movement-primitive, found rbf",
+                |f| f.kind = NetworkKind::Mlp,
+                "wrong network kind: expected movement-primitive, found mlp",
             ),
             (|f| f.params[0] = 2.0, "params[0] (form) is 2"),
             (
