@@ -1,6 +1,7 @@
 //! The thesis' identifier `q̈ = n(u, q, q̇)`: a two-layer net with inputs `[u, α, β, α̇, β̇]`
 //! and outputs `[α̈, β̈]`, trained as a prediction (series-parallel) model on measured
-//! states, and evaluated two ways:
+//! states (optionally refined, or trained from the start, as a simulation model:
+//! [`simulation_data`] and [`crate::train::simulation`]), and evaluated two ways:
 //!
 //! - **one-step**: the net's accelerations against the measured ones, sample by sample;
 //! - **simulation (parallel) model**: from the plant's initial state, the net's
@@ -11,7 +12,7 @@
 //! from the model file bytes ([`FirmwareIdentifier`]), so what is validated is what runs.
 //! The exact (`libm`) kernel is used, independent of the `fast-math` feature.
 
-use nalgebra::SVector;
+use nalgebra::{DMatrix, SVector};
 use neurocan_firmware::nn::activation::Exact;
 use neurocan_firmware::nn::Mlp;
 use neurocan_shared::model::{decode, Activation};
@@ -20,6 +21,7 @@ use thiserror::Error;
 
 use crate::data::{self, Trajectory};
 use crate::reference::ReferenceMlp;
+use crate::train::simulation::{Fitted, ModelOrder, SimulationData};
 
 /// Inputs of the identifier: `u, α, β, α̇, β̇`.
 pub const INPUTS: usize = 5;
@@ -135,6 +137,28 @@ impl<M: AccelerationModel + ?Sized> Dynamics<4> for SimulationModel<'_, M> {
     fn derivative(&self, x: &[f64; 4], u: f64) -> [f64; 4] {
         let [a, b] = self.0.accelerations(u, x);
         [x[2], x[3], a, b]
+    }
+}
+
+/// A trajectory as data for training the identifier as a simulation model
+/// ([`crate::train::simulation`]): second order, from the trajectory's first state,
+/// comparing `fitted` (its accelerations or its angles), with `integrator` as the model's
+/// integrator.
+pub fn simulation_data(t: &Trajectory, integrator: &Integrator, fitted: Fitted) -> SimulationData {
+    SimulationData {
+        order: ModelOrder::Second,
+        input: t.input.clone(),
+        initial_state: if t.is_empty() {
+            Vec::new()
+        } else {
+            t.state(0).to_vec()
+        },
+        fitted,
+        targets: DMatrix::from_fn(t.len(), 2, |k, c| match fitted {
+            Fitted::Derivatives => t.qdd[k][c],
+            Fitted::Positions => t.q[k][c],
+        }),
+        integrator: *integrator,
     }
 }
 

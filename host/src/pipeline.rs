@@ -146,6 +146,9 @@ pub struct DataConfig {
     pub test_samples: usize,
     /// Noise and quantisation added to every record.
     pub measurement: Measurement,
+    /// Identify from a rig's logs instead of the simulated plant (see
+    /// `crate::data::recorded`); one training cycle per file.
+    pub recorded: Option<crate::data::recorded::RecordedConfig>,
 }
 
 impl Default for DataConfig {
@@ -158,6 +161,7 @@ impl Default for DataConfig {
             validation_samples: 150,
             test_samples: 150,
             measurement: Measurement::default(),
+            recorded: None,
         }
     }
 }
@@ -238,6 +242,50 @@ pub struct TrainingConfig {
     pub goal: f64,
     /// Divergence threshold (multiple of the initial loss).
     pub divergence_factor: f64,
+    /// Which model the identifier is trained as.
+    pub model: TrainingModel,
+    /// Epoch limit of each simulation-model training (`model` other than `prediction`).
+    pub simulation_epochs: usize,
+    /// What simulation-model training compares: `angles` (the measured coordinates, no
+    /// derivative filter involved: the choice for a rig's log) or `accelerations`.
+    pub simulation_fit: SimulationFit,
+}
+
+/// What simulation-model training compares with the data.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SimulationFit {
+    /// The model's angles with the measured angles.
+    Angles,
+    /// The net's accelerations at the model's states with the measured (or derived) ones.
+    Accelerations,
+}
+
+/// Which model the identifier is trained as (the thesis' Section II).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrainingModel {
+    /// Prediction (series-parallel) model on the measured states: the thesis' choice.
+    Prediction,
+    /// Simulation (parallel) model from the initial weights, no prediction training: the
+    /// thesis' Fig. 4 case (`crate::train::simulation`).
+    Simulation,
+    /// Each cycle trained as a prediction model, then refined as a simulation model on the
+    /// same training block.
+    PredictionThenSimulation,
+}
+
+impl TrainingModel {
+    /// A phrase for reports.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Self::Prediction => "as a prediction model",
+            Self::Simulation => "as a simulation model from the initial weights",
+            Self::PredictionThenSimulation => {
+                "as a prediction model, then refined as a simulation model"
+            }
+        }
+    }
 }
 
 impl Default for TrainingConfig {
@@ -251,6 +299,9 @@ impl Default for TrainingConfig {
             max_validation_fails: t.max_validation_fails,
             goal: t.goal,
             divergence_factor: t.divergence_factor,
+            model: TrainingModel::Prediction,
+            simulation_epochs: 50,
+            simulation_fit: SimulationFit::Angles,
         }
     }
 }
@@ -384,6 +435,9 @@ impl ExperimentConfig {
         d.measurement
             .validate()
             .map_err(|m| self.bad("data.measurement", m))?;
+        if let Some(r) = &d.recorded {
+            r.validate().map_err(|e| self.bad("data.recorded", e))?;
+        }
         if self.excitation.amplitudes.is_empty() {
             return Err(self.bad("excitation.amplitudes", "needs at least one training cycle"));
         }
@@ -415,6 +469,13 @@ impl ExperimentConfig {
         }
         if self.training.max_epochs == 0 {
             return Err(self.bad("training.max_epochs", "must be at least 1"));
+        }
+        if self.training.model != TrainingModel::Prediction && self.training.simulation_epochs == 0
+        {
+            return Err(self.bad(
+                "training.simulation_epochs",
+                "must be at least 1 when the model is trained as a simulation model",
+            ));
         }
         let options = self.train_options(Init::InputScaled, 0);
         let probe = identify::new_identifier(1, false);
@@ -465,12 +526,17 @@ impl ExperimentConfig {
 pub struct CycleResult {
     /// Cycle number, 1-based.
     pub cycle: usize,
-    /// Its `T0`.
+    /// Its `T0` (NaN for a recorded cycle).
     pub amplitude: f64,
+    /// Where its data come from: `T0 …` (simulated) or `recorded FILE`.
+    pub source: String,
     /// The record, split.
     pub data: Split,
-    /// The trainer's report.
+    /// The trainer's report (prediction-model training; zero epochs when the model is
+    /// trained as a simulation model only).
     pub report: TrainReport,
+    /// The simulation-model training, when the config asks for it.
+    pub simulation_training: Option<train::RunReport>,
     /// The net after the cycle.
     pub net: ReferenceMlp,
     /// Its model file.
@@ -693,10 +759,10 @@ pub fn identify_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     Ok(())
 }
 
-fn provenance(ctx: &Context, cycle: usize, amplitude: f64, report: &TrainReport) -> String {
+fn provenance(ctx: &Context, cycle: usize, source: &str, report: &TrainReport) -> String {
     let c = &ctx.config;
     format!(
-        "neurocan {} identifier; plant {}; {} cycle {cycle} T0={amplitude}; {} samples at {} s; {}; seed {}; best epoch {}",
+        "neurocan {} identifier; plant {}; {} cycle {cycle} {source}; {} samples at {} s; {}; seed {}; best epoch {}",
         env!("CARGO_PKG_VERSION"),
         ctx.plant_description,
         c.excitation.signal.kind(),
@@ -727,26 +793,59 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
 
     let mut net = identify::new_identifier(config.network.hidden, config.network.output_bias);
     let mut cycles: Vec<CycleResult> = Vec::new();
-    for (index, &amplitude) in config.excitation.amplitudes.iter().enumerate() {
-        let cycle = index + 1;
-        let signal = config
-            .excitation
-            .signal
-            .with_amplitude(amplitude)
-            .with_seed(config.seed.wrapping_add(cycle as u64));
-        let input = signal
-            .sample(total, d.sample_period)
-            .map_err(|e| ctx_bad(&config, "excitation.signal", e))?;
-        let clean = data::simulate_plant(&ctx.plant, &ctx.integrator, d.x0, &input);
-        let measured = if d.measurement.is_clean() {
-            clean
-        } else {
-            Measurement {
-                seed: d.measurement.seed.wrapping_add(cycle as u64),
-                ..d.measurement
+    // Every cycle's record: simulated at each amplitude, or one recorded file each.
+    let records: Vec<(f64, String, Trajectory)> = match &d.recorded {
+        Some(recorded) => {
+            let unit = match ctx.plant.actuation() {
+                neurocan_shared::plant::furuta::Actuation::Torque => data::InputUnit::Torque,
+                neurocan_shared::plant::furuta::Actuation::Voltage => data::InputUnit::Voltage,
+            };
+            recorded
+                .load(&config.base_dir, unit)
+                .map_err(|e| PipelineError::Stage {
+                    stage: "identify",
+                    message: e.to_string(),
+                })?
+                .into_iter()
+                .map(|(path, t)| {
+                    let name = path.file_name().map_or_else(
+                        || path.display().to_string(),
+                        |n| n.to_string_lossy().into_owned(),
+                    );
+                    (f64::NAN, format!("recorded {name}"), t)
+                })
+                .collect()
+        }
+        None => {
+            let mut records = Vec::new();
+            for (index, &amplitude) in config.excitation.amplitudes.iter().enumerate() {
+                let cycle = index + 1;
+                let signal = config
+                    .excitation
+                    .signal
+                    .with_amplitude(amplitude)
+                    .with_seed(config.seed.wrapping_add(cycle as u64));
+                let input = signal
+                    .sample(total, d.sample_period)
+                    .map_err(|e| ctx_bad(&config, "excitation.signal", e))?;
+                let clean = data::simulate_plant(&ctx.plant, &ctx.integrator, d.x0, &input);
+                let measured = if d.measurement.is_clean() {
+                    clean
+                } else {
+                    Measurement {
+                        seed: d.measurement.seed.wrapping_add(cycle as u64),
+                        ..d.measurement
+                    }
+                    .apply(&clean)
+                };
+                records.push((amplitude, format!("T0 {}", num(amplitude)), measured));
             }
-            .apply(&clean)
-        };
+            records
+        }
+    };
+    let cycle_count = records.len();
+    for (index, (amplitude, source, measured)) in records.into_iter().enumerate() {
+        let cycle = index + 1;
         write_trajectory(&data_dir.join(format!("cycle-{cycle}.csv")), &measured)?;
         let split = if d.validation_samples + d.test_samples == 0 {
             Split {
@@ -770,17 +869,18 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         } else {
             Init::Keep
         };
-        let options = config.train_options(init, cycle);
+        let mut options = config.train_options(init, cycle);
+        if config.training.model == TrainingModel::Simulation {
+            // Initial weights only (the best of the seeded runs at epoch 0).
+            options.max_epochs = 0;
+        }
         let runs = if init == Init::Keep {
             1
         } else {
             options.restarts
         };
         let bar = ctx.progress_bar((options.max_epochs * runs) as u64);
-        bar.set_prefix(format!(
-            "cycle {cycle}/{}",
-            config.excitation.amplitudes.len()
-        ));
+        bar.set_prefix(format!("cycle {cycle}/{cycle_count}"));
         let report = train::train_with_progress(
             &mut net,
             &train_set,
@@ -793,7 +893,7 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
                     .validation_loss
                     .map_or(String::new(), |v| format!(" val {v:.3e}"));
                 bar.set_message(format!(
-                    "T0 {amplitude} run {}/{} loss {:.3e}{val}",
+                    "{source} run {}/{} loss {:.3e}{val}",
                     p.run + 1,
                     p.runs,
                     p.record.train_loss
@@ -802,11 +902,50 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         )
         .map_err(|source| PipelineError::Train { cycle, source })?;
         bar.finish_and_clear();
+        let simulation_training = if config.training.model == TrainingModel::Prediction {
+            None
+        } else {
+            let fitted = match config.training.simulation_fit {
+                SimulationFit::Angles => train::simulation::Fitted::Positions,
+                SimulationFit::Accelerations => train::simulation::Fitted::Derivatives,
+            };
+            let data = identify::simulation_data(&split.train, &ctx.integrator, fitted);
+            let validation = (!split.validation.is_empty())
+                .then(|| identify::simulation_data(&split.validation, &ctx.integrator, fitted));
+            let run = train::simulation::train_simulation(
+                &mut net,
+                &data,
+                validation.as_ref(),
+                &train::simulation::SimulationOptions {
+                    lm: match config.training.optimizer {
+                        train::Optimizer::LevenbergMarquardt(lm) => lm,
+                        _ => train::LmSettings::default(),
+                    },
+                    max_epochs: config.training.simulation_epochs,
+                    goal: config.training.goal,
+                    max_validation_fails: config.training.max_validation_fails,
+                    ..Default::default()
+                },
+            )
+            .map_err(|e| PipelineError::Stage {
+                stage: "identify",
+                message: e.to_string(),
+            })?;
+            if ctx.progress {
+                eprintln!(
+                    "cycle {cycle}: simulation-model training, {} epochs ({}), loss {}",
+                    run.history.len() - 1,
+                    run.stop,
+                    num(run.best_train_loss)
+                );
+            }
+            Some(run)
+        };
         let model_file = ctx.out_dir.join(format!("identifier-cycle-{cycle}.ncan"));
         let (firmware, bytes) = FirmwareIdentifier::from_reference(
             &net,
             &format!("furuta-identifier-cycle-{cycle}"),
-            &provenance(ctx, cycle, amplitude, &report),
+            &provenance(ctx, cycle, &source, &report),
         )?;
         write_file(&model_file, &bytes)?;
         if let Some(reason) = report.diverged() {
@@ -826,7 +965,7 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         let simulation = identify::simulation_test(&firmware, &test_plant, &ctx.integrator);
         if ctx.progress {
             eprintln!(
-                "cycle {cycle}: T0 {amplitude}, {} epochs ({}), val loss {}, simulation fit alpha {:.1}% beta {:.1}%",
+                "cycle {cycle}: {source}, {} epochs ({}), val loss {}, simulation fit alpha {:.1}% beta {:.1}%",
                 report.total_epochs(),
                 report.best().stop,
                 report.best().best_validation_loss.map_or("-".into(), num),
@@ -837,8 +976,10 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         cycles.push(CycleResult {
             cycle,
             amplitude,
+            source,
             data: split,
             report,
+            simulation_training,
             net: net.clone(),
             model_file,
             model_crc: firmware.crc,
@@ -852,7 +993,7 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         "furuta-identifier",
         &cycles
             .last()
-            .map(|c| provenance(ctx, c.cycle, c.amplitude, &c.report))
+            .map(|c| provenance(ctx, c.cycle, &c.source, &c.report))
             .unwrap_or_default(),
     )?;
     let model_path = ctx.out_dir.join("identifier.ncan");
@@ -921,6 +1062,30 @@ fn fmt_fit(f: &Fit) -> [String; 2] {
 fn identification_section(ctx: &Context, id: &Identification) -> Result<Section, PipelineError> {
     let c = &ctx.config;
     let mut s = Section::new("Identification of the rotary pendulum");
+    if let Some(r) = &c.data.recorded {
+        s.paragraph(format!(
+            "Training data: recorded, one cycle per file ({:?} format: {}); rates and \
+             accelerations from the angles by {:?}{}. The amplitudes below do not apply; the \
+             held-out simulation test still runs on the configured plant model.",
+            r.format,
+            r.files
+                .iter()
+                .map(|f| format!("`{}`", f.display()))
+                .collect::<Vec<_>>()
+                .join(", "),
+            r.filter,
+            match r.format {
+                crate::data::recorded::RecordedFormat::Csv => format!(" (derive: {:?})", r.derive),
+                crate::data::recorded::RecordedFormat::Candump => format!(
+                    ", node {}, {}",
+                    r.node,
+                    r.period.map_or("log time stamps".to_owned(), |p| format!(
+                        "sample period {p} s"
+                    ))
+                ),
+            }
+        ));
+    }
     s.paragraph(format!(
         "Plant: {}. Angles in rad, β = 0 upright; records start at x0 = {:?}. RK4 with {} \
          steps per {} s sample. Each training cycle excites the plant with the `{}` signal at \
@@ -944,7 +1109,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
     ));
     s.paragraph(format!(
         "Identifier: q̈ = n(u, α, β, α̇, β̇), {} tanh hidden units, {} output bias ({} weights), \
-         trained as a prediction model with {} (cycle 1: {} initial weights, best of {} \
+         trained {} with {} (cycle 1: {} initial weights, best of {} \
          seeded runs; later cycles warm-started), early stopping after {} validation failures, \
          at most {} epochs per run. Evaluation uses the firmware's f32 `Mlp` built from each \
          cycle's model file. The simulation model integrates the net's accelerations twice \
@@ -952,6 +1117,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         c.network.hidden,
         if c.network.output_bias { "with" } else { "no" },
         id.net.parameter_count(),
+        c.training.model.describe(),
         c.training.optimizer.name(),
         c.training.init,
         c.training.restarts,
@@ -970,7 +1136,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
             let swing = swing(&r.data.train);
             vec![
                 r.cycle.to_string(),
-                num(r.amplitude),
+                r.source.clone(),
                 format!("{:.2} / {:.2}", swing[0], swing[1]),
                 r.report.total_epochs().to_string(),
                 best.stop.to_string(),
@@ -994,7 +1160,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
     s.table(
         &[
             "cycle",
-            "T0",
+            "data (T0 in N·m or V)",
             "swing α / β (rad)",
             "epochs",
             "stop",
@@ -1009,6 +1175,39 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         ],
         &rows,
     );
+    let simulation_rows: Vec<Vec<String>> = id
+        .cycles
+        .iter()
+        .filter_map(|r| {
+            r.simulation_training.as_ref().map(|run| {
+                vec![
+                    r.cycle.to_string(),
+                    (run.history.len() - 1).to_string(),
+                    run.stop.to_string(),
+                    num(run.history[0].train_loss),
+                    num(run.best_train_loss),
+                ]
+            })
+        })
+        .collect();
+    if !simulation_rows.is_empty() {
+        s.paragraph(format!(
+            "Simulation-model training (Levenberg–Marquardt through the model's own RK4 \
+             trajectory over each training block, exact sensitivities, at most {} epochs; the \
+             loss is the normalised acceleration error at the model's own states):",
+            c.training.simulation_epochs
+        ));
+        s.table(
+            &[
+                "cycle",
+                "epochs",
+                "stop",
+                "simulation loss before",
+                "simulation loss after",
+            ],
+            &simulation_rows,
+        );
+    }
     s.paragraph(
         "Swing: largest excursion of α and β from x0 in the training block. Losses are mean squared errors in normalised output units. Fit is \
          100·(1 − ‖y − ŷ‖/‖y − ȳ‖): 100 % is perfect, 0 % is no better than the mean. \
@@ -1146,7 +1345,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         .map(|r| {
             let tr = &r.data.train;
             (
-                format!("cycle {} (T0 {})", r.cycle, r.amplitude),
+                format!("cycle {} ({})", r.cycle, r.source),
                 tr.time.clone(),
                 tr.input.clone(),
                 tr.q.iter().map(|q| q[1]).collect(),

@@ -40,6 +40,18 @@ pub struct SimulateArgs {
     /// Output CSV.
     #[arg(long)]
     pub out: PathBuf,
+    /// Round the angles to an encoder of this many counts per revolution.
+    #[arg(long)]
+    pub encoder_counts: Option<u32>,
+    /// Gaussian noise on the angles after quantisation (rad, standard deviation).
+    #[arg(long, default_value_t = 0.0)]
+    pub angle_noise: f64,
+    /// Seed of the noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write time, input and angles only, as a rig logs them (a reader derives the rates).
+    #[arg(long)]
+    pub angles_only: bool,
 }
 
 fn parse_x0(text: &str, n: usize) -> Result<Vec<f64>> {
@@ -111,8 +123,18 @@ pub fn run(args: SimulateArgs) -> Result<()> {
                 }
                 None => [0.0, std::f64::consts::PI, 0.0, 0.0],
             };
-            let t = data::simulate_plant(&p, &integrator, x0, &inputs);
-            data::write_csv(&t, &mut out)
+            let clean = data::simulate_plant(&p, &integrator, x0, &inputs);
+            let measurement = data::Measurement {
+                encoder_counts_per_rev: args.encoder_counts,
+                angle_noise: args.angle_noise,
+                seed: args.seed,
+                ..data::Measurement::default()
+            };
+            measurement
+                .validate()
+                .map_err(|e| anyhow::anyhow!("--encoder-counts/--angle-noise: {e}"))?;
+            let t = measurement.apply(&clean);
+            data::csv_file::write_csv_columns(&t, &mut out, args.angles_only)
                 .with_context(|| format!("{}: cannot write", args.out.display()))?;
         }
         Plant::FirstOrder(p) => {

@@ -21,6 +21,7 @@
 
 pub mod init;
 pub mod jacobian;
+pub mod simulation;
 pub mod solve;
 
 use std::time::{Duration, Instant};

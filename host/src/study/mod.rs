@@ -1,14 +1,19 @@
 //! `neurocan study`: the comparisons of the thesis' Appendix E, as Markdown tables.
 //!
+//! The thesis' order:
+//!
 //! 1. **Optimiser and initial weights** on the first-order plant (`q̇ = n(u, q)`, 5 hidden
 //!    units, prediction model): Levenberg–Marquardt, steepest descent and momentum, each from
 //!    input-scaled and Nguyen–Widrow weights, over several seeds.
-//! 2. **Number of samples** (201 / 601 / 1001) for the 5-40-2 pendulum identifier, one
+//! 2. **Prediction or simulation model** ([`prediction_vs_simulation`], the thesis' Fig. 4):
+//!    one hidden neuron, both trainings from the same initial weights; then the pendulum
+//!    identifier trained each way (`training.model`), one cycle at `T0` = 4.
+//! 3. **Number of samples** (201 / 601 / 1001) for the 5-40-2 pendulum identifier, one
 //!    training cycle at `T0` = 4.
-//! 3. **Number of hidden neurons** (20 / 40 / 100) with the full warm-started amplitude
+//! 4. **Input signal**: thesis torque, multisine, chirp and APRBS of the same peak, one cycle.
+//! 5. **Number of hidden neurons** (20 / 40 / 100) with the full warm-started amplitude
 //!    schedule of the default experiment.
-//! 4. **Output bias**: the default experiment with and without a bias on the output layer.
-//! 5. **Input signal**: thesis torque, multisine, chirp and APRBS of the same peak, one cycle.
+//! 6. **Output bias**: the default experiment with and without a bias on the output layer.
 //!
 //! The pendulum studies run the identification stage of [`crate::pipeline`] on variants of
 //! the default config (each in its own folder under `study/`), so they are evaluated exactly
@@ -21,7 +26,12 @@ use indicatif::{ProgressBar, ProgressDrawTarget};
 use nalgebra::DMatrix;
 use neurocan_shared::plant::{Dynamics, FirstOrderPlant, Integrator};
 
-use crate::pipeline::{self, Context, ExperimentConfig, Identification, PipelineError};
+pub mod derivatives;
+pub mod prediction_vs_simulation;
+
+use crate::pipeline::{
+    self, Context, ExperimentConfig, Identification, PipelineError, TrainingModel,
+};
 use crate::reference::ReferenceMlp;
 use crate::report::plot::{self, Panel, Series};
 use crate::report::{num, Report, Section};
@@ -458,11 +468,39 @@ pub fn run(
         f(&mut config);
         Variant { label, config }
     };
+    let mut s = prediction_vs_simulation::section(out, options)?;
+    let models: Vec<Variant> = [
+        TrainingModel::Prediction,
+        TrainingModel::Simulation,
+        TrainingModel::PredictionThenSimulation,
+    ]
+    .iter()
+    .map(|&m| {
+        let mut v = single(format!("trained {}", m.describe()), &|c| {
+            c.training.model = m;
+            // One seeded run, so every variant starts from the same initial weights.
+            c.training.restarts = 1;
+        });
+        v.label = format!("trained {}", m.describe());
+        v
+    })
+    .collect();
+    s.paragraph(
+        "The pendulum identifier (5-40-2) trained each way from the same initial weights, one \
+         cycle at T0 = 4 (`training.model`; simulation-model training runs at most \
+         `training.simulation_epochs` epochs over the training block):",
+    );
+    s.table(
+        &PENDULUM_HEADER,
+        &variant_rows(out, "model", &models, options.progress)?,
+    );
+    report.push(s);
+
     let samples: Vec<Variant> = [201usize, 601, 1001]
         .iter()
         .map(|&n| single(format!("{n} samples"), &|c| c.data.train_samples = n))
         .collect();
-    let mut s = Section::new("2. Number of samples (5-40-2 identifier)");
+    let mut s = Section::new("3. Number of samples (5-40-2 identifier)");
     s.paragraph(
         "One training cycle at T0 = 4 with N training samples (then 150 validation and 150 test). \
          With 201 samples there are fewer samples than the net's 320 weights.",
@@ -470,55 +508,6 @@ pub fn run(
     s.table(
         &PENDULUM_HEADER,
         &variant_rows(out, "samples", &samples, options.progress)?,
-    );
-    report.push(s);
-
-    let hidden: Vec<Variant> = [20usize, 40, 100]
-        .iter()
-        .map(|&h| {
-            let mut config = base.clone();
-            config.network.hidden = h;
-            Variant {
-                label: format!("{h} hidden"),
-                config,
-            }
-        })
-        .collect();
-    let mut s = Section::new("3. Number of hidden neurons (amplitude schedule)");
-    s.paragraph(format!(
-        "The default experiment's warm-started cycles (T0 = {:?}) with 20, 40 and 100 hidden units.",
-        base.excitation.amplitudes
-    ));
-    s.table(
-        &PENDULUM_HEADER,
-        &variant_rows(out, "hidden", &hidden, options.progress)?,
-    );
-    report.push(s);
-
-    let bias: Vec<Variant> = [false, true]
-        .iter()
-        .map(|&b| {
-            let mut config = base.clone();
-            config.network.output_bias = b;
-            Variant {
-                label: if b {
-                    "with output bias"
-                } else {
-                    "no output bias (thesis)"
-                }
-                .into(),
-                config,
-            }
-        })
-        .collect();
-    let mut s = Section::new("4. Bias on the output layer");
-    s.paragraph(
-        "The default experiment with and without an output bias. Without it, zero inputs give \
-         zero normalised output, which the thesis argues suits a body not moving freely in gravity.",
-    );
-    s.table(
-        &PENDULUM_HEADER,
-        &variant_rows(out, "bias", &bias, options.progress)?,
     );
     report.push(s);
 
@@ -553,13 +542,64 @@ pub fn run(
             })
         })
         .collect();
-    let mut s = Section::new("5. Type of input signal");
+    let mut s = Section::new("4. Type of input signal");
     s.paragraph("One training cycle with each excitation at the same peak amplitude; the same held-out test input.");
     s.table(
         &PENDULUM_HEADER,
         &variant_rows(out, "input", &inputs, options.progress)?,
     );
     report.push(s);
+
+    let hidden: Vec<Variant> = [20usize, 40, 100]
+        .iter()
+        .map(|&h| {
+            let mut config = base.clone();
+            config.network.hidden = h;
+            Variant {
+                label: format!("{h} hidden"),
+                config,
+            }
+        })
+        .collect();
+    let mut s = Section::new("5. Number of hidden neurons (amplitude schedule)");
+    s.paragraph(format!(
+        "The default experiment's warm-started cycles (T0 = {:?}) with 20, 40 and 100 hidden units.",
+        base.excitation.amplitudes
+    ));
+    s.table(
+        &PENDULUM_HEADER,
+        &variant_rows(out, "hidden", &hidden, options.progress)?,
+    );
+    report.push(s);
+
+    let bias: Vec<Variant> = [false, true]
+        .iter()
+        .map(|&b| {
+            let mut config = base.clone();
+            config.network.output_bias = b;
+            Variant {
+                label: if b {
+                    "with output bias"
+                } else {
+                    "no output bias (thesis)"
+                }
+                .into(),
+                config,
+            }
+        })
+        .collect();
+    let mut s = Section::new("6. Bias on the output layer");
+    s.paragraph(
+        "The default experiment with and without an output bias. Without it, zero inputs give \
+         zero normalised output, which the thesis argues suits a body not moving freely in gravity.",
+    );
+    s.table(
+        &PENDULUM_HEADER,
+        &variant_rows(out, "bias", &bias, options.progress)?,
+    );
+    report.push(s);
+
+    report.push(derivatives::section(base, out, options.progress)?);
 
     let mut s = Section::new("Run");
     s.paragraph(format!(

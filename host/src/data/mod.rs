@@ -1,25 +1,21 @@
 //! Pendulum data sets: time, input, `q = [α, β]`, `q̇`, `q̈` per sample, made by simulating a
 //! plant or read from a rig's log, with contiguous train/validation/test splits, optional
-//! measurement noise and encoder quantisation, and CSV import/export.
+//! measurement noise and encoder quantisation.
 //!
-//! # CSV format
-//!
-//! Lines starting with `#` are comments. The first other line is the header; each header
-//! cell is `name[unit]`, in any order, and columns with other names are ignored:
-//!
-//! ```text
-//! time[s],u[N*m],alpha[rad],beta[rad],alpha_rate[rad/s],beta_rate[rad/s],alpha_accel[rad/s^2],beta_accel[rad/s^2]
-//! ```
-//!
-//! `time`, `u`, `alpha` and `beta` are required; `u` is `[N*m]` (torque) or `[V]` (motor
-//! voltage). Angles are radians with `beta = 0` upright (see `neurocan_shared::plant::furuta`).
-//! Rates and accelerations may be missing: then they are derived by central differences
-//! (one-sided at the ends), rates from angles and accelerations from rates. Time must be
-//! strictly increasing. Every error names the line (1-based, counting comments) and the
-//! column (1-based, with its header name).
+//! - [`csv_file`]: the documented CSV format, both ways.
+//! - [`candump`]: a `candump -L` log of the CAN loop (`neurocan record`) as a trajectory.
+//! - [`derivative`]: rates and accelerations from measured angles (Savitzky–Golay).
+//! - [`recorded`]: a config's recorded data source, read as training records.
 
-use std::fmt::Write as _;
-use std::io::{BufRead, Write};
+pub mod candump;
+pub mod csv_file;
+pub mod derivative;
+pub mod recorded;
+
+pub use csv_file::{
+    hold_input, read_csv, read_csv_with, read_input_csv, write_csv, CsvError, Derive, HEADER,
+};
+pub use derivative::DerivativeFilter;
 
 use nalgebra::DMatrix;
 use neurocan_shared::plant::{Dynamics, FurutaPendulum, Integrator};
@@ -65,6 +61,11 @@ pub struct Trajectory {
     pub qd: Vec<[f64; 2]>,
     /// `[α̈, β̈]` (rad/s²).
     pub qdd: Vec<[f64; 2]>,
+    /// Whether the accelerations were derived from the angles by a symmetric filter: then
+    /// sample `k`'s acceleration is the mean of both sides of the input step at `t_k`, and
+    /// [`Self::identifier_samples`] pairs it with the mean input `(u_{k−1} + u_k)/2` (see
+    /// [`derivative`]). False for simulated and fully logged data.
+    pub derived: bool,
 }
 
 /// The three contiguous blocks of a data set.
@@ -117,6 +118,7 @@ impl Trajectory {
             q: self.q[start..end].to_vec(),
             qd: self.qd[start..end].to_vec(),
             qdd: self.qdd[start..end].to_vec(),
+            derived: self.derived,
         }
     }
 
@@ -136,11 +138,20 @@ impl Trajectory {
         })
     }
 
-    /// The identifier's samples: inputs `[u, α, β, α̇, β̇]`, targets `[α̈, β̈]`.
+    /// The identifier's samples: inputs `[u, α, β, α̇, β̇]`, targets `[α̈, β̈]`. With
+    /// [`Self::derived`] accelerations, `u` is the mean of the input before and after the
+    /// sample (the first sample keeps its own): the input the derived acceleration saw.
     pub fn identifier_samples(&self) -> Samples {
         let n = self.len();
+        let input = |k: usize| {
+            if self.derived && k > 0 {
+                0.5 * (self.input[k - 1] + self.input[k])
+            } else {
+                self.input[k]
+            }
+        };
         let inputs = DMatrix::from_fn(n, 5, |k, c| match c {
-            0 => self.input[k],
+            0 => input(k),
             1 | 2 => self.q[k][c - 1],
             _ => self.qd[k][c - 3],
         });
@@ -187,6 +198,7 @@ pub fn simulate<D: Dynamics<4>>(
         q: Vec::with_capacity(n),
         qd: Vec::with_capacity(n),
         qdd: Vec::with_capacity(n),
+        derived: false,
     };
     let mut x = x0;
     for (k, &u) in inputs.iter().enumerate() {
@@ -299,342 +311,6 @@ impl Measurement {
     }
 }
 
-/// Why a CSV cannot be read. Line and column numbers are 1-based.
-#[derive(Debug, Error, PartialEq)]
-pub enum CsvError {
-    /// No header line.
-    #[error("no header line (expected {})", HEADER)]
-    NoHeader,
-    /// A required column is absent.
-    #[error("line {line}: header has no `{name}` column (expected {})", HEADER)]
-    MissingColumn {
-        /// The header's line.
-        line: usize,
-        /// The missing column.
-        name: &'static str,
-    },
-    /// A header cell is not `name[unit]`, or has the wrong unit.
-    #[error("line {line} column {column}: `{cell}` has unit [{found}], expected [{expected}]")]
-    WrongUnit {
-        /// The header's line.
-        line: usize,
-        /// Column number.
-        column: usize,
-        /// The cell.
-        cell: String,
-        /// Unit found.
-        found: String,
-        /// Unit(s) accepted.
-        expected: &'static str,
-    },
-    /// A column appears twice.
-    #[error("line {line} column {column}: `{name}` appears twice")]
-    DuplicateColumn {
-        /// The header's line.
-        line: usize,
-        /// Column number of the second one.
-        column: usize,
-        /// Its name.
-        name: String,
-    },
-    /// A data row has the wrong number of cells.
-    #[error("line {line}: {found} cells, the header has {expected}")]
-    RowLength {
-        /// Line number.
-        line: usize,
-        /// Header cells.
-        expected: usize,
-        /// Cells found.
-        found: usize,
-    },
-    /// A cell is not a number.
-    #[error("line {line} column {column} ({name}): `{text}` is not a number")]
-    BadNumber {
-        /// Line number.
-        line: usize,
-        /// Column number.
-        column: usize,
-        /// Column name.
-        name: String,
-        /// The cell.
-        text: String,
-    },
-    /// A cell is NaN or infinite.
-    #[error("line {line} column {column} ({name}): value is not finite")]
-    NonFinite {
-        /// Line number.
-        line: usize,
-        /// Column number.
-        column: usize,
-        /// Column name.
-        name: String,
-    },
-    /// Time does not increase.
-    #[error("line {line} column {column} (time): {found} s does not follow {previous} s (time must increase)")]
-    NonMonotonicTime {
-        /// Line number.
-        line: usize,
-        /// Column number of `time`.
-        column: usize,
-        /// Previous time.
-        previous: f64,
-        /// This time.
-        found: f64,
-    },
-    /// Too few rows to differentiate.
-    #[error("{found} data rows; at least 3 are needed")]
-    TooShort {
-        /// Rows found.
-        found: usize,
-    },
-    /// Reading failed.
-    #[error("line {line}: {message}")]
-    Io {
-        /// Line number.
-        line: usize,
-        /// The I/O error.
-        message: String,
-    },
-}
-
-/// The documented header, as written by [`write_csv`] for a torque input.
-pub const HEADER: &str = "time[s],u[N*m],alpha[rad],beta[rad],alpha_rate[rad/s],beta_rate[rad/s],alpha_accel[rad/s^2],beta_accel[rad/s^2]";
-
-const COLUMNS: [(&str, &str); 8] = [
-    ("time", "s"),
-    ("u", "N*m or V"),
-    ("alpha", "rad"),
-    ("beta", "rad"),
-    ("alpha_rate", "rad/s"),
-    ("beta_rate", "rad/s"),
-    ("alpha_accel", "rad/s^2"),
-    ("beta_accel", "rad/s^2"),
-];
-
-/// Write a trajectory in the documented format.
-pub fn write_csv(t: &Trajectory, mut out: impl Write) -> std::io::Result<()> {
-    writeln!(
-        out,
-        "# NeuroCAN pendulum trajectory: angles in rad with beta = 0 upright, input held from each sample to the next"
-    )?;
-    let header = HEADER.replace("N*m", t.input_unit.header_unit());
-    writeln!(out, "{header}")?;
-    let mut line = String::new();
-    for k in 0..t.len() {
-        line.clear();
-        let cells = [
-            t.time[k],
-            t.input[k],
-            t.q[k][0],
-            t.q[k][1],
-            t.qd[k][0],
-            t.qd[k][1],
-            t.qdd[k][0],
-            t.qdd[k][1],
-        ];
-        for (i, v) in cells.iter().enumerate() {
-            if i > 0 {
-                line.push(',');
-            }
-            // `{}` prints the shortest text that reads back to the same f64.
-            let _ = write!(line, "{v}");
-        }
-        writeln!(out, "{line}")?;
-    }
-    Ok(())
-}
-
-fn central_difference(time: &[f64], values: &[f64]) -> Vec<f64> {
-    let n = values.len();
-    (0..n)
-        .map(|k| {
-            let (a, b) = match k {
-                0 => (0, 1),
-                _ if k == n - 1 => (n - 2, n - 1),
-                _ => (k - 1, k + 1),
-            };
-            (values[b] - values[a]) / (time[b] - time[a])
-        })
-        .collect()
-}
-
-/// The parsed numeric columns of a CSV in the documented format.
-struct Table {
-    index: [Option<usize>; 8],
-    unit: InputUnit,
-    rows: Vec<[Option<f64>; 8]>,
-}
-
-fn read_table(input: impl BufRead, required: usize) -> Result<Table, CsvError> {
-    let mut header: Option<(usize, Vec<String>)> = None;
-    let mut index = [None::<usize>; 8];
-    let mut unit = InputUnit::Torque;
-    let mut rows: Vec<[Option<f64>; 8]> = Vec::new();
-    let mut previous_time: Option<f64> = None;
-    for (number, line) in input.lines().enumerate() {
-        let line_no = number + 1;
-        let line = line.map_err(|e| CsvError::Io {
-            line: line_no,
-            message: e.to_string(),
-        })?;
-        let trimmed = line.trim();
-        if trimmed.is_empty() || trimmed.starts_with('#') {
-            continue;
-        }
-        let cells: Vec<&str> = trimmed.split(',').map(str::trim).collect();
-        let Some((_, names)) = &header else {
-            let mut names = Vec::with_capacity(cells.len());
-            for (c, cell) in cells.iter().enumerate() {
-                let (name, cell_unit) = match cell.split_once('[') {
-                    Some((n, rest)) => (n.trim(), rest.trim_end_matches(']').trim()),
-                    None => (cell.trim(), ""),
-                };
-                if let Some(slot) = COLUMNS.iter().position(|(n, _)| *n == name) {
-                    let expected = COLUMNS[slot].1;
-                    let ok = if slot == 1 {
-                        match cell_unit {
-                            "N*m" => {
-                                unit = InputUnit::Torque;
-                                true
-                            }
-                            "V" => {
-                                unit = InputUnit::Voltage;
-                                true
-                            }
-                            _ => false,
-                        }
-                    } else {
-                        cell_unit == expected
-                    };
-                    if !ok {
-                        return Err(CsvError::WrongUnit {
-                            line: line_no,
-                            column: c + 1,
-                            cell: (*cell).to_owned(),
-                            found: cell_unit.to_owned(),
-                            expected,
-                        });
-                    }
-                    if index[slot].is_some() {
-                        return Err(CsvError::DuplicateColumn {
-                            line: line_no,
-                            column: c + 1,
-                            name: name.to_owned(),
-                        });
-                    }
-                    index[slot] = Some(c);
-                }
-                names.push(name.to_owned());
-            }
-            for slot in 0..required {
-                if index[slot].is_none() {
-                    return Err(CsvError::MissingColumn {
-                        line: line_no,
-                        name: COLUMNS[slot].0,
-                    });
-                }
-            }
-            header = Some((line_no, names));
-            continue;
-        };
-        if cells.len() != names.len() {
-            return Err(CsvError::RowLength {
-                line: line_no,
-                expected: names.len(),
-                found: cells.len(),
-            });
-        }
-        let mut row = [None; 8];
-        for (slot, col) in index.iter().enumerate() {
-            let Some(c) = *col else { continue };
-            let text = cells[c];
-            let value: f64 = text.parse().map_err(|_| CsvError::BadNumber {
-                line: line_no,
-                column: c + 1,
-                name: names[c].clone(),
-                text: text.to_owned(),
-            })?;
-            if !value.is_finite() {
-                return Err(CsvError::NonFinite {
-                    line: line_no,
-                    column: c + 1,
-                    name: names[c].clone(),
-                });
-            }
-            row[slot] = Some(value);
-        }
-        let time = row[0].unwrap_or_default();
-        if let Some(prev) = previous_time {
-            if time <= prev {
-                return Err(CsvError::NonMonotonicTime {
-                    line: line_no,
-                    column: index[0].map_or(1, |c| c + 1),
-                    previous: prev,
-                    found: time,
-                });
-            }
-        }
-        previous_time = Some(time);
-        rows.push(row);
-    }
-    if header.is_none() {
-        return Err(CsvError::NoHeader);
-    }
-    if rows.len() < 3 {
-        return Err(CsvError::TooShort { found: rows.len() });
-    }
-    Ok(Table { index, unit, rows })
-}
-
-/// Read a trajectory in the documented format (see the module doc).
-pub fn read_csv(input: impl BufRead) -> Result<Trajectory, CsvError> {
-    let Table { index, unit, rows } = read_table(input, 4)?;
-    let column = |slot: usize| -> Option<Vec<f64>> {
-        index[slot].map(|_| rows.iter().map(|r| r[slot].unwrap_or_default()).collect())
-    };
-    let time = column(0).unwrap_or_default();
-    let input = column(1).unwrap_or_default();
-    let alpha = column(2).unwrap_or_default();
-    let beta = column(3).unwrap_or_default();
-    let alpha_rate = column(4).unwrap_or_else(|| central_difference(&time, &alpha));
-    let beta_rate = column(5).unwrap_or_else(|| central_difference(&time, &beta));
-    let alpha_accel = column(6).unwrap_or_else(|| central_difference(&time, &alpha_rate));
-    let beta_accel = column(7).unwrap_or_else(|| central_difference(&time, &beta_rate));
-    let pair = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| [*x, *y]).collect();
-    Ok(Trajectory {
-        q: pair(&alpha, &beta),
-        qd: pair(&alpha_rate, &beta_rate),
-        qdd: pair(&alpha_accel, &beta_accel),
-        time,
-        input,
-        input_unit: unit,
-    })
-}
-
-/// Read an input log: the `time[s]` and `u[N*m]` (or `u[V]`) columns of the documented
-/// format, other columns ignored. Returns `(time, u, unit)`.
-pub fn read_input_csv(input: impl BufRead) -> Result<(Vec<f64>, Vec<f64>, InputUnit), CsvError> {
-    let Table { unit, rows, .. } = read_table(input, 2)?;
-    let time = rows.iter().map(|r| r[0].unwrap_or_default()).collect();
-    let u = rows.iter().map(|r| r[1].unwrap_or_default()).collect();
-    Ok((time, u, unit))
-}
-
-/// Sample a logged input at `n` instants `k·dt` with zero-order hold (before the first
-/// logged time the first value holds).
-pub fn hold_input(time: &[f64], u: &[f64], n: usize, dt: f64) -> Vec<f64> {
-    let mut j = 0;
-    (0..n)
-        .map(|k| {
-            let t = k as f64 * dt;
-            while j + 1 < time.len() && time[j + 1] <= t + 1e-12 {
-                j += 1;
-            }
-            u.get(j).copied().unwrap_or_default()
-        })
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -700,6 +376,15 @@ mod tests {
             "{e}"
         );
         assert!(e.to_string().contains("[deg]"));
+        let e = read(&format!("{head}\n# a note, \"quoted\"\n0,0,0\n")).unwrap_err();
+        assert_eq!(
+            e,
+            CsvError::RowLength {
+                line: 4,
+                expected: 4,
+                found: 3
+            }
+        );
         let e = read(&format!("{head}0,0,0,0\n0.01,0,NaN,0\n")).unwrap_err();
         assert_eq!(
             e,

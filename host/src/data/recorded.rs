@@ -1,0 +1,189 @@
+//! A config's recorded data: identification from a rig's logs instead of a simulated plant.
+//!
+//! ```toml
+//! [data.recorded]
+//! format = "csv"                       # or "candump"
+//! files = ["run1.csv", "run2.csv"]     # one training cycle per file, in order (relative to the config)
+//! filter = { kind = "savitzky-golay", half_window = 15, order = 4 }   # the default; or { kind = "central-difference" }
+//! derive = "missing"                   # csv: derive rates only where a column is missing, or "always"
+//! node = 1                             # candump: the node whose loop was logged
+//! period = 0.01                        # candump: lockstep logs, sample k at k·period (default: the log's time stamps)
+//! ```
+//!
+//! Each file is one training cycle, split into the config's train/validation/test blocks.
+//! The input's unit must be the plant's: a `u[V]` column (or a log of a voltage-driven
+//! loop) given to a torque-driven plant is refused, naming the file and the column.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+use thiserror::Error;
+
+use super::candump::{read_log, CandumpError};
+use super::csv_file::{read_csv_with, CsvError, Derive};
+use super::{DerivativeFilter, InputUnit, Trajectory};
+use crate::can::dbc::{default_path, Database, DbcError};
+
+/// The log format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RecordedFormat {
+    /// The documented CSV format (`crate::data::csv_file`).
+    Csv,
+    /// A `candump -L` log of the CAN loop (`crate::data::candump`).
+    Candump,
+}
+
+/// When to derive rates and accelerations from a CSV's angles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum DeriveConfig {
+    /// Only for missing columns.
+    #[default]
+    Missing,
+    /// Always (logged rates are ignored).
+    Always,
+}
+
+/// The `[data.recorded]` table.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordedConfig {
+    /// The log format.
+    pub format: RecordedFormat,
+    /// One file per training cycle.
+    pub files: Vec<PathBuf>,
+    /// How rates and accelerations are derived from angles.
+    #[serde(default)]
+    pub filter: DerivativeFilter,
+    /// CSV: when to derive.
+    #[serde(default)]
+    pub derive: DeriveConfig,
+    /// candump: the node whose loop was logged.
+    #[serde(default = "default_node")]
+    pub node: u8,
+    /// candump: the sample period of a lockstep log (s).
+    #[serde(default)]
+    pub period: Option<f64>,
+}
+
+fn default_node() -> u8 {
+    1
+}
+
+/// Why recorded data cannot be used.
+#[derive(Debug, Error)]
+pub enum RecordedError {
+    /// A setting is wrong (the message names it).
+    #[error("[data.recorded] {0}")]
+    Config(String),
+    /// A file cannot be opened.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A CSV is not in the documented format.
+    #[error("{path}: {source}")]
+    Csv {
+        /// The file.
+        path: PathBuf,
+        /// The line, column and what is wrong.
+        source: CsvError,
+    },
+    /// A log cannot be read.
+    #[error(transparent)]
+    Candump(#[from] CandumpError),
+    /// The DBC cannot be read.
+    #[error(transparent)]
+    Dbc(#[from] DbcError),
+    /// The input's unit is not the plant's.
+    #[error("{path}: the input column is u[{found}] but the plant takes u[{expected}] ({why})")]
+    Unit {
+        /// The file.
+        path: PathBuf,
+        /// The unit in the file.
+        found: &'static str,
+        /// The plant's.
+        expected: &'static str,
+        /// What to change.
+        why: &'static str,
+    },
+}
+
+impl RecordedConfig {
+    /// Check the settings.
+    pub fn validate(&self) -> Result<(), RecordedError> {
+        if self.files.is_empty() {
+            return Err(RecordedError::Config("`files` names no file".into()));
+        }
+        self.filter.validate().map_err(RecordedError::Config)?;
+        if self.node > 15 {
+            return Err(RecordedError::Config(format!(
+                "`node` = {} is not a node id (0..=15)",
+                self.node
+            )));
+        }
+        if let Some(p) = self.period {
+            if !(p.is_finite() && p > 0.0) {
+                return Err(RecordedError::Config(format!(
+                    "`period` = {p} must be positive and finite (s)"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Read every file (paths relative to `base_dir`) for a plant whose input is `unit`.
+    pub fn load(
+        &self,
+        base_dir: &Path,
+        unit: InputUnit,
+    ) -> Result<Vec<(PathBuf, Trajectory)>, RecordedError> {
+        self.validate()?;
+        let db = match self.format {
+            RecordedFormat::Candump => Some(Database::load(default_path())?),
+            RecordedFormat::Csv => None,
+        };
+        let mut out = Vec::with_capacity(self.files.len());
+        for file in &self.files {
+            let path = base_dir.join(file);
+            let t = match (&db, self.format) {
+                (Some(db), _) => read_log(&path, db, self.node, unit, self.filter, self.period)?,
+                (None, _) => {
+                    let f = std::fs::File::open(&path).map_err(|source| RecordedError::Io {
+                        path: path.clone(),
+                        source,
+                    })?;
+                    let derive = match self.derive {
+                        DeriveConfig::Missing => Derive::Missing,
+                        DeriveConfig::Always => Derive::Always,
+                    };
+                    read_csv_with(std::io::BufReader::new(f), self.filter, derive).map_err(
+                        |source| RecordedError::Csv {
+                            path: path.clone(),
+                            source,
+                        },
+                    )?
+                }
+            };
+            if t.input_unit != unit {
+                return Err(RecordedError::Unit {
+                    path,
+                    found: t.input_unit.header_unit(),
+                    expected: unit.header_unit(),
+                    why: match unit {
+                        InputUnit::Torque => {
+                            "a voltage log needs `input = \"voltage\"` in the plant's parameter file"
+                        }
+                        InputUnit::Voltage => "the plant is voltage-driven; log the voltage",
+                    },
+                });
+            }
+            out.push((path, t));
+        }
+        Ok(out)
+    }
+}
