@@ -84,6 +84,14 @@ pub enum PipelineError {
     /// A plot failed.
     #[error(transparent)]
     Plot(#[from] plot::PlotError),
+    /// The run finished but failed its checks (see [`Warning`]); the report was written.
+    #[error("the run failed its checks ({}); see the banner of {report} (set `failures_expected = true` if this is expected)", failures.join("; "))]
+    Checks {
+        /// The report.
+        report: PathBuf,
+        /// Every fatal warning.
+        failures: Vec<String>,
+    },
     /// A later stage failed.
     #[error("stage {stage}: {message}")]
     Stage {
@@ -138,6 +146,9 @@ pub struct DataConfig {
     pub test_samples: usize,
     /// Noise and quantisation added to every record.
     pub measurement: Measurement,
+    /// Identify from a rig's logs instead of the simulated plant (see
+    /// `crate::data::recorded`); one training cycle per file.
+    pub recorded: Option<crate::data::recorded::RecordedConfig>,
 }
 
 impl Default for DataConfig {
@@ -150,6 +161,7 @@ impl Default for DataConfig {
             validation_samples: 150,
             test_samples: 150,
             measurement: Measurement::default(),
+            recorded: None,
         }
     }
 }
@@ -230,6 +242,50 @@ pub struct TrainingConfig {
     pub goal: f64,
     /// Divergence threshold (multiple of the initial loss).
     pub divergence_factor: f64,
+    /// Which model the identifier is trained as.
+    pub model: TrainingModel,
+    /// Epoch limit of each simulation-model training (`model` other than `prediction`).
+    pub simulation_epochs: usize,
+    /// What simulation-model training compares: `angles` (the measured coordinates, no
+    /// derivative filter involved: the choice for a rig's log) or `accelerations`.
+    pub simulation_fit: SimulationFit,
+}
+
+/// What simulation-model training compares with the data.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SimulationFit {
+    /// The model's angles with the measured angles.
+    Angles,
+    /// The net's accelerations at the model's states with the measured (or derived) ones.
+    Accelerations,
+}
+
+/// Which model the identifier is trained as (the thesis' Section II).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrainingModel {
+    /// Prediction (series-parallel) model on the measured states: the thesis' choice.
+    Prediction,
+    /// Simulation (parallel) model from the initial weights, no prediction training: the
+    /// thesis' Fig. 4 case (`crate::train::simulation`).
+    Simulation,
+    /// Each cycle trained as a prediction model, then refined as a simulation model on the
+    /// same training block.
+    PredictionThenSimulation,
+}
+
+impl TrainingModel {
+    /// A phrase for reports.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Self::Prediction => "as a prediction model",
+            Self::Simulation => "as a simulation model from the initial weights",
+            Self::PredictionThenSimulation => {
+                "as a prediction model, then refined as a simulation model"
+            }
+        }
+    }
 }
 
 impl Default for TrainingConfig {
@@ -243,6 +299,9 @@ impl Default for TrainingConfig {
             max_validation_fails: t.max_validation_fails,
             goal: t.goal,
             divergence_factor: t.divergence_factor,
+            model: TrainingModel::Prediction,
+            simulation_epochs: 50,
+            simulation_fit: SimulationFit::Angles,
         }
     }
 }
@@ -271,6 +330,10 @@ pub struct ExperimentConfig {
     pub control: toml::Table,
     /// Settings of the demos stage (`crate::demo::pipeline_stage`), kept raw for it to parse.
     pub demos: toml::Table,
+    /// Whether a run whose checks fail (every controller falls, a net with fewer training
+    /// samples than weights) is expected: then the report still carries the warning banner,
+    /// but `neurocan train` exits 0.
+    pub failures_expected: bool,
     /// Directory relative paths in the file are resolved against.
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -292,6 +355,7 @@ impl Default for ExperimentConfig {
             training: TrainingConfig::default(),
             control: toml::Table::new(),
             demos: toml::Table::new(),
+            failures_expected: false,
             base_dir: PathBuf::from("."),
             origin: "default config".into(),
         }
@@ -371,6 +435,9 @@ impl ExperimentConfig {
         d.measurement
             .validate()
             .map_err(|m| self.bad("data.measurement", m))?;
+        if let Some(r) = &d.recorded {
+            r.validate().map_err(|e| self.bad("data.recorded", e))?;
+        }
         if self.excitation.amplitudes.is_empty() {
             return Err(self.bad("excitation.amplitudes", "needs at least one training cycle"));
         }
@@ -402,6 +469,13 @@ impl ExperimentConfig {
         }
         if self.training.max_epochs == 0 {
             return Err(self.bad("training.max_epochs", "must be at least 1"));
+        }
+        if self.training.model != TrainingModel::Prediction && self.training.simulation_epochs == 0
+        {
+            return Err(self.bad(
+                "training.simulation_epochs",
+                "must be at least 1 when the model is trained as a simulation model",
+            ));
         }
         let options = self.train_options(Init::InputScaled, 0);
         let probe = identify::new_identifier(1, false);
@@ -452,12 +526,17 @@ impl ExperimentConfig {
 pub struct CycleResult {
     /// Cycle number, 1-based.
     pub cycle: usize,
-    /// Its `T0`.
+    /// Its `T0` (NaN for a recorded cycle).
     pub amplitude: f64,
+    /// Where its data come from: `T0 …` (simulated) or `recorded FILE`.
+    pub source: String,
     /// The record, split.
     pub data: Split,
-    /// The trainer's report.
+    /// The trainer's report (prediction-model training; zero epochs when the model is
+    /// trained as a simulation model only).
     pub report: TrainReport,
+    /// The simulation-model training, when the config asks for it.
+    pub simulation_training: Option<train::RunReport>,
     /// The net after the cycle.
     pub net: ReferenceMlp,
     /// Its model file.
@@ -505,6 +584,41 @@ pub struct Context {
     pub progress: bool,
     /// When the run started.
     pub started: Instant,
+    /// What the stages found wrong with the run, for the report's banner.
+    pub warnings: Vec<Warning>,
+}
+
+/// A finding a stage reports at the top of the report.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Warning {
+    /// The run failed its checks: `neurocan train` exits non-zero unless the config says
+    /// `failures_expected = true`.
+    pub fatal: bool,
+    /// What is wrong, in one sentence naming the stage and the figure.
+    pub message: String,
+}
+
+impl Context {
+    /// Record a warning (`fatal`: the run fails its checks).
+    pub fn warn(&mut self, fatal: bool, message: impl Into<String>) {
+        self.warnings.push(Warning {
+            fatal,
+            message: message.into(),
+        });
+    }
+
+    /// A fatal warning if a net with `weights` weights was trained on fewer samples.
+    pub fn check_samples(&mut self, net: &str, samples: usize, weights: usize) {
+        if samples < weights {
+            self.warn(
+                true,
+                format!(
+                    "{net} was trained on {samples} samples, fewer than its {weights} weights: \
+                     it is underdetermined and its fit says nothing"
+                ),
+            );
+        }
+    }
 }
 
 /// A pipeline stage.
@@ -528,6 +642,7 @@ pub fn run(
         let result = stage(&mut ctx);
         if let Err(e) = result {
             // Keep what was done: the report up to the failure, then the error.
+            ctx.warn(true, format!("the run stopped: {e}"));
             let mut s = Section::new("Stopped");
             s.paragraph(format!("The run stopped: {e}"));
             ctx.report.push(s);
@@ -536,6 +651,18 @@ pub fn run(
         }
     }
     ctx.finish()?;
+    let fatal: Vec<String> = ctx
+        .warnings
+        .iter()
+        .filter(|w| w.fatal)
+        .map(|w| w.message.clone())
+        .collect();
+    if !fatal.is_empty() && !ctx.config.failures_expected {
+        return Err(PipelineError::Checks {
+            report: ctx.out_dir.join("report.md"),
+            failures: fatal,
+        });
+    }
     Ok(ctx)
 }
 
@@ -573,6 +700,7 @@ impl Context {
             identification: None,
             progress,
             started: Instant::now(),
+            warnings: Vec::new(),
         })
     }
 
@@ -590,6 +718,17 @@ impl Context {
     }
 
     fn finish(&mut self) -> Result<(), PipelineError> {
+        self.report.banner = self
+            .warnings
+            .iter()
+            .map(|w| {
+                format!(
+                    "{}: {}",
+                    if w.fatal { "**Failed**" } else { "Warning" },
+                    w.message
+                )
+            })
+            .collect();
         let mut s = Section::new("Run");
         s.paragraph(format!(
             "Wall time of the whole run: {:.1} s.",
@@ -620,10 +759,10 @@ pub fn identify_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     Ok(())
 }
 
-fn provenance(ctx: &Context, cycle: usize, amplitude: f64, report: &TrainReport) -> String {
+fn provenance(ctx: &Context, cycle: usize, source: &str, report: &TrainReport) -> String {
     let c = &ctx.config;
     format!(
-        "neurocan {} identifier; plant {}; {} cycle {cycle} T0={amplitude}; {} samples at {} s; {}; seed {}; best epoch {}",
+        "neurocan {} identifier; plant {}; {} cycle {cycle} {source}; {} samples at {} s; {}; seed {}; best epoch {}",
         env!("CARGO_PKG_VERSION"),
         ctx.plant_description,
         c.excitation.signal.kind(),
@@ -654,26 +793,59 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
 
     let mut net = identify::new_identifier(config.network.hidden, config.network.output_bias);
     let mut cycles: Vec<CycleResult> = Vec::new();
-    for (index, &amplitude) in config.excitation.amplitudes.iter().enumerate() {
-        let cycle = index + 1;
-        let signal = config
-            .excitation
-            .signal
-            .with_amplitude(amplitude)
-            .with_seed(config.seed.wrapping_add(cycle as u64));
-        let input = signal
-            .sample(total, d.sample_period)
-            .map_err(|e| ctx_bad(&config, "excitation.signal", e))?;
-        let clean = data::simulate_plant(&ctx.plant, &ctx.integrator, d.x0, &input);
-        let measured = if d.measurement.is_clean() {
-            clean
-        } else {
-            Measurement {
-                seed: d.measurement.seed.wrapping_add(cycle as u64),
-                ..d.measurement
+    // Every cycle's record: simulated at each amplitude, or one recorded file each.
+    let records: Vec<(f64, String, Trajectory)> = match &d.recorded {
+        Some(recorded) => {
+            let unit = match ctx.plant.actuation() {
+                neurocan_shared::plant::furuta::Actuation::Torque => data::InputUnit::Torque,
+                neurocan_shared::plant::furuta::Actuation::Voltage => data::InputUnit::Voltage,
+            };
+            recorded
+                .load(&config.base_dir, unit)
+                .map_err(|e| PipelineError::Stage {
+                    stage: "identify",
+                    message: e.to_string(),
+                })?
+                .into_iter()
+                .map(|(path, t)| {
+                    let name = path.file_name().map_or_else(
+                        || path.display().to_string(),
+                        |n| n.to_string_lossy().into_owned(),
+                    );
+                    (f64::NAN, format!("recorded {name}"), t)
+                })
+                .collect()
+        }
+        None => {
+            let mut records = Vec::new();
+            for (index, &amplitude) in config.excitation.amplitudes.iter().enumerate() {
+                let cycle = index + 1;
+                let signal = config
+                    .excitation
+                    .signal
+                    .with_amplitude(amplitude)
+                    .with_seed(config.seed.wrapping_add(cycle as u64));
+                let input = signal
+                    .sample(total, d.sample_period)
+                    .map_err(|e| ctx_bad(&config, "excitation.signal", e))?;
+                let clean = data::simulate_plant(&ctx.plant, &ctx.integrator, d.x0, &input);
+                let measured = if d.measurement.is_clean() {
+                    clean
+                } else {
+                    Measurement {
+                        seed: d.measurement.seed.wrapping_add(cycle as u64),
+                        ..d.measurement
+                    }
+                    .apply(&clean)
+                };
+                records.push((amplitude, format!("T0 {}", num(amplitude)), measured));
             }
-            .apply(&clean)
-        };
+            records
+        }
+    };
+    let cycle_count = records.len();
+    for (index, (amplitude, source, measured)) in records.into_iter().enumerate() {
+        let cycle = index + 1;
         write_trajectory(&data_dir.join(format!("cycle-{cycle}.csv")), &measured)?;
         let split = if d.validation_samples + d.test_samples == 0 {
             Split {
@@ -687,6 +859,9 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
                 .map_err(|e| ctx_bad(&config, "data", e))?
         };
         let train_set = split.train.identifier_samples();
+        if index == 0 {
+            ctx.check_samples("the identifier", train_set.len(), net.parameter_count());
+        }
         let validation =
             (!split.validation.is_empty()).then(|| split.validation.identifier_samples());
         let init = if index == 0 {
@@ -694,17 +869,18 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         } else {
             Init::Keep
         };
-        let options = config.train_options(init, cycle);
+        let mut options = config.train_options(init, cycle);
+        if config.training.model == TrainingModel::Simulation {
+            // Initial weights only (the best of the seeded runs at epoch 0).
+            options.max_epochs = 0;
+        }
         let runs = if init == Init::Keep {
             1
         } else {
             options.restarts
         };
         let bar = ctx.progress_bar((options.max_epochs * runs) as u64);
-        bar.set_prefix(format!(
-            "cycle {cycle}/{}",
-            config.excitation.amplitudes.len()
-        ));
+        bar.set_prefix(format!("cycle {cycle}/{cycle_count}"));
         let report = train::train_with_progress(
             &mut net,
             &train_set,
@@ -717,7 +893,7 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
                     .validation_loss
                     .map_or(String::new(), |v| format!(" val {v:.3e}"));
                 bar.set_message(format!(
-                    "T0 {amplitude} run {}/{} loss {:.3e}{val}",
+                    "{source} run {}/{} loss {:.3e}{val}",
                     p.run + 1,
                     p.runs,
                     p.record.train_loss
@@ -726,11 +902,50 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         )
         .map_err(|source| PipelineError::Train { cycle, source })?;
         bar.finish_and_clear();
+        let simulation_training = if config.training.model == TrainingModel::Prediction {
+            None
+        } else {
+            let fitted = match config.training.simulation_fit {
+                SimulationFit::Angles => train::simulation::Fitted::Positions,
+                SimulationFit::Accelerations => train::simulation::Fitted::Derivatives,
+            };
+            let data = identify::simulation_data(&split.train, &ctx.integrator, fitted);
+            let validation = (!split.validation.is_empty())
+                .then(|| identify::simulation_data(&split.validation, &ctx.integrator, fitted));
+            let run = train::simulation::train_simulation(
+                &mut net,
+                &data,
+                validation.as_ref(),
+                &train::simulation::SimulationOptions {
+                    lm: match config.training.optimizer {
+                        train::Optimizer::LevenbergMarquardt(lm) => lm,
+                        _ => train::LmSettings::default(),
+                    },
+                    max_epochs: config.training.simulation_epochs,
+                    goal: config.training.goal,
+                    max_validation_fails: config.training.max_validation_fails,
+                    ..Default::default()
+                },
+            )
+            .map_err(|e| PipelineError::Stage {
+                stage: "identify",
+                message: e.to_string(),
+            })?;
+            if ctx.progress {
+                eprintln!(
+                    "cycle {cycle}: simulation-model training, {} epochs ({}), loss {}",
+                    run.history.len() - 1,
+                    run.stop,
+                    num(run.best_train_loss)
+                );
+            }
+            Some(run)
+        };
         let model_file = ctx.out_dir.join(format!("identifier-cycle-{cycle}.ncan"));
         let (firmware, bytes) = FirmwareIdentifier::from_reference(
             &net,
             &format!("furuta-identifier-cycle-{cycle}"),
-            &provenance(ctx, cycle, amplitude, &report),
+            &provenance(ctx, cycle, &source, &report),
         )?;
         write_file(&model_file, &bytes)?;
         if let Some(reason) = report.diverged() {
@@ -750,7 +965,7 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         let simulation = identify::simulation_test(&firmware, &test_plant, &ctx.integrator);
         if ctx.progress {
             eprintln!(
-                "cycle {cycle}: T0 {amplitude}, {} epochs ({}), val loss {}, simulation fit alpha {:.1}% beta {:.1}%",
+                "cycle {cycle}: {source}, {} epochs ({}), val loss {}, simulation fit alpha {:.1}% beta {:.1}%",
                 report.total_epochs(),
                 report.best().stop,
                 report.best().best_validation_loss.map_or("-".into(), num),
@@ -761,8 +976,10 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         cycles.push(CycleResult {
             cycle,
             amplitude,
+            source,
             data: split,
             report,
+            simulation_training,
             net: net.clone(),
             model_file,
             model_crc: firmware.crc,
@@ -776,7 +993,7 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         "furuta-identifier",
         &cycles
             .last()
-            .map(|c| provenance(ctx, c.cycle, c.amplitude, &c.report))
+            .map(|c| provenance(ctx, c.cycle, &c.source, &c.report))
             .unwrap_or_default(),
     )?;
     let model_path = ctx.out_dir.join("identifier.ncan");
@@ -845,6 +1062,30 @@ fn fmt_fit(f: &Fit) -> [String; 2] {
 fn identification_section(ctx: &Context, id: &Identification) -> Result<Section, PipelineError> {
     let c = &ctx.config;
     let mut s = Section::new("Identification of the rotary pendulum");
+    if let Some(r) = &c.data.recorded {
+        s.paragraph(format!(
+            "Training data: recorded, one cycle per file ({:?} format: {}); rates and \
+             accelerations from the angles by {:?}{}. The amplitudes below do not apply; the \
+             held-out simulation test still runs on the configured plant model.",
+            r.format,
+            r.files
+                .iter()
+                .map(|f| format!("`{}`", f.display()))
+                .collect::<Vec<_>>()
+                .join(", "),
+            r.filter,
+            match r.format {
+                crate::data::recorded::RecordedFormat::Csv => format!(" (derive: {:?})", r.derive),
+                crate::data::recorded::RecordedFormat::Candump => format!(
+                    ", node {}, {}",
+                    r.node,
+                    r.period.map_or("log time stamps".to_owned(), |p| format!(
+                        "sample period {p} s"
+                    ))
+                ),
+            }
+        ));
+    }
     s.paragraph(format!(
         "Plant: {}. Angles in rad, β = 0 upright; records start at x0 = {:?}. RK4 with {} \
          steps per {} s sample. Each training cycle excites the plant with the `{}` signal at \
@@ -868,7 +1109,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
     ));
     s.paragraph(format!(
         "Identifier: q̈ = n(u, α, β, α̇, β̇), {} tanh hidden units, {} output bias ({} weights), \
-         trained as a prediction model with {} (cycle 1: {} initial weights, best of {} \
+         trained {} with {} (cycle 1: {} initial weights, best of {} \
          seeded runs; later cycles warm-started), early stopping after {} validation failures, \
          at most {} epochs per run. Evaluation uses the firmware's f32 `Mlp` built from each \
          cycle's model file. The simulation model integrates the net's accelerations twice \
@@ -876,6 +1117,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         c.network.hidden,
         if c.network.output_bias { "with" } else { "no" },
         id.net.parameter_count(),
+        c.training.model.describe(),
         c.training.optimizer.name(),
         c.training.init,
         c.training.restarts,
@@ -894,7 +1136,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
             let swing = swing(&r.data.train);
             vec![
                 r.cycle.to_string(),
-                num(r.amplitude),
+                r.source.clone(),
                 format!("{:.2} / {:.2}", swing[0], swing[1]),
                 r.report.total_epochs().to_string(),
                 best.stop.to_string(),
@@ -918,7 +1160,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
     s.table(
         &[
             "cycle",
-            "T0",
+            "data (T0 in N·m or V)",
             "swing α / β (rad)",
             "epochs",
             "stop",
@@ -933,6 +1175,39 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         ],
         &rows,
     );
+    let simulation_rows: Vec<Vec<String>> = id
+        .cycles
+        .iter()
+        .filter_map(|r| {
+            r.simulation_training.as_ref().map(|run| {
+                vec![
+                    r.cycle.to_string(),
+                    (run.history.len() - 1).to_string(),
+                    run.stop.to_string(),
+                    num(run.history[0].train_loss),
+                    num(run.best_train_loss),
+                ]
+            })
+        })
+        .collect();
+    if !simulation_rows.is_empty() {
+        s.paragraph(format!(
+            "Simulation-model training (Levenberg–Marquardt through the model's own RK4 \
+             trajectory over each training block, exact sensitivities, at most {} epochs; the \
+             loss is the normalised acceleration error at the model's own states):",
+            c.training.simulation_epochs
+        ));
+        s.table(
+            &[
+                "cycle",
+                "epochs",
+                "stop",
+                "simulation loss before",
+                "simulation loss after",
+            ],
+            &simulation_rows,
+        );
+    }
     s.paragraph(
         "Swing: largest excursion of α and β from x0 in the training block. Losses are mean squared errors in normalised output units. Fit is \
          100·(1 − ‖y − ŷ‖/‖y − ȳ‖): 100 % is perfect, 0 % is no better than the mean. \
@@ -1070,7 +1345,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         .map(|r| {
             let tr = &r.data.train;
             (
-                format!("cycle {} (T0 {})", r.cycle, r.amplitude),
+                format!("cycle {} ({})", r.cycle, r.source),
                 tr.time.clone(),
                 tr.input.clone(),
                 tr.q.iter().map(|q| q[1]).collect(),

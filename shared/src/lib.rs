@@ -6,6 +6,7 @@
 //!
 //! - [`control`]: the control laws and their configurations (what a controller file carries).
 //! - [`golden`]: golden vector files (inputs, exact output bits) for bit-exact target checks.
+//! - [`kinematics`]: rotations, quaternions, Denavit–Hartenberg chains, planar arms.
 //! - [`model`]: the NeuroCAN model file (postcard, CRC-32), one format for every network kind.
 //! - [`plant`]: plant physics (Furuta pendulum, Appendix E plant, RK4), bit-identical f64.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
@@ -15,5 +16,6 @@
 pub mod can;
 pub mod control;
 pub mod golden;
+pub mod kinematics;
 pub mod model;
 pub mod plant;

@@ -17,10 +17,14 @@
 //! servo_frequency = 0.5   # Hz
 //! inverse_samples = 1500  # per inverse net
 //! max_epochs = 150        # LM epochs of the upright identifier and each inverse net
+//! delay = 0               # samples of sensor delay in the loop the controllers are for
+//! predictor = true        # with a delay: a predictor through the identified model in front
 //! ```
 //!
-//! The controllers command torque: a voltage-driven plant configuration is run torque-driven
-//! here. The control region of `StageSettings` is sized for the default `thesis-lab` plant.
+//! The controllers command the plant's input: a torque (N·m), or for a voltage-driven plant
+//! (`input = "voltage"` in its parameter file) the motor voltage (V), limited to the plant's
+//! `input_limit`. The control region and the upright records are sized for the plant by its
+//! pendulum's natural frequency ([`super::stage::rate_scale`]).
 //! [`experiment_settings`] is the one place the experiments' settings are derived from a
 //! config: the stage and the CAN tools' `--config` both call it.
 
@@ -54,6 +58,11 @@ pub struct ControlConfig {
     pub inverse_samples: usize,
     /// LM epochs of the upright identifier and of each inverse net.
     pub max_epochs: usize,
+    /// Samples of sensor delay in the loop the controllers are designed for (0 to 4).
+    pub delay: u8,
+    /// With a delay, put a delay predictor (through the upright identifier) in front of
+    /// every designed law.
+    pub predictor: bool,
 }
 
 impl Default for ControlConfig {
@@ -67,6 +76,8 @@ impl Default for ControlConfig {
             servo_frequency: e.servo_frequency,
             inverse_samples: StageSettings::default().samples,
             max_epochs: 150,
+            delay: 0,
+            predictor: true,
         }
     }
 }
@@ -107,6 +118,13 @@ impl ControlConfig {
         if config.max_epochs == 0 {
             return Err(stage_error("[control] max_epochs must be at least 1"));
         }
+        if config.delay > neurocan_shared::control::MAX_PREDICTED_DELAY {
+            return Err(stage_error(format!(
+                "[control] delay = {} exceeds the {} samples the loop and the predictor handle",
+                config.delay,
+                neurocan_shared::control::MAX_PREDICTED_DELAY
+            )));
+        }
         Ok(config)
     }
 }
@@ -122,10 +140,11 @@ pub fn experiment_settings(
     Ok(ExperimentSettings {
         period: integrator.sample_period(),
         substeps: integrator.substeps(),
-        torque_limit: control.torque_limit.unwrap_or(plant.params().max_torque),
+        torque_limit: control.torque_limit.unwrap_or(plant.input_limit()),
         start_deg: control.start_deg,
         servo_amplitude_deg: control.servo_amplitude_deg,
         servo_frequency: control.servo_frequency,
+        delay: control.delay,
         ..ExperimentSettings::default()
     })
 }
@@ -141,13 +160,14 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     bar.set_prefix("control");
     bar.set_message("upright identification");
     let params = *ctx.plant.params();
-    let plant = FurutaPendulum::new(params).map_err(stage_error)?;
+    let plant = ctx.plant;
     let mut settings = StageSettings {
         experiment: experiment_settings(&ctx.config, &plant)?,
-        ..StageSettings::default()
+        ..StageSettings::for_plant(&plant)
     };
     let torque_limit = settings.experiment.torque_limit;
     settings.samples = config.inverse_samples;
+    settings.predict_delay = config.predictor;
     settings.training.max_epochs = config.max_epochs;
     settings.training.seed = ctx.config.seed.wrapping_add(11);
     settings.seed = ctx.config.seed.wrapping_add(5);
@@ -159,11 +179,16 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
             ..UprightSettings::default().training
         },
         seed: ctx.config.seed.wrapping_add(17),
-        ..UprightSettings::default()
+        ..UprightSettings::for_plant(&plant)
     };
     let upright = identify_upright(&plant, &ctx.integrator, &upright_settings)
         .map_err(stage_error)?
         .ok_or_else(|| stage_error("the upright records are empty"))?;
+    ctx.check_samples(
+        "the upright identifier",
+        upright.train_samples,
+        upright.net.parameter_count(),
+    );
     let upright_model = IdentifiedModel::new(&upright.net)
         .ok_or_else(|| stage_error("upright identifier shape"))?;
     let truth = |x: &[f64; 4], u: f64| plant.accelerations(x, u);
@@ -177,22 +202,43 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         .map(|m| region_error(&m, &truth, &region, 2000, 1));
     bar.inc(1);
     bar.set_message("inverse nets, design, experiments");
+    let upright_file = upright.net.to_model_file(
+        "identifier_upright",
+        "identifier around upright: short open-loop records from near-upright states, LM",
+    );
     let stage = run_stage(
         &upright_model,
         Some(&upright_model.envelope()),
-        &params,
+        Some(&upright_file),
+        &plant,
         &settings,
     )
     .map_err(stage_error)?;
     bar.inc(1);
     bar.set_message("report");
-    let upright_file = upright.net.to_model_file(
-        "identifier_upright",
-        "identifier around upright: short open-loop records from near-upright states, LM",
-    );
-    let path = ctx.out_dir.join("identifier_upright.ncan");
+    for (net, training) in [("n_u", &stage.n_u_training), ("n_CR", &stage.n_cr_training)] {
+        ctx.check_samples(net, settings.samples, training.net.parameter_count());
+    }
+    let held = |experiment| {
+        stage
+            .rows
+            .iter()
+            .any(|r| r.case == "nominal" && r.experiment == experiment && r.metrics.stayed_up)
+    };
+    for experiment in super::experiment::Experiment::ALL {
+        if !held(experiment) {
+            ctx.warn(
+                true,
+                format!(
+                    "control: every controller lets the pendulum fall in the nominal {} run",
+                    experiment.name()
+                ),
+            );
+        }
+    }
+    let path = ctx.out_dir.join(super::deploy::MODEL_FILE);
     let bytes = upright_file.to_bytes().map_err(stage_error)?;
-    std::fs::write(&path, bytes).map_err(|source| PipelineError::Io {
+    crate::fs::write_atomic(&path, &bytes).map_err(|source| PipelineError::Io {
         path: path.clone(),
         source,
     })?;
@@ -205,11 +251,12 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         plant: PlantEntry {
             description: ctx.plant_description.clone(),
             params,
-            actuation: neurocan_shared::plant::furuta::Actuation::Torque,
+            actuation: plant.actuation(),
         },
     };
     let mut section = write_control_outputs(
         &stage,
+        Some(&upright_file),
         &settings.experiment,
         &context,
         &ctx.out_dir,

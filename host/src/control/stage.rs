@@ -13,9 +13,9 @@
 //! 4. Run the setpoint and servo experiments, nominal and perturbed.
 
 use nalgebra::{SMatrix, SVector};
-use neurocan_firmware::control::{LqrConfig, NctcConfig, PdConfig, SafeLaw};
+use neurocan_firmware::control::{LqrConfig, ModelNet, NctcConfig, PdConfig, Predictor, SafeLaw};
 use neurocan_shared::model::ModelFile;
-use neurocan_shared::plant::FurutaParams;
+use neurocan_shared::plant::FurutaPendulum;
 use thiserror::Error;
 
 use super::design::{
@@ -79,6 +79,12 @@ pub struct StageSettings {
     pub arm_grid: Vec<([f64; 4], f64)>,
     /// Which law the NCTCs fall back on.
     pub fallback_to_lqr: bool,
+    /// With a nominal delay (`experiment.delay > 0`) and an identified model, put a delay
+    /// predictor in front of every designed law.
+    pub predict_delay: bool,
+    /// NCTC+LQR-arm candidates that place the feedback-linearised loop's poles at the
+    /// chosen LQR loop's, `z → z^speed` (1: the LQR's own; 2: every time constant halved).
+    pub pole_speeds: Vec<f64>,
 }
 
 impl Default for StageSettings {
@@ -129,7 +135,37 @@ impl Default for StageSettings {
                 })
                 .collect(),
             fallback_to_lqr: true,
+            predict_delay: true,
+            pole_speeds: vec![0.7, 0.8, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 3.0],
         }
+    }
+}
+
+/// How fast `plant`'s pendulum falls compared with the `thesis-lab` pendulum's: the ratio of
+/// their upright instability rates `√(m_p g l_c / J_p)`. The control region's and the upright
+/// records' rates are stated for `thesis-lab` and scaled by it (1 for `thesis-lab` itself).
+pub fn rate_scale(plant: &FurutaPendulum) -> f64 {
+    let rate = |p: &neurocan_shared::plant::FurutaParams| {
+        (p.pendulum_mass * p.gravity * p.pendulum_com / p.jp()).sqrt()
+    };
+    let reference = rate(&neurocan_shared::plant::furuta::THESIS_LAB);
+    let scale = rate(plant.params()) / reference;
+    if scale.is_finite() && scale > 0.0 {
+        scale
+    } else {
+        1.0
+    }
+}
+
+impl StageSettings {
+    /// The defaults with the control region's rates scaled to `plant` ([`rate_scale`]).
+    pub fn for_plant(plant: &FurutaPendulum) -> Self {
+        let mut s = Self::default();
+        let k = rate_scale(plant);
+        for range in &mut s.region[3..] {
+            *range = (range.0 * k, range.1 * k);
+        }
+        s
     }
 }
 
@@ -173,6 +209,84 @@ pub struct ControlStage {
     pub traces: Vec<(Experiment, ControllerId, Trace)>,
     /// The sample box actually used.
     pub sample_box: SampleBox,
+    /// Per law, the largest initial pendulum angle (deg) it catches from and then holds with
+    /// the arm still ([`recoverable_angle`]); `None` if not even the smallest tried.
+    pub recoverable: Vec<(ControllerId, Option<f64>)>,
+    /// Every law with 0, 1 and 2 samples of delay, without and (if there is a model) with
+    /// the delay predictor ([`DELAY_STUDY`]).
+    pub delay_rows: Vec<DelayRow>,
+}
+
+/// The delays of the delay study (samples).
+pub const DELAY_STUDY: [u8; 3] = [0, 1, 2];
+
+/// One run of the delay study.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DelayRow {
+    /// Experiment.
+    pub experiment: Experiment,
+    /// Law.
+    pub controller: ControllerId,
+    /// Samples of sensor delay.
+    pub delay: u8,
+    /// Whether the delay predictor ran in front of the law.
+    pub predicted: bool,
+    /// The run's metrics.
+    pub metrics: Metrics,
+}
+
+/// Largest start angle tried (deg).
+pub const MAX_START_DEG: f64 = 85.0;
+
+/// Whether a setpoint run counts as caught and held: up the whole run, settled to 1°, and
+/// the arm still (|mean α̇| over the second half below 0.3 rad/s).
+pub fn caught_and_held(m: &Metrics) -> bool {
+    m.stayed_up && m.settling_time.is_some() && m.arm_drift < 0.3
+}
+
+/// The largest initial pendulum angle (deg) from which controller `id` of `set` catches the
+/// pendulum and holds it with the arm still ([`caught_and_held`]) on `plant`: a scan in 5°
+/// steps from 5° to [`MAX_START_DEG`] up to the first angle that fails, refined by bisection
+/// to 0.5° between the last success and that failure. Every smaller angle of the scan was
+/// caught too; angles between scan points are assumed to behave like their neighbours.
+pub fn recoverable_angle(
+    set: &ControllerSet,
+    id: ControllerId,
+    plant: &Plant,
+    settings: &ExperimentSettings,
+) -> Result<Option<f64>, ExperimentError> {
+    let caught = |deg: f64| -> Result<bool, ExperimentError> {
+        let s = ExperimentSettings {
+            start_deg: deg,
+            ..*settings
+        };
+        let trace = set.run(id, plant, Experiment::Setpoint, &Case::nominal(), &s)?;
+        Ok(caught_and_held(&metrics(&trace)))
+    };
+    let mut good: Option<f64> = None;
+    let mut bad: Option<f64> = None;
+    let mut deg = 5.0;
+    while deg <= MAX_START_DEG {
+        if caught(deg)? {
+            good = Some(deg);
+        } else {
+            bad = Some(deg);
+            break;
+        }
+        deg += 5.0;
+    }
+    let (Some(mut lo), Some(mut hi)) = (good, bad) else {
+        return Ok(good);
+    };
+    while hi - lo > 0.5 {
+        let mid = 0.5 * (lo + hi);
+        if caught(mid)? {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    Ok(Some(lo))
 }
 
 fn diag(w: [f64; 4]) -> SMatrix<f64, 4, 4> {
@@ -180,13 +294,32 @@ fn diag(w: [f64; 4]) -> SMatrix<f64, 4, 4> {
 }
 
 /// Run the stage. `identified` is the identification model, `envelope` its training
-/// envelope on `[u, α, β, α̇, β̇]` if known; `params` is the plant the experiments run on.
+/// envelope on `[u, α, β, α̇, β̇]` if known; `plant` is the plant the experiments run on
+/// (its parameters and actuation).
 pub fn run_stage(
     identified: &impl AccelerationModel,
     envelope: Option<&SampleBox>,
-    params: &FurutaParams,
+    model_file: Option<&ModelFile>,
+    plant: &FurutaPendulum,
     settings: &StageSettings,
 ) -> Result<ControlStage, StageError> {
+    let model = model_file
+        .map(|f| {
+            let bytes = f.to_bytes().map_err(|e| InverseError::Export {
+                net: "identified model",
+                message: e.to_string(),
+            })?;
+            let view =
+                neurocan_shared::model::decode(&bytes).map_err(|e| InverseError::Export {
+                    net: "identified model",
+                    message: e.to_string(),
+                })?;
+            ModelNet::from_model(&view).map_err(|e| InverseError::Export {
+                net: "identified model",
+                message: e.to_string(),
+            })
+        })
+        .transpose()?;
     let ex = &settings.experiment;
     let (period, limit) = (ex.period, ex.torque_limit);
     // 1. Linearisation and LQR.
@@ -248,7 +381,14 @@ pub fn run_stage(
     };
     // 3. Tuning on the nominal setpoint, every controller by the same score.
     let nominal = Case::nominal();
-    let plant = Plant::new(*params, period, ex.substeps, &nominal.name)?;
+    let pendulum = plant;
+    let plant = Plant::with_actuation(
+        *pendulum.params(),
+        pendulum.actuation(),
+        period,
+        ex.substeps,
+        &nominal.name,
+    )?;
     let score = |m: &Metrics| {
         (
             if m.inside_envelope && m.stayed_up {
@@ -327,6 +467,9 @@ pub fn run_stage(
         nctc_arm,
         n_cr,
         n_u,
+        predictor: (settings.predict_delay && ex.delay > 0 && model.is_some())
+            .then_some(Predictor { delay: ex.delay }),
+        model,
     };
     let mut tuning = Vec::new();
     // LQR weights first: the NCTCs fall back on the chosen LQR.
@@ -375,6 +518,32 @@ pub fn run_stage(
             best_arm = Some(m);
             set.nctc_arm = config;
             arm_lqr = design;
+        }
+    }
+    // The LQR's own closed loop, made exact by the nets: arm feedback that gives the
+    // feedback-linearised loop the LQR loop's poles, and faster variants of them.
+    let lqr_poles = linear
+        .discretise(period)
+        .map(|d| super::design::poles(&d.closed_loop(&lqr.gains)))
+        .unwrap_or_default();
+    for speed in &settings.pole_speeds {
+        let Some(config) = super::design::nctc_placed_gains(
+            &virtual_model,
+            &lqr_poles,
+            *speed,
+            limits,
+            period,
+            limit,
+            fallback,
+        ) else {
+            continue;
+        };
+        let mut trial = set.clone();
+        trial.nctc_arm = config;
+        let m = setpoint(&trial, ControllerId::NctcArm)?;
+        if better(&m, best_arm.as_ref()) {
+            best_arm = Some(m);
+            set.nctc_arm = config;
         }
     }
     if let Some(m) = best_arm {
@@ -430,9 +599,35 @@ pub fn run_stage(
             ));
         }
     }
-    let mut cases = vec![nominal];
+    let mut cases = vec![nominal.clone()];
     cases.extend(Case::robustness(ex));
-    let rows = run_experiments(&set, &ControllerId::ALL, params, &cases, ex)?;
+    let rows = run_experiments(&set, &ControllerId::ALL, pendulum, &cases, ex)?;
+    let recoverable = ControllerId::ALL
+        .iter()
+        .map(|&id| Ok((id, recoverable_angle(&set, id, &plant, ex)?)))
+        .collect::<Result<Vec<_>, ExperimentError>>()?;
+    let mut delay_rows = Vec::new();
+    for delay in DELAY_STUDY {
+        for predicted in [false, true] {
+            if predicted && (delay == 0 || set.model.is_none()) {
+                continue;
+            }
+            let s = ExperimentSettings { delay, ..*ex };
+            let predictor = predicted.then_some(Predictor { delay });
+            for experiment in Experiment::ALL {
+                for id in ControllerId::ALL {
+                    let trace = set.run_with(id, predictor, &plant, experiment, &nominal, &s)?;
+                    delay_rows.push(DelayRow {
+                        experiment,
+                        controller: id,
+                        delay,
+                        predicted,
+                        metrics: metrics(&trace),
+                    });
+                }
+            }
+        }
+    }
     Ok(ControlStage {
         set,
         n_u_file,
@@ -447,6 +642,8 @@ pub fn run_stage(
         rows,
         traces,
         sample_box,
+        recoverable,
+        delay_rows,
     })
 }
 

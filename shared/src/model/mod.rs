@@ -41,6 +41,10 @@
 //! A consumer that needs more (a kind, sizes, activations) checks the [`ModelView`] and
 //! reports [`DecodeError::WrongKind`], [`DecodeError::ShapeMismatch`] or
 //! [`DecodeError::UnsupportedActivation`], naming what it expected and what it found.
+//!
+//! The network family's kinds (perceptron, linear neuron, RBF, echo state, SOM, competitive,
+//! growing neural gas) have their own layout, parameter and weight rules, checked last by
+//! [`kinds`] (errors [`DecodeError::Kind`]); their parameters have names ([`param_specs`]).
 
 use core::fmt;
 
@@ -48,6 +52,8 @@ use heapless::Vec;
 use serde::{Deserialize, Serialize};
 
 use crate::control::ConfigError;
+pub mod kinds;
+pub use kinds::{param_specs, KindError, ParamRange, ParamSpec};
 
 /// The first four bytes of every model file.
 pub const MAGIC: [u8; 4] = *b"NCAN";
@@ -57,8 +63,9 @@ pub const FORMAT_VERSION: u16 = 1;
 pub const PREFIX_LEN: usize = 10;
 /// Bytes of the trailing CRC.
 pub const CRC_LEN: usize = 4;
-/// Largest number of network inputs or outputs a model file can describe.
-pub const MAX_IO: usize = 16;
+/// Largest number of network inputs or outputs a model file can describe (64: the units of
+/// a competitive layer or the nodes of a growing neural gas are its outputs).
+pub const MAX_IO: usize = 64;
 /// Largest number of layers a model file can describe.
 pub const MAX_LAYERS: usize = 4;
 /// Largest number of kind-specific scalar parameters.
@@ -557,6 +564,8 @@ pub enum DecodeError {
     },
     /// The controller file's configuration is refused (which rule, which field).
     BadController(ConfigError),
+    /// The file breaks its kind's layout, parameter or weight rules (see [`kinds`]).
+    Kind(KindError),
 }
 
 impl fmt::Display for DecodeError {
@@ -621,6 +630,7 @@ impl fmt::Display for DecodeError {
                 write!(f, "a {found} model, not a controller file")
             }
             Self::BadController(e) => write!(f, "controller configuration: {e}"),
+            Self::Kind(e) => e.fmt(f),
         }
     }
 }
@@ -777,6 +787,7 @@ pub fn decode(bytes: &[u8]) -> Result<ModelView<'_>, DecodeError> {
     let weights = WeightsView { bytes: raw };
     header.validate()?;
     validate_weights(&header, weights.iter())?;
+    kinds::validate(&header, &weights)?;
     Ok(ModelView {
         header,
         weights,
@@ -803,6 +814,7 @@ pub fn encode(
 ) -> Result<usize, EncodeError> {
     header.validate().map_err(EncodeError::Invalid)?;
     validate_weights(header, weights.iter().copied()).map_err(EncodeError::Invalid)?;
+    kinds::validate(header, weights).map_err(EncodeError::Invalid)?;
     let total = encoded_len(header, weights.len())?;
     if total > MAX_FILE_LEN {
         return Err(EncodeError::TooLarge {
@@ -855,6 +867,7 @@ fn frame(out: &mut [u8], body_end: usize) -> Result<usize, EncodeError> {
 }
 
 pub mod controller;
+pub mod movement_primitive;
 
 #[cfg(feature = "std")]
 mod owned;

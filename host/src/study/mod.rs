@@ -1,14 +1,19 @@
 //! `neurocan study`: the comparisons of the thesis' Appendix E, as Markdown tables.
 //!
+//! The thesis' order:
+//!
 //! 1. **Optimiser and initial weights** on the first-order plant (`q̇ = n(u, q)`, 5 hidden
 //!    units, prediction model): Levenberg–Marquardt, steepest descent and momentum, each from
 //!    input-scaled and Nguyen–Widrow weights, over several seeds.
-//! 2. **Number of samples** (201 / 601 / 1001) for the 5-40-2 pendulum identifier, one
+//! 2. **Prediction or simulation model** ([`prediction_vs_simulation`], the thesis' Fig. 4):
+//!    one hidden neuron, both trainings from the same initial weights; then the pendulum
+//!    identifier trained each way (`training.model`), one cycle at `T0` = 4.
+//! 3. **Number of samples** (201 / 601 / 1001) for the 5-40-2 pendulum identifier, one
 //!    training cycle at `T0` = 4.
-//! 3. **Number of hidden neurons** (20 / 40 / 100) with the full warm-started amplitude
+//! 4. **Input signal**: thesis torque, multisine, chirp and APRBS of the same peak, one cycle.
+//! 5. **Number of hidden neurons** (20 / 40 / 100) with the full warm-started amplitude
 //!    schedule of the default experiment.
-//! 4. **Output bias**: the default experiment with and without a bias on the output layer.
-//! 5. **Input signal**: thesis torque, multisine, chirp and APRBS of the same peak, one cycle.
+//! 6. **Output bias**: the default experiment with and without a bias on the output layer.
 //!
 //! The pendulum studies run the identification stage of [`crate::pipeline`] on variants of
 //! the default config (each in its own folder under `study/`), so they are evaluated exactly
@@ -21,7 +26,12 @@ use indicatif::{ProgressBar, ProgressDrawTarget};
 use nalgebra::DMatrix;
 use neurocan_shared::plant::{Dynamics, FirstOrderPlant, Integrator};
 
-use crate::pipeline::{self, Context, ExperimentConfig, Identification, PipelineError};
+pub mod derivatives;
+pub mod prediction_vs_simulation;
+
+use crate::pipeline::{
+    self, Context, ExperimentConfig, Identification, PipelineError, TrainingModel,
+};
 use crate::reference::ReferenceMlp;
 use crate::report::plot::{self, Panel, Series};
 use crate::report::{num, Report, Section};
@@ -52,15 +62,16 @@ impl Default for StudyOptions {
     }
 }
 
-struct FirstOrderNet<'a>(&'a ReferenceMlp);
+/// A model `q̇ = f(u, q)` of the first-order plant, integrated like the plant.
+struct FirstOrderModel<F>(F);
 
-impl Dynamics<1> for FirstOrderNet<'_> {
+impl<F: Fn(f64, f64) -> f64> Dynamics<1> for FirstOrderModel<F> {
     fn derivative(&self, x: &[f64; 1], u: f64) -> [f64; 1] {
-        [self.0.predict(&[u, x[0]])[0]]
+        [(self.0)(u, x[0])]
     }
 }
 
-/// `(time, u, q, q̇)` of the first-order plant under `input`.
+/// `(q, q̇)` of the first-order plant under `input`.
 fn first_order_record(input: &[f64], integrator: &Integrator) -> (Vec<f64>, Vec<f64>) {
     let plant = FirstOrderPlant::THESIS;
     let mut x = [0.0];
@@ -82,7 +93,71 @@ fn first_order_samples(input: &[f64], q: &[f64], rate: &[f64]) -> Samples {
     }
 }
 
-fn fit_percent(reference: &[f64], estimate: &[f64]) -> f64 {
+/// Study 1's data on the Appendix E plant: samples `(u, q) → q̇`.
+pub struct AppendixE {
+    /// Training samples (thesis torque, 501 samples, T0 = 0.01 s).
+    pub train: Samples,
+    /// Validation samples (another thesis torque, 150 samples).
+    pub valid: Samples,
+    /// The held-out multisine input (301 samples).
+    pub test_input: Vec<f64>,
+    /// The plant's `q` under it.
+    pub test_q: Vec<f64>,
+    /// The plant's `q̇` under it.
+    pub test_rate: Vec<f64>,
+}
+
+impl Default for AppendixE {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl AppendixE {
+    /// The setting of study 1.
+    pub fn new() -> Self {
+        let integrator = Integrator::DEFAULT;
+        let train_input = Signal::thesis(1.0, 7).sample(501, 0.01).unwrap_or_default();
+        let valid_input = Signal::thesis(1.0, 8).sample(150, 0.01).unwrap_or_default();
+        let test_input = Signal::Multisine {
+            amplitude: 1.0,
+            f_min: 0.1,
+            f_max: 1.5,
+            components: 6,
+            seed: 9,
+        }
+        .sample(301, 0.01)
+        .unwrap_or_default();
+        let (q, rate) = first_order_record(&train_input, &integrator);
+        let (vq, vrate) = first_order_record(&valid_input, &integrator);
+        let (test_q, test_rate) = first_order_record(&test_input, &integrator);
+        Self {
+            train: first_order_samples(&train_input, &q, &rate),
+            valid: first_order_samples(&valid_input, &vq, &vrate),
+            test_input,
+            test_q,
+            test_rate,
+        }
+    }
+
+    /// The simulation model: `q` from integrating `rate(u, q)` under the test input.
+    pub fn simulate(&self, rate: impl Fn(f64, f64) -> f64) -> Vec<f64> {
+        let integrator = Integrator::DEFAULT;
+        let model = FirstOrderModel(rate);
+        let mut x = [0.0];
+        self.test_input
+            .iter()
+            .map(|&u| {
+                let q = x[0];
+                x = integrator.step(&model, &x, u);
+                q
+            })
+            .collect()
+    }
+}
+
+/// The fit in percent of `estimate` to `reference`: `100 (1 − ‖r − e‖ / ‖r − mean(r)‖)`.
+pub fn fit_percent(reference: &[f64], estimate: &[f64]) -> f64 {
     let n = reference.len().min(estimate.len());
     if n == 0 {
         return f64::NAN;
@@ -148,23 +223,8 @@ type Curve = (String, Vec<f64>, Vec<f64>);
 pub fn optimiser_comparison(
     options: &StudyOptions,
 ) -> Result<(Vec<OptimiserResult>, Vec<Curve>), PipelineError> {
-    let integrator = Integrator::DEFAULT;
-    let train_input = Signal::thesis(1.0, 7).sample(501, 0.01).unwrap_or_default();
-    let valid_input = Signal::thesis(1.0, 8).sample(150, 0.01).unwrap_or_default();
-    let test_input = Signal::Multisine {
-        amplitude: 1.0,
-        f_min: 0.1,
-        f_max: 1.5,
-        components: 6,
-        seed: 9,
-    }
-    .sample(301, 0.01)
-    .unwrap_or_default();
-    let (q, rate) = first_order_record(&train_input, &integrator);
-    let train_set = first_order_samples(&train_input, &q, &rate);
-    let (vq, vrate) = first_order_record(&valid_input, &integrator);
-    let valid_set = first_order_samples(&valid_input, &vq, &vrate);
-    let (test_q, _) = first_order_record(&test_input, &integrator);
+    let data = AppendixE::new();
+    let (train_set, valid_set) = (&data.train, &data.valid);
     let methods = [
         (
             Optimizer::LevenbergMarquardt(LmSettings::default()),
@@ -207,7 +267,7 @@ pub fn optimiser_comparison(
                     ..TrainOptions::default()
                 };
                 let started = Instant::now();
-                let report = train::train(&mut net, &train_set, Some(&valid_set), &opts)
+                let report = train::train(&mut net, train_set, Some(valid_set), &opts)
                     .map_err(|source| PipelineError::Train { cycle: 0, source })?;
                 times.push(started.elapsed().as_secs_f64());
                 let h = &report.best().history;
@@ -216,16 +276,8 @@ pub fn optimiser_comparison(
                 at10.push(loss_at(10));
                 at100.push(loss_at(100));
                 fin.push(report.best().best_train_loss);
-                let mut x = [0.0];
-                let sim: Vec<f64> = test_input
-                    .iter()
-                    .map(|&u| {
-                        let q = x[0];
-                        x = integrator.step(&FirstOrderNet(&net), &x, u);
-                        q
-                    })
-                    .collect();
-                fits.push(fit_percent(&test_q, &sim));
+                let sim = data.simulate(|u, q| net.predict(&[u, q])[0]);
+                fits.push(fit_percent(&data.test_q, &sim));
                 if seed == 0 {
                     curves.push((
                         format!("{} / {}", optimizer.name(), init),
@@ -416,11 +468,39 @@ pub fn run(
         f(&mut config);
         Variant { label, config }
     };
+    let mut s = prediction_vs_simulation::section(out, options)?;
+    let models: Vec<Variant> = [
+        TrainingModel::Prediction,
+        TrainingModel::Simulation,
+        TrainingModel::PredictionThenSimulation,
+    ]
+    .iter()
+    .map(|&m| {
+        let mut v = single(format!("trained {}", m.describe()), &|c| {
+            c.training.model = m;
+            // One seeded run, so every variant starts from the same initial weights.
+            c.training.restarts = 1;
+        });
+        v.label = format!("trained {}", m.describe());
+        v
+    })
+    .collect();
+    s.paragraph(
+        "The pendulum identifier (5-40-2) trained each way from the same initial weights, one \
+         cycle at T0 = 4 (`training.model`; simulation-model training runs at most \
+         `training.simulation_epochs` epochs over the training block):",
+    );
+    s.table(
+        &PENDULUM_HEADER,
+        &variant_rows(out, "model", &models, options.progress)?,
+    );
+    report.push(s);
+
     let samples: Vec<Variant> = [201usize, 601, 1001]
         .iter()
         .map(|&n| single(format!("{n} samples"), &|c| c.data.train_samples = n))
         .collect();
-    let mut s = Section::new("2. Number of samples (5-40-2 identifier)");
+    let mut s = Section::new("3. Number of samples (5-40-2 identifier)");
     s.paragraph(
         "One training cycle at T0 = 4 with N training samples (then 150 validation and 150 test). \
          With 201 samples there are fewer samples than the net's 320 weights.",
@@ -428,55 +508,6 @@ pub fn run(
     s.table(
         &PENDULUM_HEADER,
         &variant_rows(out, "samples", &samples, options.progress)?,
-    );
-    report.push(s);
-
-    let hidden: Vec<Variant> = [20usize, 40, 100]
-        .iter()
-        .map(|&h| {
-            let mut config = base.clone();
-            config.network.hidden = h;
-            Variant {
-                label: format!("{h} hidden"),
-                config,
-            }
-        })
-        .collect();
-    let mut s = Section::new("3. Number of hidden neurons (amplitude schedule)");
-    s.paragraph(format!(
-        "The default experiment's warm-started cycles (T0 = {:?}) with 20, 40 and 100 hidden units.",
-        base.excitation.amplitudes
-    ));
-    s.table(
-        &PENDULUM_HEADER,
-        &variant_rows(out, "hidden", &hidden, options.progress)?,
-    );
-    report.push(s);
-
-    let bias: Vec<Variant> = [false, true]
-        .iter()
-        .map(|&b| {
-            let mut config = base.clone();
-            config.network.output_bias = b;
-            Variant {
-                label: if b {
-                    "with output bias"
-                } else {
-                    "no output bias (thesis)"
-                }
-                .into(),
-                config,
-            }
-        })
-        .collect();
-    let mut s = Section::new("4. Bias on the output layer");
-    s.paragraph(
-        "The default experiment with and without an output bias. Without it, zero inputs give \
-         zero normalised output, which the thesis argues suits a body not moving freely in gravity.",
-    );
-    s.table(
-        &PENDULUM_HEADER,
-        &variant_rows(out, "bias", &bias, options.progress)?,
     );
     report.push(s);
 
@@ -511,13 +542,64 @@ pub fn run(
             })
         })
         .collect();
-    let mut s = Section::new("5. Type of input signal");
+    let mut s = Section::new("4. Type of input signal");
     s.paragraph("One training cycle with each excitation at the same peak amplitude; the same held-out test input.");
     s.table(
         &PENDULUM_HEADER,
         &variant_rows(out, "input", &inputs, options.progress)?,
     );
     report.push(s);
+
+    let hidden: Vec<Variant> = [20usize, 40, 100]
+        .iter()
+        .map(|&h| {
+            let mut config = base.clone();
+            config.network.hidden = h;
+            Variant {
+                label: format!("{h} hidden"),
+                config,
+            }
+        })
+        .collect();
+    let mut s = Section::new("5. Number of hidden neurons (amplitude schedule)");
+    s.paragraph(format!(
+        "The default experiment's warm-started cycles (T0 = {:?}) with 20, 40 and 100 hidden units.",
+        base.excitation.amplitudes
+    ));
+    s.table(
+        &PENDULUM_HEADER,
+        &variant_rows(out, "hidden", &hidden, options.progress)?,
+    );
+    report.push(s);
+
+    let bias: Vec<Variant> = [false, true]
+        .iter()
+        .map(|&b| {
+            let mut config = base.clone();
+            config.network.output_bias = b;
+            Variant {
+                label: if b {
+                    "with output bias"
+                } else {
+                    "no output bias (thesis)"
+                }
+                .into(),
+                config,
+            }
+        })
+        .collect();
+    let mut s = Section::new("6. Bias on the output layer");
+    s.paragraph(
+        "The default experiment with and without an output bias. Without it, zero inputs give \
+         zero normalised output, which the thesis argues suits a body not moving freely in gravity.",
+    );
+    s.table(
+        &PENDULUM_HEADER,
+        &variant_rows(out, "bias", &bias, options.progress)?,
+    );
+    report.push(s);
+
+    report.push(derivatives::section(base, out, options.progress)?);
 
     let mut s = Section::new("Run");
     s.paragraph(format!(
