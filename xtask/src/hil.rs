@@ -183,6 +183,8 @@ struct Trained {
     laws: Vec<String>,
     /// `(file, crc)` of every file `deployment.json` names.
     files: Vec<(String, String)>,
+    /// The identified model's file, when the deployment has one (a delay predictor's).
+    model: Option<String>,
 }
 
 fn read_trained(dir: &Path) -> Result<Trained> {
@@ -202,6 +204,14 @@ fn read_trained(dir: &Path) -> Result<Trained> {
     for key in ["n_u", "n_cr"] {
         files.push(entry(&json[key]).with_context(|| format!("{}: no {key}", path.display()))?);
     }
+    let model = match &json["model"] {
+        serde_json::Value::Null => None,
+        m => {
+            let (file, crc) = entry(m).with_context(|| format!("{}: model", path.display()))?;
+            files.push((file.clone(), crc));
+            Some(file)
+        }
+    };
     for c in json["controllers"].as_array().into_iter().flatten() {
         laws.push(
             c["law"]
@@ -218,6 +228,7 @@ fn read_trained(dir: &Path) -> Result<Trained> {
         dir: dir.to_owned(),
         laws,
         files,
+        model,
     })
 }
 
@@ -541,6 +552,7 @@ fn check_uploads(
             let file = match role.as_str() {
                 "n_u" => "n_u.ncan".to_owned(),
                 "n_cr" => "n_cr.ncan".to_owned(),
+                "model" => trained.model.clone().unwrap_or_default(),
                 _ => format!("controller-{law}.ncan"),
             };
             let crc = u.get("crc").cloned().unwrap_or_default();

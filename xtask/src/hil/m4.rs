@@ -449,7 +449,12 @@ pub fn judge(
             && controller.contains(&format!("law={last}")),
         format!("m4-status: the node reports controller {last} {want}: {controller}"),
     );
-    for (role, file) in [("n_u", "n_u.ncan"), ("n_cr", "n_cr.ncan")] {
+    let model = trained.model.clone().unwrap_or_default();
+    for (role, file) in [
+        ("n_u", "n_u.ncan"),
+        ("n_cr", "n_cr.ncan"),
+        ("model", &model),
+    ] {
         if uploads.iter().any(|(r, _)| r == role) {
             let want = crc_of(trained, file);
             let line = status("m4-status", role);
