@@ -987,6 +987,35 @@ mod tests {
         assert!(r.failures[0].contains("first difference at step 1: bf800001 vs bf800000"));
     }
 
+    #[test]
+    fn an_uploaded_model_is_checked_against_the_deployments_model() {
+        let trained = Trained {
+            dir: PathBuf::new(),
+            laws: words(&["pd"]),
+            files: vec![
+                ("controller-pd.ncan".into(), "0x00000001".into()),
+                ("identifier_upright.ncan".into(), "0x00000002".into()),
+            ],
+            model: Some("identifier_upright.ncan".into()),
+        };
+        let line =
+            |role: &str, crc: &str| format!("[deploy-pd] UPLOAD file=f role={role} crc={crc}");
+        let mut r = Report::new();
+        let console = [
+            line("model", "0x00000002"),
+            line("controller", "0x00000001"),
+        ]
+        .join("\n");
+        let uploads = check_uploads(&console, |law| format!("deploy-{law}"), &trained, &mut r);
+        assert_eq!(uploads.len(), 2);
+        assert!(r.failures.is_empty(), "{:?}", r.failures);
+        // The controller's CRC where the model's belongs fails.
+        let console = line("model", "0x00000001");
+        check_uploads(&console, |law| format!("deploy-{law}"), &trained, &mut r);
+        assert_eq!(r.failures.len(), 1, "{:?}", r.failures);
+        assert!(r.failures[0].contains("identifier_upright.ncan"));
+    }
+
     fn frame(time: f64, id: u16, data: &[u8]) -> Logged {
         Logged {
             time,
