@@ -664,3 +664,104 @@ fn lockstep_survives_lost_duplicated_reordered_and_delayed_frames() {
         run.lost, run.stale, node.duplicate_sensor_frames()
     );
 }
+
+#[test]
+fn a_recorded_loop_reads_back_through_the_dbc_and_identifies_the_plant() {
+    use neurocan_host::data::{candump, DerivativeFilter, InputUnit};
+    use neurocan_host::pipeline::{self, Context, ExperimentConfig};
+    // LQR tracking the servo sine keeps the loop excited for a whole record: 1,000 lockstep
+    // periods, every frame logged as `neurocan record` would (candump -L lines).
+    let steps = 1000;
+    let bus = Bus::new(12);
+    let node = spawn_node(bus.endpoint(), config()).unwrap();
+    let mut host = bus.endpoint();
+    let servo = PlantOptions {
+        reference: Some(twin::ReferenceSignal::Sine {
+            amplitude: 0.5,
+            frequency: 0.5,
+        }),
+        ..options(steps)
+    };
+    let result = setpoint_scenario(
+        &mut host,
+        node_id(),
+        &plant(),
+        ControllerId::Lqr,
+        None,
+        &servo,
+    )
+    .unwrap();
+    node.stop();
+    let dir = std::env::temp_dir().join(format!("neurocan-candump-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let log: String = bus
+        .log()
+        .iter()
+        .map(|(t, f)| format_line(*t, "vcan0", f) + "\n")
+        .collect();
+    std::fs::write(dir.join("servo.log"), log).unwrap();
+
+    // The log, decoded through the DBC, is the run: every period a sample, angles within the
+    // signal's resolution (0.5 mrad, half of it by rounding), the applied torque exactly.
+    let db = Database::load(default_path()).unwrap();
+    let record = candump::read_log(
+        &dir.join("servo.log"),
+        &db,
+        1,
+        InputUnit::Torque,
+        DerivativeFilter::default(),
+        Some(0.01),
+    )
+    .unwrap();
+    assert_eq!(record.input.len(), steps as usize);
+    assert!(record.derived);
+    for (k, (q, x)) in record.q.iter().zip(&result.run.states).enumerate() {
+        for (c, truth) in [x[0], x[1]].into_iter().enumerate() {
+            assert!(
+                (q[c] - truth).abs() <= 0.00025 + 1e-9,
+                "sample {k}, angle {c}: {} vs {truth}",
+                q[c]
+            );
+        }
+        assert_eq!(record.input[k], f64::from(result.run.torques[k]), "sample {k}");
+    }
+
+    // And the pipeline identifies from it: the `[data.recorded]` candump path, one cycle.
+    let config = ExperimentConfig::parse(
+        r#"
+seed = 3
+[data]
+train_samples = 700
+validation_samples = 150
+test_samples = 150
+[data.recorded]
+format = "candump"
+files = ["servo.log"]
+node = 1
+period = 0.01
+[network]
+hidden = 20
+[training]
+max_epochs = 60
+restarts = 1
+"#,
+        "candump.toml",
+        &dir,
+    )
+    .unwrap();
+    let mut ctx = Context::new(config, &dir.join("out"), false).unwrap();
+    let id = pipeline::identify(&mut ctx).unwrap();
+    let cycle = &id.cycles[0];
+    assert_eq!(cycle.source, "recorded servo.log");
+    // What the fit is, is not asserted: a loop closed by LQR alone makes the torque nearly a
+    // linear function of the state (u = −K(x − r)), so the identifier cannot separate the
+    // input's effect from the state's (closed-loop identification needs an excitation the
+    // controller does not cancel). The path from the log to a model file is what is tested.
+    assert!(cycle.model_file.exists());
+    assert_eq!(cycle.data.train.input.len(), 700);
+    eprintln!(
+        "candump identification (closed loop, no excitation): one-step test fit alpha/beta {:?} %",
+        cycle.one_step_test.fit_percent
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
