@@ -586,6 +586,8 @@ pub struct Context {
     pub started: Instant,
     /// What the stages found wrong with the run, for the report's banner.
     pub warnings: Vec<Warning>,
+    /// One line per finding for the report's opening summary (stages add theirs).
+    pub summary: Vec<String>,
 }
 
 /// A finding a stage reports at the top of the report.
@@ -701,6 +703,7 @@ impl Context {
             progress,
             started: Instant::now(),
             warnings: Vec::new(),
+            summary: Vec::new(),
         })
     }
 
@@ -729,6 +732,20 @@ impl Context {
                 )
             })
             .collect();
+        let mut summary = Section::new("Summary");
+        let mut lines = self.summary.clone();
+        lines.push(match self.warnings.len() {
+            0 => "Warnings: none.".to_owned(),
+            n => format!("Warnings: {n}, listed above the summary."),
+        });
+        summary.paragraph(
+            lines
+                .iter()
+                .map(|l| format!("- {l}"))
+                .collect::<Vec<_>>()
+                .join("\n"),
+        );
+        self.report.sections.insert(0, summary);
         let mut s = Section::new("Run");
         s.paragraph(format!(
             "Wall time of the whole run: {:.1} s.",
@@ -755,6 +772,21 @@ fn write_trajectory(path: &Path, t: &Trajectory) -> Result<(), PipelineError> {
 /// The identification stage (see the module doc).
 pub fn identify_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     let identification = identify(ctx)?;
+    if let Some(last) = identification.cycles.last() {
+        let fit = last.simulation.angles.fit_percent;
+        ctx.summary.push(format!(
+            "Identification: {} cycle(s), {}; the last cycle's net as a simulation model on the \
+             held-out input fits α {} % and β {} %{}.",
+            identification.cycles.len(),
+            ctx.config.training.model.describe(),
+            num(fit[0]),
+            num(fit[1]),
+            match last.simulation.diverged_at {
+                Some(k) => format!(" (diverged at sample {k})"),
+                None => String::new(),
+            }
+        ));
+    }
     ctx.identification = Some(identification);
     Ok(())
 }

@@ -233,3 +233,12 @@ fn every_signal_decodes_the_same_through_the_dbc() {
         &[("PciInfo", 1.0), ("PciType", 2.0), ("Payload", payload)],
     );
 }
+
+#[test]
+fn the_dbc_built_into_neurocan_is_the_tree_s_file() {
+    let file = std::fs::read_to_string(default_path()).unwrap();
+    assert_eq!(neurocan_host::can::dbc::EMBEDDED, file);
+    let embedded = neurocan_host::can::dbc::embedded().unwrap();
+    assert_eq!(embedded.messages.len(), database().messages.len());
+    assert!(!embedded.messages.is_empty());
+}

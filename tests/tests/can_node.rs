@@ -723,7 +723,11 @@ fn a_recorded_loop_reads_back_through_the_dbc_and_identifies_the_plant() {
                 q[c]
             );
         }
-        assert_eq!(record.input[k], f64::from(result.run.torques[k]), "sample {k}");
+        assert_eq!(
+            record.input[k],
+            f64::from(result.run.torques[k]),
+            "sample {k}"
+        );
     }
 
     // And the pipeline identifies from it: the `[data.recorded]` candump path, one cycle.

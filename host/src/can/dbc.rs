@@ -123,7 +123,16 @@ pub struct Database {
     pub messages: Vec<DbcMessage>,
 }
 
-/// The repository's DBC file.
+/// The DBC the product speaks (`shared/neurocan.dbc`), embedded in the binary so an installed
+/// `neurocan` keeps it; `neurocan dbc` prints it.
+pub const EMBEDDED: &str = include_str!("../../../shared/neurocan.dbc");
+
+/// The embedded DBC, parsed (the tests check that it parses and equals the tree's file).
+pub fn embedded() -> Result<Database, DbcError> {
+    Database::parse(EMBEDDED, "shared/neurocan.dbc (embedded)")
+}
+
+/// The repository's DBC file (the source of [`EMBEDDED`]; tests read it from the tree).
 pub fn default_path() -> &'static Path {
     Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),

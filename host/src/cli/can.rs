@@ -20,7 +20,7 @@ use neurocan_shared::model::{self, controller::decode_controller, NetworkKind};
 use neurocan_shared::plant::{furuta_set, FurutaPendulum};
 
 use crate::can::bus::Bus;
-use crate::can::dbc::{default_path, Database};
+use crate::can::dbc::Database;
 use crate::can::sim::{deploy, run_scenario, spawn_node, trace_of};
 use crate::can::tools::{self, PlantOptions, PlantRun};
 use crate::can::{log, nets, CanLink, SocketLink};
@@ -267,7 +267,7 @@ pub enum CanCommand {
     CheckLog {
         /// The log.
         log: PathBuf,
-        /// The DBC file (default: the repository's).
+        /// The DBC file (default: the one built into `neurocan`, see `neurocan dbc`).
         #[arg(long)]
         dbc: Option<PathBuf>,
     },
@@ -613,7 +613,10 @@ pub fn run(command: CanCommand) -> Result<()> {
             }
         }
         CanCommand::CheckLog { log: path, dbc } => {
-            let db = Database::load(dbc.as_deref().unwrap_or(default_path()))?;
+            let db = match dbc.as_deref() {
+                Some(path) => Database::load(path)?,
+                None => crate::can::dbc::embedded()?,
+            };
             let text = std::fs::read_to_string(&path)
                 .with_context(|| format!("{}: cannot read", path.display()))?;
             let lines = log::parse(&text).with_context(|| path.display().to_string())?;

@@ -33,6 +33,8 @@ enum Command {
     Study(study::StudyArgs),
     /// Run a demo of the network family or the robot neurocontrollers (`list` names them).
     Demo(demo::DemoArgs),
+    /// Print the CAN database (DBC) the firmware and the tools speak, built into `neurocan`.
+    Dbc,
 }
 
 /// Parse the command line and run the subcommand.
@@ -45,5 +47,9 @@ pub fn run() -> anyhow::Result<()> {
         Command::Train(args) => train::run(args),
         Command::Study(args) => study::run(args),
         Command::Demo(args) => demo::run(args),
+        Command::Dbc => {
+            print!("{}", crate::can::dbc::EMBEDDED);
+            Ok(())
+        }
     }
 }

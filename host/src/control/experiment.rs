@@ -463,10 +463,10 @@ pub fn run_experiments(
     Ok(rows)
 }
 
-/// The rows as a Markdown table.
-pub fn markdown_table(rows: &[ResultRow]) -> String {
-    let mut out = String::from(
-        "| experiment | case | controller | settling <1° (s) | overshoot (°) | RMS error (°) | RMS 2nd half (°) | peak torque (N·m) | arm drift (rad/s) | final \\|α\\| (rad) | inside envelope | up for (s) |\n\
+/// The rows as a Markdown table; `unit` is the plant input's (N·m or V).
+pub fn markdown_table(rows: &[ResultRow], unit: &str) -> String {
+    let mut out = format!(
+        "| experiment | case | controller | settling <1° (s) | overshoot (°) | RMS error (°) | RMS 2nd half (°) | peak input ({unit}) | arm drift (rad/s) | final \\|α\\| (rad) | inside envelope | up for (s) |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {

@@ -236,6 +236,23 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
             );
         }
     }
+    ctx.summary.push(format!(
+        "Identifier used for control: `{}` (5-{}-2, trained near upright, where the controllers \
+         work): RMS error α̈ {} and β̈ {} rad/s² in the control region{}.",
+        super::deploy::MODEL_FILE,
+        upright_settings.hidden,
+        num(upright_error.0[0]),
+        num(upright_error.0[1]),
+        main_error.map_or(String::new(), |(e, _)| format!(
+            ", against {} and {} for the main identifier",
+            num(e[0]),
+            num(e[1])
+        )),
+    ));
+    for experiment in super::experiment::Experiment::ALL {
+        ctx.summary
+            .push(super::report::best_law_line(&stage.rows, experiment));
+    }
     let path = ctx.out_dir.join(super::deploy::MODEL_FILE);
     let bytes = upright_file.to_bytes().map_err(stage_error)?;
     crate::fs::write_atomic(&path, &bytes).map_err(|source| PipelineError::Io {
@@ -266,10 +283,11 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     let mut intro = format!(
         "Data source of the controller design. The controllers work near upright; the main \
          identifier was excited from x0 = {:?}. Its error in the control region \
-         (|β| ≤ 60°, |α̇| ≤ 25 rad/s, |β̇| ≤ 12 rad/s, |u| ≤ {} N·m; 2000 random points) against the \
+         (|β| ≤ 60°, |α̇| ≤ 25 rad/s, |β̇| ≤ 12 rad/s, |u| ≤ {} {}; 2000 random points) against the \
          plant: ",
         ctx.config.data.x0,
         num(torque_limit),
+        plant.actuation().unit(),
     );
     match main_error {
         Some((e, size)) => intro.push_str(&format!(
@@ -284,7 +302,7 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     intro.push_str(&format!(
         " So a second identifier (5-{}-2, LM, {} epochs, {} training and {} validation samples \
          from {} short open-loop records started near upright under a random held torque of up to \
-         ±{} N·m, cut at |β| = 70°; `identifier_upright.ncan`) is the data source of the inverse \
+         ±{} {}, cut at |β| = 70°; `identifier_upright.ncan`) is the data source of the inverse \
          nets and of the linearisation, as the thesis recommends (training data from several \
          sets, each exciting another region). Its error in the same region: α̈ {} and β̈ {} rad/s²; \
          validation loss {}.",
@@ -294,6 +312,7 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         upright.validation_samples,
         upright_settings.records,
         num(torque_limit),
+        plant.actuation().unit(),
         num(upright_error.0[0]),
         num(upright_error.0[1]),
         upright

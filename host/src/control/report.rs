@@ -112,6 +112,7 @@ pub fn controller_file(
 fn plot_experiment(
     stage: &ControlStage,
     experiment: Experiment,
+    unit: &str,
     path: &Path,
 ) -> Result<(), ControlReportError> {
     let runs: Vec<_> = stage
@@ -172,7 +173,7 @@ fn plot_experiment(
         Panel {
             title: "torque".into(),
             x_label: "t (s)".into(),
-            y_label: "u (N·m)".into(),
+            y_label: format!("u ({unit})"),
             log_y: false,
             series: torque,
         },
@@ -186,6 +187,38 @@ fn rows_of(rows: &[ResultRow], nominal: bool) -> Vec<ResultRow> {
         .filter(|r| (r.case == "nominal") == nominal)
         .cloned()
         .collect()
+}
+
+/// The arm drift (|mean α̇| over the second half, rad/s) above which a law that holds the
+/// pendulum still counts as failing the experiment in the report's summary.
+pub const SUMMARY_MAX_ARM_DRIFT: f64 = 0.3;
+
+/// The report summary's line for `experiment`: the best law of the nominal run among those
+/// that held the pendulum with the arm still (drift under [`SUMMARY_MAX_ARM_DRIFT`]): the
+/// fastest to settle for the setpoint run, the lowest RMS error for the servo run.
+pub fn best_law_line(rows: &[ResultRow], experiment: Experiment) -> String {
+    let held: Vec<&ResultRow> = rows
+        .iter()
+        .filter(|r| r.case == "nominal" && r.experiment == experiment)
+        .filter(|r| r.metrics.stayed_up && r.metrics.arm_drift.abs() < SUMMARY_MAX_ARM_DRIFT)
+        .collect();
+    let best = match experiment {
+        Experiment::Setpoint => held
+            .iter()
+            .filter_map(|r| r.metrics.settling_time.map(|t| (t, *r)))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(t, r)| format!("{} (settles to |e| < 1° in {t:.2} s)", r.controller.label())),
+        Experiment::Servo => held
+            .iter()
+            .map(|r| (r.metrics.rms_error_deg, *r))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(e, r)| format!("{} (RMS error {e:.2}°)", r.controller.label())),
+    };
+    format!(
+        "Best law, nominal {} run (arm drift of {SUMMARY_MAX_ARM_DRIFT} rad/s or more counts as failing): {}.",
+        experiment.name(),
+        best.unwrap_or_else(|| "none held the pendulum with the arm still".to_owned())
+    )
 }
 
 /// Plain-words summary of the nominal rows of one scenario: who fell, who settled fastest,
@@ -367,12 +400,19 @@ pub fn write_control_outputs(
             path: super::deploy::DEPLOYMENT_FILE.into(),
             message: e.to_string(),
         })?;
+    let unit = context.plant.actuation.unit();
     plot_experiment(
         stage,
         Experiment::Setpoint,
+        unit,
         &dir.join("control_setpoint.png"),
     )?;
-    plot_experiment(stage, Experiment::Servo, &dir.join("control_servo.png"))?;
+    plot_experiment(
+        stage,
+        Experiment::Servo,
+        unit,
+        &dir.join("control_servo.png"),
+    )?;
 
     let mut s = Section::new("Control: NCTC against PD and LQR");
     let a = &stage.linear.a;
@@ -421,7 +461,7 @@ pub fn write_control_outputs(
     };
     s.paragraph(format!(
         "Inverse nets: 5-20-1 tanh, Levenberg–Marquardt, trained on samples drawn from the identified \
-         model inside u ∈ [{}, {}] N·m, α ∈ [{}, {}] rad, β ∈ [{}, {}] rad, α̇ ∈ [{}, {}] rad/s, \
+         model inside u ∈ [{}, {}] {unit}, α ∈ [{}, {}] rad, β ∈ [{}, {}] rad, α̇ ∈ [{}, {}] rad/s, \
          β̇ ∈ [{}, {}] rad/s. Losses are mean squared errors in normalised output units.",
         num(stage.sample_box[0].0), num(stage.sample_box[0].1), num(stage.sample_box[1].0),
         num(stage.sample_box[1].1), num(stage.sample_box[2].0), num(stage.sample_box[2].1),
@@ -467,10 +507,10 @@ pub fn write_control_outputs(
         &tuning_rows,
     );
     s.paragraph(format!(
-        "Nominal runs (plant: the true Furuta model, RK4; the controller sees it through the CAN sensor and reference frames, as on a node; torque limit {} N·m; control period {} s). Every run is the firmware's closed loop, which `cargo xtask qemu` runs bit for bit on the Cortex-M4 and `cargo xtask hil` on the node over vcan:",
+        "Nominal runs (plant: the true Furuta model, RK4; the controller sees it through the CAN sensor and reference frames, as on a node; input limit {} {unit}; control period {} s). Every run is the firmware's closed loop, which `cargo xtask qemu` runs bit for bit on the Cortex-M4 and `cargo xtask hil` on the node over vcan:",
         stage.set.pd.torque_limit, stage.set.pd.period
     ));
-    let mut nominal_table = markdown_table(&rows_of(&stage.rows, true));
+    let mut nominal_table = markdown_table(&rows_of(&stage.rows, true), unit);
     // The servo's baseline: not tracking at all (β ≡ 0) has the reference's own RMS.
     if let Some((_, _, trace)) = stage
         .traces
@@ -569,7 +609,7 @@ pub fn write_control_outputs(
         "Robustness (pendulum mass with its inertia and both frictions ±20 %, Gaussian sensor \
          noise, one and two samples of measurement delay; gains, nets and predictor unchanged):",
     );
-    s.paragraph(markdown_table(&rows_of(&stage.rows, false)));
+    s.paragraph(markdown_table(&rows_of(&stage.rows, false), unit));
     s.paragraph(format!(
         "Files: n_u.ncan, n_cr.ncan (the inverse nets), controller-*.ncan (the controllers), \
          deployment.json (plant, experiments, CRCs and nominal results for the CAN tools). \

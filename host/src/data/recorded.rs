@@ -22,7 +22,7 @@ use thiserror::Error;
 use super::candump::{read_log, CandumpError};
 use super::csv_file::{read_csv_with, CsvError, Derive};
 use super::{DerivativeFilter, InputUnit, Trajectory};
-use crate::can::dbc::{default_path, Database, DbcError};
+use crate::can::dbc::{Database, DbcError};
 
 /// The log format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
@@ -144,7 +144,7 @@ impl RecordedConfig {
     ) -> Result<Vec<(PathBuf, Trajectory)>, RecordedError> {
         self.validate()?;
         let db = match self.format {
-            RecordedFormat::Candump => Some(Database::load(default_path())?),
+            RecordedFormat::Candump => Some(crate::can::dbc::embedded()?),
             RecordedFormat::Csv => None,
         };
         let mut out = Vec::with_capacity(self.files.len());

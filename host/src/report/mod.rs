@@ -63,9 +63,16 @@ impl Section {
     }
 }
 
-/// A Markdown table.
+/// A cell as GFM table text: a `|` in it (as in `|α|`) would end the cell, so it is escaped.
+fn cell(text: &str) -> String {
+    text.replace('|', "\\|")
+}
+
+/// A GitHub-flavoured Markdown table; `|` inside a cell is escaped, so every row has the
+/// header's number of cells.
 pub fn markdown_table<S: AsRef<str>>(header: &[&str], rows: &[Vec<S>]) -> String {
     let mut out = String::new();
+    let header: Vec<String> = header.iter().map(|h| cell(h)).collect();
     let _ = writeln!(out, "| {} |", header.join(" | "));
     let _ = writeln!(
         out,
@@ -73,7 +80,7 @@ pub fn markdown_table<S: AsRef<str>>(header: &[&str], rows: &[Vec<S>]) -> String
         header.iter().map(|_| "---").collect::<Vec<_>>().join("|")
     );
     for row in rows {
-        let cells: Vec<&str> = row.iter().map(AsRef::as_ref).collect();
+        let cells: Vec<String> = row.iter().map(|c| cell(c.as_ref())).collect();
         let _ = writeln!(out, "| {} |", cells.join(" | "));
     }
     out

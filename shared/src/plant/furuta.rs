@@ -216,6 +216,16 @@ pub enum Actuation {
     Voltage,
 }
 
+impl Actuation {
+    /// The unit of the plant's input, as the report writes it.
+    pub const fn unit(self) -> &'static str {
+        match self {
+            Self::Torque => "N·m",
+            Self::Voltage => "V",
+        }
+    }
+}
+
 /// A Furuta pendulum ready to integrate: parameters plus the meaning of the input.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FurutaPendulum {
