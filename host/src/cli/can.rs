@@ -35,7 +35,7 @@ pub struct Target {
     #[arg(long, short, default_value = "vcan0")]
     interface: String,
     /// Node id of the board (0..=15).
-    #[arg(long, short, default_value_t = 1)]
+    #[arg(long, short, default_value_t = 1, value_parser = clap::value_parser!(u8).range(0..=15))]
     node: u8,
 }
 
@@ -209,40 +209,45 @@ pub enum CanCommand {
         #[arg(long, value_parser = law_parser())]
         law: ControllerId,
     },
-    /// Send a mode command: idle, arm, stop, or run-LAW (run-pd, run-nctc, run-lqr,
-    /// run-nctc-i, run-nctc-arm).
+    /// Send a mode command: idle, arm, stop, or run-LAW.
+    ///
+    /// Example: `neurocan mode arm && neurocan mode run-nctc-arm`.
     Mode {
         #[command(flatten)]
         target: Target,
         /// The command.
-        command: String,
+        #[arg(value_parser = mode_parser())]
+        command: ModeCommand,
     },
     /// Show the node's status, counters, files and heartbeat.
     Status {
         #[command(flatten)]
         target: Target,
         /// How long to listen (s).
-        #[arg(long, default_value_t = 1.5)]
+        #[arg(long, default_value_t = 1.5, value_parser = seconds_parser)]
         timeout: f64,
     },
     /// Print every frame on the bus, decoded.
     Monitor {
         #[command(flatten)]
         target: Target,
-        /// Stop after this many seconds.
-        #[arg(long)]
+        /// Stop after this many seconds (default: until interrupted).
+        #[arg(long, value_parser = seconds_parser)]
         seconds: Option<f64>,
     },
-    /// Write every frame on the bus in candump -L format.
+    /// Write every frame on the bus in candump -L format, line by line.
+    ///
+    /// Example: `neurocan record -o run.log` (Ctrl-C ends it; every line written so far is
+    /// in the file), then `neurocan check-log run.log`.
     Record {
         #[command(flatten)]
         target: Target,
         /// Output file.
         #[arg(long, short)]
         out: PathBuf,
-        /// Stop after this many seconds.
-        #[arg(long)]
-        seconds: f64,
+        /// Stop after this many seconds (default: until interrupted).
+        #[arg(long, value_parser = seconds_parser)]
+        seconds: Option<f64>,
     },
     /// Run the plant model as a bus node: publish the sensor state, apply the torque.
     Plant {
@@ -300,6 +305,31 @@ pub enum CanCommand {
         #[arg(long)]
         emit_rust: Option<PathBuf>,
     },
+}
+
+/// Every mode command's name: idle, arm, stop, run-LAW for each law.
+const MODE_NAMES: [&str; 8] = [
+    "idle",
+    "arm",
+    "stop",
+    "run-pd",
+    "run-nctc",
+    "run-lqr",
+    "run-nctc-i",
+    "run-nctc-arm",
+];
+
+fn mode_parser() -> impl TypedValueParser<Value = ModeCommand> {
+    PossibleValuesParser::new(MODE_NAMES).try_map(|name| mode_command(&name))
+}
+
+/// A duration in seconds: positive and finite.
+fn seconds_parser(text: &str) -> std::result::Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s.is_finite() && s > 0.0 => Ok(s),
+        Ok(s) => Err(format!("{s}: a duration must be positive and finite (s)")),
+        Err(e) => Err(format!("{text:?}: {e}")),
+    }
 }
 
 fn mode_command(name: &str) -> Result<ModeCommand> {
@@ -494,7 +524,6 @@ pub fn run(command: CanCommand) -> Result<()> {
             );
         }
         CanCommand::Mode { target, command } => {
-            let command = mode_command(&command)?;
             let (mut link, node) = target.open()?;
             let status = tools::mode(&mut link, node, command)?;
             println!(
@@ -561,7 +590,7 @@ pub fn run(command: CanCommand) -> Result<()> {
             let epoch = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .unwrap_or_default();
-            listen(&mut link, Some(seconds), |t, frame| {
+            listen(&mut link, seconds, |t, frame| {
                 writeln!(
                     file,
                     "{}",

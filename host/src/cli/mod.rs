@@ -11,11 +11,22 @@ pub mod train;
 /// NeuroCAN: identify a plant with a neural network, design a neural controller, run it on
 /// firmware and test the loop over CAN.
 #[derive(Debug, Parser)]
-#[command(name = "neurocan", version, about)]
+#[command(name = "neurocan", version, about, after_help = EXAMPLES)]
 pub struct Cli {
     #[command(subcommand)]
     command: Command,
 }
+
+/// The walk from a config to a node, as `neurocan --help` ends.
+const EXAMPLES: &str = "\
+Examples:
+  neurocan train --config host/configs/default.toml --out out   # identify, design, report
+  neurocan model inspect out/controller-nctc-arm.ncan           # what a file holds
+  neurocan scenario --dir out --law nctc-arm --experiment servo --check-report
+  neurocan deploy --dir out --law nctc-arm --interface vcan0    # nets + controller to a node
+  neurocan plant --dir out --experiment setpoint --realtime     # the plant as a bus node
+  neurocan record -o run.log                                    # candump -L, until Ctrl-C
+  neurocan simulate --input thesis:amplitude=4 --duration 8 --angles-only --out rig.csv";
 
 #[derive(Debug, Subcommand)]
 enum Command {

@@ -22,7 +22,7 @@ use thiserror::Error;
 use super::candump::{read_log, CandumpError};
 use super::csv_file::{read_csv_with, CsvError, Derive};
 use super::{DerivativeFilter, InputUnit, Trajectory};
-use crate::can::dbc::{Database, DbcError};
+use crate::can::dbc::DbcError;
 
 /// The log format.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
