@@ -19,6 +19,8 @@ use neurocan_shared::model::{decode, Activation};
 use neurocan_shared::plant::{Dynamics, Integrator};
 use thiserror::Error;
 
+#[cfg(test)]
+use crate::data::InputUnit;
 use crate::data::{self, Trajectory};
 use crate::reference::ReferenceMlp;
 use crate::train::simulation::{Fitted, ModelOrder, SimulationData};
@@ -193,12 +195,89 @@ fn fit(reference: &[[f64; 2]], estimate: &[[f64; 2]]) -> Fit {
     Fit { rms, fit_percent }
 }
 
-/// One-step (prediction) accuracy of the accelerations on `data`.
+/// One-step (prediction) accuracy of the accelerations on `data`, each sample paired with
+/// the input its acceleration answers ([`Trajectory::paired_input`]), as in training.
 pub fn one_step<M: AccelerationModel + ?Sized>(model: &M, data: &Trajectory) -> Fit {
     let predicted: Vec<[f64; 2]> = (0..data.len())
-        .map(|k| model.accelerations(data.input[k], &data.state(k)))
+        .map(|k| model.accelerations(data.paired_input(k), &data.state(k)))
         .collect();
     fit(&data.qdd, &predicted)
+}
+
+/// Residual tests of a one-step model on a record: the sample auto-correlation of each
+/// acceleration residual at lags `1..=lags` and its cross-correlation with the input at lags
+/// `0..=lags` (the input leading), with the 95 % bound `1.96/√N` a white residual
+/// uncorrelated with the input stays inside at 95 % of the lags (Ljung, *System
+/// Identification*, 16.6).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ResidualTests {
+    /// Samples.
+    pub samples: usize,
+    /// `r_εε(τ)`, τ = 1..=lags, per coordinate.
+    pub auto: [Vec<f64>; 2],
+    /// `r_εu(τ)`, τ = 0..=lags, per coordinate.
+    pub cross: [Vec<f64>; 2],
+    /// `1.96/√N`.
+    pub bound: f64,
+}
+
+impl ResidualTests {
+    /// The fraction of auto- and cross-correlation lags outside the bound, per coordinate.
+    pub fn outside(&self) -> [(f64, f64); 2] {
+        let frac = |v: &[f64]| {
+            v.iter().filter(|r| r.abs() > self.bound).count() as f64 / v.len().max(1) as f64
+        };
+        [0, 1].map(|c| (frac(&self.auto[c]), frac(&self.cross[c])))
+    }
+}
+
+/// [`ResidualTests`] of `model` on `data` up to `lags`.
+pub fn residual_tests<M: AccelerationModel + ?Sized>(
+    model: &M,
+    data: &Trajectory,
+    lags: usize,
+) -> ResidualTests {
+    let n = data.len();
+    let u: Vec<f64> = (0..n).map(|k| data.paired_input(k)).collect();
+    let residual = |c: usize| -> Vec<f64> {
+        (0..n)
+            .map(|k| data.qdd[k][c] - model.accelerations(u[k], &data.state(k))[c])
+            .collect()
+    };
+    let centred = |v: &[f64]| {
+        let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
+        v.iter().map(|x| x - mean).collect::<Vec<_>>()
+    };
+    let correlation = |a: &[f64], b: &[f64], lag: usize| {
+        let (na, nb) = (
+            a.iter().map(|x| x * x).sum::<f64>().sqrt(),
+            b.iter().map(|x| x * x).sum::<f64>().sqrt(),
+        );
+        // r(τ) = Σ a[k] b[k−τ] / (‖a‖‖b‖): `b` leads `a` by τ samples.
+        let sum: f64 = (lag..a.len()).map(|k| a[k] * b[k - lag]).sum();
+        if na * nb > 0.0 {
+            sum / (na * nb)
+        } else {
+            0.0
+        }
+    };
+    let u = centred(&u);
+    let residuals = [centred(&residual(0)), centred(&residual(1))];
+    let lags = lags.min(n.saturating_sub(1));
+    ResidualTests {
+        samples: n,
+        auto: [0, 1].map(|c| {
+            (1..=lags)
+                .map(|t| correlation(&residuals[c], &residuals[c], t))
+                .collect()
+        }),
+        cross: [0, 1].map(|c| {
+            (0..=lags)
+                .map(|t| correlation(&residuals[c], &u, t))
+                .collect()
+        }),
+        bound: 1.96 / (n.max(1) as f64).sqrt(),
+    }
 }
 
 /// The outcome of running the simulation model against the plant.
@@ -243,7 +322,49 @@ pub fn simulation_test<M: AccelerationModel + ?Sized>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::data::InputUnit;
     use crate::train::{initialise, Init};
+
+    #[test]
+    fn residual_tests_see_a_missed_input_and_pass_a_white_residual() {
+        use rand::{Rng, SeedableRng};
+        // α̈ = 2u + white noise, β̈ = white noise, with a white input: the exact model leaves
+        // a white residual; a model without the input term leaves 2u in α̈'s residual.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let n = 2000;
+        let mut white = || rng.gen_range(-1.0..1.0);
+        let input: Vec<f64> = (0..n).map(|_| white()).collect();
+        let qdd: Vec<[f64; 2]> = input
+            .iter()
+            .map(|u| [2.0 * u + 0.3 * white(), white()])
+            .collect();
+        let t = Trajectory {
+            time: (0..n).map(|k| k as f64 * 0.01).collect(),
+            input,
+            input_unit: InputUnit::Torque,
+            q: vec![[0.0; 2]; n],
+            qd: vec![[0.0; 2]; n],
+            qdd,
+            derived: false,
+        };
+        struct Gain(f64);
+        impl AccelerationModel for Gain {
+            fn accelerations(&self, u: f64, _: &[f64; 4]) -> [f64; 2] {
+                [self.0 * u, 0.0]
+            }
+        }
+        let good = residual_tests(&Gain(2.0), &t, 20);
+        let bad = residual_tests(&Gain(0.0), &t, 20);
+        assert!((good.bound - 1.96 / (n as f64).sqrt()).abs() < 1e-15);
+        for c in 0..2 {
+            // About 5 % of lags of a white residual fall outside; 20 % would be a failure.
+            let (auto, cross) = good.outside()[c];
+            assert!(auto <= 0.2 && cross <= 0.2, "{:?}", good.outside());
+        }
+        // The missed input: α̈'s residual correlates with u at lag 0 far beyond the bound.
+        assert!(bad.cross[0][0] > 0.9, "{}", bad.cross[0][0]);
+        assert!(bad.outside()[0].1 > 0.0);
+    }
     use neurocan_shared::plant::furuta::THESIS_LAB;
     use neurocan_shared::plant::FurutaPendulum;
 

@@ -1225,9 +1225,17 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
     if !simulation_rows.is_empty() {
         s.paragraph(format!(
             "Simulation-model training (Levenberg–Marquardt through the model's own RK4 \
-             trajectory over each training block, exact sensitivities, at most {} epochs; the \
-             loss is the normalised acceleration error at the model's own states):",
-            c.training.simulation_epochs
+             trajectory over each training block, exact sensitivities, at most {} epochs, the \
+             weights whose simulation of the validation block is best kept); the loss is {}:",
+            c.training.simulation_epochs,
+            match c.training.simulation_fit {
+                SimulationFit::Angles =>
+                    "the mean squared angle error of the model's own \
+                                          trajectory, in units of each angle's spread",
+                SimulationFit::Accelerations =>
+                    "the normalised acceleration error at the \
+                                                 model's own states",
+            }
         ));
         s.table(
             &[
@@ -1258,6 +1266,42 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         id.model_bytes.len()
     ));
     s.table(&["input", "min", "max"], &env);
+    if let Some(last) = id.cycles.last().filter(|r| r.data.test.len() > 25) {
+        const LAGS: usize = 20;
+        let tests = identify::residual_tests(&id.net, &last.data.test, LAGS);
+        let outside = tests.outside();
+        let row = |c: usize, name: &str| {
+            let max = |v: &[f64]| v.iter().fold(0.0f64, |m, r| m.max(r.abs()));
+            vec![
+                name.to_owned(),
+                num(max(&tests.auto[c])),
+                format!("{:.0} %", 100.0 * outside[c].0),
+                num(max(&tests.cross[c])),
+                format!("{:.0} %", 100.0 * outside[c].1),
+            ]
+        };
+        s.paragraph(format!(
+            "Residual tests of the identified net's one-step accelerations on cycle {}'s test \
+             block ({} samples): auto-correlation of each residual at lags 1–{LAGS} and \
+             cross-correlation with the input at lags 0–{LAGS}, against the 95 % bound \
+             1.96/√N = {}. A model that has captured the dynamics leaves a white residual \
+             uncorrelated with the input (about 5 % of lags outside); many lags outside mean \
+             unmodelled dynamics (auto) or input effects the net missed (cross).",
+            last.cycle,
+            tests.samples,
+            num(tests.bound)
+        ));
+        s.table(
+            &[
+                "residual",
+                "max |r_εε|",
+                "lags outside (auto)",
+                "max |r_εu|",
+                "lags outside (cross)",
+            ],
+            &[row(0, "α̈"), row(1, "β̈")],
+        );
+    }
 
     // Figures.
     let curves: Vec<(String, Vec<f64>, Vec<f64>)> = id

@@ -82,6 +82,71 @@ impl Default for ControlConfig {
     }
 }
 
+/// The identified linearisation about upright beside the true plant's (both by central
+/// differences at x = 0, u = 0), with the continuous-time poles of each: what a control
+/// engineer checks before trusting a design made from the identified model.
+fn linearisation_table(
+    identified: &super::lqr::LinearModel<4>,
+    truth: &impl super::design::AccelerationModel,
+    unit: &str,
+) -> String {
+    let (true_linear, _) = super::design::linearise(truth, 1e-5);
+    let row = |name: &str, m: &super::lqr::LinearModel<4>| {
+        let mut poles: Vec<_> = m.a.complex_eigenvalues().iter().copied().collect();
+        poles.sort_by(|p, q| p.re.total_cmp(&q.re).then(p.im.total_cmp(&q.im)));
+        let poles = poles
+            .iter()
+            .map(|p| {
+                if p.im.abs() < 1e-9 {
+                    num(p.re)
+                } else {
+                    format!(
+                        "{} {} {}i",
+                        num(p.re),
+                        if p.im < 0.0 { "−" } else { "+" },
+                        num(p.im.abs())
+                    )
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(", ");
+        let mut cells = vec![name.to_owned()];
+        for r in [2, 3] {
+            cells.extend((1..4).map(|c| num(m.a[(r, c)])));
+            cells.push(num(m.b[r]));
+        }
+        cells.push(poles);
+        cells
+    };
+    let u = format!("∂/∂u (per {unit})");
+    let header = [
+        "model",
+        "α̈: ∂/∂β",
+        "α̈: ∂/∂α̇",
+        "α̈: ∂/∂β̇",
+        &format!("α̈: {u}"),
+        "β̈: ∂/∂β",
+        "β̈: ∂/∂α̇",
+        "β̈: ∂/∂β̇",
+        &format!("β̈: {u}"),
+        "poles (1/s)",
+    ];
+    let mut s = crate::report::Section::new("");
+    s.paragraph(
+        "Linearisation about upright, identified against true (the true plant's by the same \
+         central differences; α̈ and β̈ do not depend on α). A design made from the identified \
+         model is as good as this agreement, and the unstable pole sets how fast the loop must be:",
+    );
+    s.table(
+        &header,
+        &[
+            row("identified (`identifier_upright.ncan`)", identified),
+            row("true plant", &true_linear),
+        ],
+    );
+    s.body
+}
+
 fn stage_error(message: impl std::fmt::Display) -> PipelineError {
     PipelineError::Stage {
         stage: "control",
@@ -321,7 +386,12 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
             .best_validation_loss
             .map_or("-".into(), num),
     ));
-    section.body = format!("{}\n\n{}", intro, section.body);
+    section.body = format!(
+        "{}\n\n{}{}",
+        intro,
+        linearisation_table(&stage.linear, &truth, plant.actuation().unit()),
+        section.body
+    );
     ctx.report.push(section);
     bar.inc(1);
     bar.finish_and_clear();

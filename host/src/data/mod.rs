@@ -143,20 +143,23 @@ impl Trajectory {
     /// sample (the first sample keeps its own): the input the derived acceleration saw.
     pub fn identifier_samples(&self) -> Samples {
         let n = self.len();
-        let input = |k: usize| {
-            if self.derived && k > 0 {
-                0.5 * (self.input[k - 1] + self.input[k])
-            } else {
-                self.input[k]
-            }
-        };
         let inputs = DMatrix::from_fn(n, 5, |k, c| match c {
-            0 => input(k),
+            0 => self.paired_input(k),
             1 | 2 => self.q[k][c - 1],
             _ => self.qd[k][c - 3],
         });
         let targets = DMatrix::from_fn(n, 2, |k, c| self.qdd[k][c]);
         Samples { inputs, targets }
+    }
+
+    /// The input sample `k`'s acceleration answers: `u_k`, or for [`Self::derived`]
+    /// accelerations the mean `(u_{k−1} + u_k)/2` (the first sample keeps its own).
+    pub fn paired_input(&self, k: usize) -> f64 {
+        if self.derived && k > 0 {
+            0.5 * (self.input[k - 1] + self.input[k])
+        } else {
+            self.input[k]
+        }
     }
 
     /// Largest `|value|` per channel: `[u, α, β, α̇, β̇, α̈, β̈]`, for reports.
