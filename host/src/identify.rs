@@ -19,8 +19,6 @@ use neurocan_shared::model::{decode, Activation};
 use neurocan_shared::plant::{Dynamics, Integrator};
 use thiserror::Error;
 
-#[cfg(test)]
-use crate::data::InputUnit;
 use crate::data::{self, Trajectory};
 use crate::reference::ReferenceMlp;
 use crate::train::simulation::{Fitted, ModelOrder, SimulationData};
@@ -332,7 +330,7 @@ mod tests {
         // a white residual; a model without the input term leaves 2u in α̈'s residual.
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
         let n = 2000;
-        let mut white = || rng.gen_range(-1.0..1.0);
+        let mut white = || rng.random_range(-1.0..1.0);
         let input: Vec<f64> = (0..n).map(|_| white()).collect();
         let qdd: Vec<[f64; 2]> = input
             .iter()
