@@ -586,6 +586,8 @@ pub struct Context {
     pub started: Instant,
     /// What the stages found wrong with the run, for the report's banner.
     pub warnings: Vec<Warning>,
+    /// One line per finding for the report's opening summary (stages add theirs).
+    pub summary: Vec<String>,
 }
 
 /// A finding a stage reports at the top of the report.
@@ -701,6 +703,7 @@ impl Context {
             progress,
             started: Instant::now(),
             warnings: Vec::new(),
+            summary: Vec::new(),
         })
     }
 
@@ -729,6 +732,20 @@ impl Context {
                 )
             })
             .collect();
+        let mut summary = Section::new("Summary");
+        let mut lines = self.summary.clone();
+        lines.push(match self.warnings.len() {
+            0 => "Warnings: none.".to_owned(),
+            n => format!("Warnings: {n}, listed above the summary."),
+        });
+        summary.paragraph(
+            lines
+                .iter()
+                .map(|l| format!("- {l}"))
+                .collect::<Vec<_>>()
+                .join("\n"),
+        );
+        self.report.sections.insert(0, summary);
         let mut s = Section::new("Run");
         s.paragraph(format!(
             "Wall time of the whole run: {:.1} s.",
@@ -755,6 +772,21 @@ fn write_trajectory(path: &Path, t: &Trajectory) -> Result<(), PipelineError> {
 /// The identification stage (see the module doc).
 pub fn identify_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     let identification = identify(ctx)?;
+    if let Some(last) = identification.cycles.last() {
+        let fit = last.simulation.angles.fit_percent;
+        ctx.summary.push(format!(
+            "Identification: {} cycle(s), {}; the last cycle's net as a simulation model on the \
+             held-out input fits α {} % and β {} %{}.",
+            identification.cycles.len(),
+            ctx.config.training.model.describe(),
+            num(fit[0]),
+            num(fit[1]),
+            match last.simulation.diverged_at {
+                Some(k) => format!(" (diverged at sample {k})"),
+                None => String::new(),
+            }
+        ));
+    }
     ctx.identification = Some(identification);
     Ok(())
 }
@@ -1193,9 +1225,17 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
     if !simulation_rows.is_empty() {
         s.paragraph(format!(
             "Simulation-model training (Levenberg–Marquardt through the model's own RK4 \
-             trajectory over each training block, exact sensitivities, at most {} epochs; the \
-             loss is the normalised acceleration error at the model's own states):",
-            c.training.simulation_epochs
+             trajectory over each training block, exact sensitivities, at most {} epochs, the \
+             weights whose simulation of the validation block is best kept); the loss is {}:",
+            c.training.simulation_epochs,
+            match c.training.simulation_fit {
+                SimulationFit::Angles =>
+                    "the mean squared angle error of the model's own \
+                                          trajectory, in units of each angle's spread",
+                SimulationFit::Accelerations =>
+                    "the normalised acceleration error at the \
+                                                 model's own states",
+            }
         ));
         s.table(
             &[
@@ -1226,6 +1266,42 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         id.model_bytes.len()
     ));
     s.table(&["input", "min", "max"], &env);
+    if let Some(last) = id.cycles.last().filter(|r| r.data.test.len() > 25) {
+        const LAGS: usize = 20;
+        let tests = identify::residual_tests(&id.net, &last.data.test, LAGS);
+        let outside = tests.outside();
+        let row = |c: usize, name: &str| {
+            let max = |v: &[f64]| v.iter().fold(0.0f64, |m, r| m.max(r.abs()));
+            vec![
+                name.to_owned(),
+                num(max(&tests.auto[c])),
+                format!("{:.0} %", 100.0 * outside[c].0),
+                num(max(&tests.cross[c])),
+                format!("{:.0} %", 100.0 * outside[c].1),
+            ]
+        };
+        s.paragraph(format!(
+            "Residual tests of the identified net's one-step accelerations on cycle {}'s test \
+             block ({} samples): auto-correlation of each residual at lags 1–{LAGS} and \
+             cross-correlation with the input at lags 0–{LAGS}, against the 95 % bound \
+             1.96/√N = {}. A model that has captured the dynamics leaves a white residual \
+             uncorrelated with the input (about 5 % of lags outside); many lags outside mean \
+             unmodelled dynamics (auto) or input effects the net missed (cross).",
+            last.cycle,
+            tests.samples,
+            num(tests.bound)
+        ));
+        s.table(
+            &[
+                "residual",
+                "max |r_εε|",
+                "lags outside (auto)",
+                "max |r_εu|",
+                "lags outside (cross)",
+            ],
+            &[row(0, "α̈"), row(1, "β̈")],
+        );
+    }
 
     // Figures.
     let curves: Vec<(String, Vec<f64>, Vec<f64>)> = id
