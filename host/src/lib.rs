@@ -28,6 +28,7 @@ pub mod demo;
 pub mod family;
 pub mod fs;
 pub mod identify;
+pub mod manifest;
 pub mod pipeline;
 pub mod plant;
 pub mod reference;

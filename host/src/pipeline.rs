@@ -755,6 +755,8 @@ impl Context {
         self.report
             .write(&self.out_dir)
             .map_err(io(&self.out_dir.join("report.md")))?;
+        crate::manifest::write(&self.out_dir)
+            .map_err(io(&self.out_dir.join(crate::manifest::FILE)))?;
         Ok(())
     }
 }
