@@ -31,7 +31,10 @@ fn role_of(path: &Path, bytes: &[u8]) -> (String, u32) {
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
     if ext == "ncan" {
         if let Ok(file) = model::decode(bytes) {
-            return (format!("model: {} {}", file.header.kind, file.header.name), file.crc);
+            return (
+                format!("model: {} {}", file.header.kind, file.header.name),
+                file.crc,
+            );
         }
         if let Ok(model::NetworkKind::Controller) = model::file_kind(bytes) {
             let crc = bytes

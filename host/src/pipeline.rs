@@ -1022,14 +1022,11 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         });
     }
     let last = cycles.last().map(|c| c.net.clone()).unwrap_or(net);
-    let (_, model_bytes) = FirmwareIdentifier::from_reference(
-        &last,
-        "furuta-identifier",
-        &cycles
-            .last()
-            .map(|c| provenance(ctx, c.cycle, &c.source, &c.report))
-            .unwrap_or_default(),
-    )?;
+    // `identifier.ncan` is the last cycle's file, byte for byte: the same CRC as its row.
+    let model_bytes = match cycles.last() {
+        Some(c) => std::fs::read(&c.model_file).map_err(io(&c.model_file))?,
+        None => FirmwareIdentifier::from_reference(&last, "furuta-identifier", "no cycle ran")?.1,
+    };
     let model_path = ctx.out_dir.join("identifier.ncan");
     write_file(&model_path, &model_bytes)?;
     let identification = Identification {
@@ -1172,7 +1169,11 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
                 r.cycle.to_string(),
                 r.source.clone(),
                 format!("{:.2} / {:.2}", swing[0], swing[1]),
-                r.report.total_epochs().to_string(),
+                format!(
+                    "{} / {}",
+                    best.history.len().saturating_sub(1),
+                    r.report.total_epochs()
+                ),
                 best.stop.to_string(),
                 num(best.best_train_loss),
                 best.best_validation_loss.map_or("-".into(), num),
@@ -1196,7 +1197,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
             "cycle",
             "data (T0 in N·m or V)",
             "swing α / β (rad)",
-            "epochs",
+            "epochs (plotted run / all runs)",
             "stop",
             "train loss",
             "val loss",
@@ -1320,7 +1321,14 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
                 .collect();
             [
                 (format!("cycle {} train", r.cycle), x.clone(), train),
-                (format!("cycle {} validation", r.cycle), x, val),
+                (
+                    format!(
+                        "cycle {} validation, kept epoch {}",
+                        r.cycle, best.best_epoch
+                    ),
+                    x,
+                    val,
+                ),
             ]
         })
         .collect();
@@ -1331,7 +1339,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         .collect();
     let val_series: Vec<Series<'_>> = curves
         .iter()
-        .filter(|(l, _, _)| l.ends_with("validation"))
+        .filter(|(l, _, _)| l.contains("validation"))
         .map(|(l, x, y)| Series::dashed(l.clone(), x, y))
         .collect();
     plot::draw(
@@ -1357,7 +1365,8 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
     )?;
     s.figure(
         "training.png",
-        "Training and validation loss per training cycle (log scale).",
+        "Training and validation loss per training cycle (log scale); the legend names the \
+         epoch whose weights each cycle kept.",
     );
 
     let t = &id.test_plant;
