@@ -1062,7 +1062,7 @@ fn coordinate_panel<'a>(
     }
     Panel {
         title: title.to_owned(),
-        x_label: "t [s]".into(),
+        x_label: "t (s)".into(),
         y_label: y.to_owned(),
         log_y: false,
         series,
@@ -1389,7 +1389,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
     let n_last = last.map_or(0, |r| r.cycle);
     let u_panel = Panel {
         title: "Held-out test input".into(),
-        x_label: "t [s]".into(),
+        x_label: "t (s)".into(),
         y_label: "u".into(),
         log_y: false,
         series: vec![Series::solid("u", &t.time, &t.input)],
@@ -1444,7 +1444,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         &[
             Panel {
                 title: "Training inputs".into(),
-                x_label: "t [s]".into(),
+                x_label: "t (s)".into(),
                 y_label: "u".into(),
                 log_y: false,
                 series: train_plots
@@ -1454,8 +1454,8 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
             },
             Panel {
                 title: "Pendulum angle β in the training blocks".into(),
-                x_label: "t [s]".into(),
-                y_label: "β [rad]".into(),
+                x_label: "t (s)".into(),
+                y_label: "β (rad)".into(),
                 log_y: false,
                 series: train_plots
                     .iter()

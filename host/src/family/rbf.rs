@@ -746,7 +746,7 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
             },
             Panel {
                 title: "Appendix E plant, held-out multisine: simulation models".into(),
-                x_label: "t [s]".into(),
+                x_label: "t (s)".into(),
                 y_label: "q".into(),
                 log_y: false,
                 series: plant_series,

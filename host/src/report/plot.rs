@@ -408,7 +408,7 @@ mod tests {
             &[
                 Panel {
                     title: "Sine".into(),
-                    x_label: "t [s]".into(),
+                    x_label: "t (s)".into(),
                     y_label: "y".into(),
                     log_y: false,
                     series: vec![Series::solid("sin", &x, &y), Series::dashed("cos", &x, &z)],

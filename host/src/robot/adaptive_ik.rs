@@ -304,7 +304,7 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
         &[Panel {
             title: "Tracking error on the arm with a 10 % longer second link".into(),
             x_label: "move".into(),
-            y_label: "error [mm]".into(),
+            y_label: "error (mm)".into(),
             log_y: true,
             series: vec![
                 Series::solid("adapting after every move", &ax, &ay),
@@ -337,8 +337,8 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
         &ctx.out_dir.join(path_file),
         &[Scene {
             title: "Tip on the changed arm: before and after adaptation".into(),
-            x_label: "x [m]".into(),
-            y_label: "y [m]".into(),
+            x_label: "x (m)".into(),
+            y_label: "y (m)".into(),
             x: (c[0] - r, c[0] + r),
             y: (c[1] - r, c[1] + r),
             grid: None,

@@ -118,8 +118,8 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
         &ctx.out_dir.join(path_file),
         &[Scene {
             title: "Planned path, primitive's targets, arm's tip".into(),
-            x_label: "x [m]".into(),
-            y_label: "y [m]".into(),
+            x_label: "x (m)".into(),
+            y_label: "y (m)".into(),
             x: (-0.35, 0.6),
             y: (-0.3, 0.6),
             grid: None,
@@ -172,8 +172,8 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
         &ctx.out_dir.join(errors_file),
         &[Panel {
             title: "Errors along the path".into(),
-            x_label: "t [s]".into(),
-            y_label: "error [mm]".into(),
+            x_label: "t (s)".into(),
+            y_label: "error (mm)".into(),
             log_y: false,
             series: vec![
                 Series::solid("tip vs planned path", &t, &tracking),

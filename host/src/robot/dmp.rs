@@ -843,8 +843,8 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
     ) -> Panel<'a> {
         Panel {
             title: title.into(),
-            x_label: "t [s]".into(),
-            y_label: "position [m]".into(),
+            x_label: "t (s)".into(),
+            y_label: "position (m)".into(),
             log_y: false,
             series: vec![
                 Series::solid("demo x", demo_time, &values[0]),
@@ -923,7 +923,7 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
                     f64::from(held.hold.0) * dt,
                     f64::from(held.hold.1) * dt
                 ),
-                x_label: "t [s]".into(),
+                x_label: "t (s)".into(),
                 y_label: "phase u".into(),
                 log_y: false,
                 series: vec![
@@ -933,8 +933,8 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
             },
             Panel {
                 title: "Desired x: free, held, goal moved".into(),
-                x_label: "t [s]".into(),
-                y_label: "x [m]".into(),
+                x_label: "t (s)".into(),
+                y_label: "x (m)".into(),
                 log_y: false,
                 series: vec![
                     Series::solid("free", &t, &quiet_x),
@@ -948,8 +948,8 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
                     "Goal change at {:.1} s: x acceleration",
                     f64::from(held.goal_change.0) * dt
                 ),
-                x_label: "t [s]".into(),
-                y_label: "acceleration [m/s²]".into(),
+                x_label: "t (s)".into(),
+                y_label: "acceleration (m/s²)".into(),
                 log_y: false,
                 series: vec![
                     Series::solid("no goal change", &t, &quiet_a),

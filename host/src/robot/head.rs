@@ -321,8 +321,8 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
         const NAMES: [&str; 3] = ["roll", "pitch", "yaw"];
         Panel {
             title,
-            x_label: "t [s] (two gait cycles)".into(),
-            y_label: "angle [deg]".into(),
+            x_label: "t (s) (two gait cycles)".into(),
+            y_label: "angle (deg)".into(),
             log_y: false,
             series: values
                 .iter()

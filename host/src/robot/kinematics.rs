@@ -247,8 +247,8 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
         &ctx.out_dir.join(file),
         &[Scene {
             title: "2-link closed-form IK: both elbows for three targets".into(),
-            x_label: "x [m]".into(),
-            y_label: "y [m]".into(),
+            x_label: "x (m)".into(),
+            y_label: "y (m)".into(),
             x: (-0.35, 0.6),
             y: (-0.35, 0.6),
             grid: None,

@@ -203,8 +203,8 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
         &ctx.out_dir.join(file),
         &[Scene {
             title: "Learned IK: tip error over the workspace".into(),
-            x_label: "x [m]".into(),
-            y_label: "y [m]".into(),
+            x_label: "x (m)".into(),
+            y_label: "y (m)".into(),
             x: result.map.x,
             y: result.map.y,
             grid: Some(Grid {

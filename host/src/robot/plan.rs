@@ -555,8 +555,8 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
         &[
             Scene {
                 title: "Configuration space: clearance and paths".into(),
-                x_label: "q1 [rad]".into(),
-                y_label: "q2 [rad]".into(),
+                x_label: "q1 (rad)".into(),
+                y_label: "q2 (rad)".into(),
                 x: ARM.q1,
                 y: ARM.q2,
                 grid: Some(Grid {
@@ -585,8 +585,8 @@ pub fn demo(ctx: &DemoContext) -> Result<Section, DemoError> {
             },
             Scene {
                 title: "Workspace: obstacles, tip paths, RRT poses".into(),
-                x_label: "x [m]".into(),
-                y_label: "y [m]".into(),
+                x_label: "x (m)".into(),
+                y_label: "y (m)".into(),
                 x: (-0.35, 0.6),
                 y: (-0.3, 0.6),
                 grid: None,

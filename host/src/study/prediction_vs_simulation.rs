@@ -276,7 +276,7 @@ pub fn section(out: &Path, options: &StudyOptions) -> Result<Section, PipelineEr
                 },
                 Panel {
                     title: "Held-out multisine: q of the system and of each trained net".into(),
-                    x_label: "time (s)".into(),
+                    x_label: "t (s)".into(),
                     y_label: "q (rad)".into(),
                     log_y: false,
                     series: vec![
