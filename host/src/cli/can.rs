@@ -289,8 +289,12 @@ pub enum CanCommand {
         #[arg(long, value_parser = experiment_parser(), default_value = "setpoint")]
         experiment: Experiment,
         /// Fail unless the metrics equal the report's row for this controller.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "delay")]
         check_report: bool,
+        /// Samples of sensor delay in the loop (default: the delay the folder's controllers
+        /// were designed for, `[control] delay`; its predictor, if any, stays as designed).
+        #[arg(long, value_parser = clap::value_parser!(u8).range(0..=twin::MAX_DELAY as i64))]
+        delay: Option<u8>,
         /// Write the torques (one f32 bit pattern per line).
         #[arg(long)]
         torques: Option<PathBuf>,
@@ -668,8 +672,16 @@ pub fn run(command: CanCommand) -> Result<()> {
             law,
             experiment,
             check_report,
+            delay,
             torques,
-        } => scenario(&dir, law, experiment, check_report, torques.as_deref())?,
+        } => scenario(
+            &dir,
+            law,
+            experiment,
+            check_report,
+            delay,
+            torques.as_deref(),
+        )?,
         CanCommand::Twin { dir, emit_rust } => twin_traces(&dir, emit_rust.as_deref())?,
     }
     Ok(())
@@ -705,12 +717,16 @@ fn scenario(
     law: ControllerId,
     experiment: Experiment,
     check_report: bool,
+    delay: Option<u8>,
     torques: Option<&Path>,
 ) -> Result<()> {
     let deployment = Deployment::load(dir)?;
     let controller = deployment.controller(dir, law)?;
     let plant = deployment.plant().map_err(anyhow::Error::msg)?;
-    let scenario = deployment.scenario(experiment);
+    let mut scenario = deployment.scenario(experiment);
+    if let Some(delay) = delay {
+        scenario.delay = delay;
+    }
     let node = NodeId::new(1).context("node 1")?;
     let bus = Bus::new(0);
     let thread =
