@@ -314,6 +314,35 @@ fn delay_tables(s: &mut Section, stage: &ControlStage) {
     }
 }
 
+/// The robustness rows as one table per experiment: a row per law, a column per case.
+fn robustness_pivot(s: &mut Section, rows: &[ResultRow]) {
+    let mut cases: Vec<&str> = Vec::new();
+    for r in rows.iter().filter(|r| r.case != "nominal") {
+        if !cases.contains(&r.case.as_str()) {
+            cases.push(&r.case);
+        }
+    }
+    for experiment in Experiment::ALL {
+        let mut header = vec!["controller"];
+        header.extend(cases.iter().copied());
+        let table: Vec<Vec<String>> = ControllerId::ALL
+            .iter()
+            .map(|&id| {
+                let mut row = vec![id.label().to_owned()];
+                for case in &cases {
+                    let m = rows.iter().find(|r| {
+                        r.experiment == experiment && r.controller == id && r.case == *case
+                    });
+                    row.push(m.map_or("-".to_owned(), |r| delay_cell(experiment, &r.metrics)));
+                }
+                row
+            })
+            .collect();
+        s.paragraph(format!("**{}**:", experiment.name()));
+        s.table(&header, &table);
+    }
+}
+
 fn delay_cell(experiment: Experiment, m: &super::metrics::Metrics) -> String {
     if !m.stayed_up {
         return format!("falls at {:.2} s", m.time_up);
@@ -607,9 +636,14 @@ pub fn write_control_outputs(
     delay_tables(&mut s, stage);
     s.paragraph(
         "Robustness (pendulum mass with its inertia and both frictions ±20 %, Gaussian sensor \
-         noise, one and two samples of measurement delay; gains, nets and predictor unchanged):",
+         noise, one and two samples of measurement delay; gains, nets and predictor unchanged), \
+         one cell per law and case as in the delay tables:",
     );
-    s.paragraph(markdown_table(&rows_of(&stage.rows, false), unit));
+    robustness_pivot(&mut s, &stage.rows);
+    s.paragraph(format!(
+        "<details><summary>Every robustness run, all metrics</summary>\n\n{}\n\n</details>",
+        markdown_table(&rows_of(&stage.rows, false), unit)
+    ));
     s.paragraph(format!(
         "Files: n_u.ncan, n_cr.ncan (the inverse nets), controller-*.ncan (the controllers), \
          deployment.json (plant, experiments, CRCs and nominal results for the CAN tools). \
