@@ -147,6 +147,60 @@ fn linearisation_table(
     s.body
 }
 
+/// `|G(jω)|` in dB from the input to state `output` of `ẋ = A·x + B·u`, at each `ω`.
+pub fn gain_db(m: &super::lqr::LinearModel<4>, output: usize, omegas: &[f64]) -> Vec<f64> {
+    use nalgebra::{Complex, SMatrix};
+    omegas
+        .iter()
+        .map(|&w| {
+            let jw = SMatrix::<Complex<f64>, 4, 4>::identity() * Complex::new(0.0, w);
+            let a = m.a.map(|v| Complex::new(v, 0.0));
+            let b = m.b.map(|v| Complex::new(v, 0.0));
+            match (jw - a).try_inverse() {
+                Some(inv) => 20.0 * (inv * b)[output].norm().log10(),
+                None => f64::NAN,
+            }
+        })
+        .collect()
+}
+
+fn bode_plot(
+    path: &std::path::Path,
+    identified: &super::lqr::LinearModel<4>,
+    truth: &super::lqr::LinearModel<4>,
+    unit: &str,
+) -> Result<(), crate::report::plot::PlotError> {
+    use crate::report::plot::{draw, Panel, Series};
+    // 0.1 to 1000 rad/s, 40 points a decade, on a log10 axis.
+    let log_w: Vec<f64> = (0..=160).map(|k| -1.0 + k as f64 / 40.0).collect();
+    let omegas: Vec<f64> = log_w.iter().map(|l| 10f64.powf(*l)).collect();
+    let curves: Vec<[Vec<f64>; 2]> = [1usize, 0]
+        .iter()
+        .map(|&c| [gain_db(identified, c, &omegas), gain_db(truth, c, &omegas)])
+        .collect();
+    fn panel<'a>(title: &str, unit: &str, log_w: &'a [f64], c: &'a [Vec<f64>; 2]) -> Panel<'a> {
+        Panel {
+            title: title.into(),
+            x_label: "log10 ω (ω in rad/s)".into(),
+            y_label: format!("gain (dB re 1 rad per {unit})"),
+            log_y: false,
+            series: vec![
+                Series::solid("identified", log_w, &c[0]),
+                Series::dashed("true plant", log_w, &c[1]),
+            ],
+        }
+    }
+    draw(
+        path,
+        &[
+            panel("u → β (pendulum)", unit, &log_w, &curves[0]),
+            panel("u → α (arm)", unit, &log_w, &curves[1]),
+        ],
+        900,
+        330,
+    )
+}
+
 fn stage_error(message: impl std::fmt::Display) -> PipelineError {
     PipelineError::Stage {
         stage: "control",
@@ -392,6 +446,19 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         linearisation_table(&stage.linear, &truth, plant.actuation().unit()),
         section.body
     );
+    let (true_linear, _) = super::design::linearise(&truth, 1e-5);
+    bode_plot(
+        &ctx.out_dir.join("bode.png"),
+        &stage.linear,
+        &true_linear,
+        plant.actuation().unit(),
+    )
+    .map_err(stage_error)?;
+    section.figure(
+        "bode.png",
+        "Frequency response of the linearisation about upright, identified (solid) against the \
+         true plant (dashed): gain from the input to the pendulum angle β and to the arm angle α.",
+    );
     ctx.report.push(section);
     bar.inc(1);
     bar.finish_and_clear();
@@ -417,5 +484,27 @@ mod tests {
             ControlConfig::from_table(&toml::Table::new()).unwrap(),
             ControlConfig::default()
         );
+    }
+}
+
+#[cfg(test)]
+mod bode_tests {
+    use super::*;
+    use nalgebra::{SMatrix, SVector};
+
+    #[test]
+    fn a_double_integrator_falls_40_db_a_decade() {
+        // α̈ = β̈ = u: G(jω) = 1/(jω)², so |G| = 1/ω², −40 dB per decade through 0 dB at 1 rad/s.
+        let mut a = SMatrix::<f64, 4, 4>::zeros();
+        a[(0, 2)] = 1.0;
+        a[(1, 3)] = 1.0;
+        let m = super::super::lqr::LinearModel {
+            a,
+            b: SVector::<f64, 4>::new(0.0, 0.0, 1.0, 1.0),
+        };
+        let g = gain_db(&m, 1, &[1.0, 10.0, 100.0]);
+        for (got, want) in g.iter().zip([0.0, -40.0, -80.0]) {
+            assert!((got - want).abs() < 1e-9, "{g:?}");
+        }
     }
 }
