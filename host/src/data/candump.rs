@@ -198,16 +198,15 @@ pub fn read_log(
     unwrap(&mut beta);
     let (alpha_rate, alpha_accel) = filter.apply(&time, &alpha).unwrap_or_default();
     let (beta_rate, beta_accel) = filter.apply(&time, &beta).unwrap_or_default();
-    let pair = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| [*x, *y]).collect();
-    Ok(Trajectory {
-        q: pair(&alpha, &beta),
-        qd: pair(&alpha_rate, &beta_rate),
-        qdd: pair(&alpha_accel, &beta_accel),
+    Ok(Trajectory::from_channels(
         time,
         input,
-        input_unit: unit,
-        derived: true,
-    })
+        unit,
+        [&alpha, &beta],
+        [&alpha_rate, &beta_rate],
+        [&alpha_accel, &beta_accel],
+        true,
+    ))
 }
 
 #[cfg(test)]

@@ -441,16 +441,15 @@ pub fn read_csv_with(
     let derived = column(6).is_none() || column(7).is_none();
     let alpha_accel = column(6).unwrap_or(alpha_dd);
     let beta_accel = column(7).unwrap_or(beta_dd);
-    let pair = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| [*x, *y]).collect();
-    Ok(Trajectory {
-        q: pair(&alpha, &beta),
-        qd: pair(&alpha_rate, &beta_rate),
-        qdd: pair(&alpha_accel, &beta_accel),
+    Ok(Trajectory::from_channels(
         time,
         input,
-        input_unit: unit,
+        unit,
+        [&alpha, &beta],
+        [&alpha_rate, &beta_rate],
+        [&alpha_accel, &beta_accel],
         derived,
-    })
+    ))
 }
 
 /// Read an input log: the `time[s]` and `u[N*m]` (or `u[V]`) columns of the documented

@@ -152,6 +152,30 @@ impl Trajectory {
         Samples { inputs, targets }
     }
 
+    /// A trajectory from its channels, one value per sample each: `[α, β]`, their rates and
+    /// accelerations.
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_channels(
+        time: Vec<f64>,
+        input: Vec<f64>,
+        input_unit: InputUnit,
+        angles: [&[f64]; 2],
+        rates: [&[f64]; 2],
+        accelerations: [&[f64]; 2],
+        derived: bool,
+    ) -> Self {
+        let pair = |[a, b]: [&[f64]; 2]| a.iter().zip(b).map(|(x, y)| [*x, *y]).collect();
+        Self {
+            q: pair(angles),
+            qd: pair(rates),
+            qdd: pair(accelerations),
+            time,
+            input,
+            input_unit,
+            derived,
+        }
+    }
+
     /// The input sample `k`'s acceleration answers: `u_k`, or for [`Self::derived`]
     /// accelerations the mean `(u_{k−1} + u_k)/2` (the first sample keeps its own).
     pub fn paired_input(&self, k: usize) -> f64 {

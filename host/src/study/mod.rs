@@ -113,21 +113,32 @@ impl Default for AppendixE {
     }
 }
 
+/// The training input of the small-plant studies (1 and 2): 501 samples of the thesis signal
+/// at amplitude 1.
+pub fn small_plant_train_input() -> Vec<f64> {
+    Signal::thesis(1.0, 7).sample(501, 0.01).unwrap_or_default()
+}
+
+/// The held-out test input of the small-plant studies (1 and 2): a 6-component multisine.
+pub fn small_plant_test_input() -> Vec<f64> {
+    Signal::Multisine {
+        amplitude: 1.0,
+        f_min: 0.1,
+        f_max: 1.5,
+        components: 6,
+        seed: 9,
+    }
+    .sample(301, 0.01)
+    .unwrap_or_default()
+}
+
 impl AppendixE {
     /// The setting of study 1.
     pub fn new() -> Self {
         let integrator = Integrator::DEFAULT;
-        let train_input = Signal::thesis(1.0, 7).sample(501, 0.01).unwrap_or_default();
+        let train_input = small_plant_train_input();
         let valid_input = Signal::thesis(1.0, 8).sample(150, 0.01).unwrap_or_default();
-        let test_input = Signal::Multisine {
-            amplitude: 1.0,
-            f_min: 0.1,
-            f_max: 1.5,
-            components: 6,
-            seed: 9,
-        }
-        .sample(301, 0.01)
-        .unwrap_or_default();
+        let test_input = small_plant_test_input();
         let (q, rate) = first_order_record(&train_input, &integrator);
         let (vq, vrate) = first_order_record(&valid_input, &integrator);
         let (test_q, test_rate) = first_order_record(&test_input, &integrator);

@@ -20,7 +20,6 @@ use crate::pipeline::PipelineError;
 use crate::reference::ReferenceMlp;
 use crate::report::plot::{self, Panel, Series};
 use crate::report::{num, Section};
-use crate::signals::Signal;
 use crate::train::simulation::{self, ModelOrder, SimulationData, SimulationOptions};
 use crate::train::{self, Init, RunReport, Samples, StopReason, TrainOptions};
 
@@ -114,16 +113,8 @@ pub type SeedRuns = Vec<(ModelRun, ModelRun)>;
 /// two models' responses.
 pub fn compare(seeds: u64, max_epochs: usize) -> Result<(SeedRuns, [Vec<f64>; 3]), PipelineError> {
     let integrator = Integrator::DEFAULT;
-    let train_input = Signal::thesis(1.0, 7).sample(501, 0.01).unwrap_or_default();
-    let test_input = Signal::Multisine {
-        amplitude: 1.0,
-        f_min: 0.1,
-        f_max: 1.5,
-        components: 6,
-        seed: 9,
-    }
-    .sample(301, 0.01)
-    .unwrap_or_default();
+    let train_input = super::small_plant_train_input();
+    let test_input = super::small_plant_test_input();
     let data = record(train_input, &integrator);
     let system = response(&DampedPendulum, &test_input, &integrator);
     let mut results = Vec::new();
