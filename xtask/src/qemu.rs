@@ -89,8 +89,8 @@ pub fn image_size(path: &Path, ram_origin: u64) -> Result<ImageSize> {
     Ok(size)
 }
 
-/// Build the workspace at `dir` for the thumb target in release mode, with the toolchain
-/// this machine has; returns the path of binary `bin`.
+/// Build binary `bin` of the workspace at `dir` for the thumb target in release mode, with
+/// the toolchain this machine has; returns its path.
 ///
 /// Both image workspaces build into one target directory (`target/thumb-images`), so the
 /// second reuses what they share (`core` built from source, nalgebra, libm, the firmware).
@@ -98,7 +98,8 @@ pub fn build_image(dir: &Path, bin: &str, envs: &[(&str, &Path)]) -> Result<Path
     let toolchain = CrossToolchain::detect(THUMB_TARGET)?;
     let target_dir = root().join("target/thumb-images");
     let mut cmd = toolchain.cargo(dir, "build", THUMB_TARGET);
-    cmd.arg("--release").env("CARGO_TARGET_DIR", &target_dir);
+    cmd.args(["--release", "--bin", bin])
+        .env("CARGO_TARGET_DIR", &target_dir);
     for (key, value) in envs {
         cmd.env(key, value);
     }
@@ -117,8 +118,10 @@ struct Run {
     status: String,
 }
 
-/// Run the image under QEMU, killing it after `timeout`.
-fn run_qemu(elf: &Path, timeout: Duration) -> Result<Run> {
+/// `qemu-system-arm` as the emulated Cortex-M4F board: `mps2-an386`, no display, no
+/// monitor, semihosting to this process's stdout. The caller adds `-serial`, `-icount` and
+/// `-kernel`.
+pub fn mps2_an386() -> Command {
     let mut cmd = Command::new("qemu-system-arm");
     cmd.args([
         "-cpu",
@@ -128,18 +131,20 @@ fn run_qemu(elf: &Path, timeout: Duration) -> Result<Run> {
         "-nographic",
         "-monitor",
         "none",
-        "-serial",
-        "none",
         "-semihosting-config",
         "enable=on,target=native",
-        "-icount",
-        "shift=0",
-        "-kernel",
-    ])
-    .arg(elf)
-    .stdin(Stdio::null())
-    .stdout(Stdio::piped())
-    .stderr(Stdio::inherit());
+    ]);
+    cmd
+}
+
+/// Run the image under QEMU, killing it after `timeout`.
+fn run_qemu(elf: &Path, timeout: Duration) -> Result<Run> {
+    let mut cmd = mps2_an386();
+    cmd.args(["-serial", "none", "-icount", "shift=0", "-kernel"])
+        .arg(elf)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
     eprintln!("$ {}", display(&cmd));
     let mut child = cmd.spawn().with_context(|| {
         "cannot start qemu-system-arm: install it with `cargo xtask setup` \
