@@ -21,7 +21,8 @@
 //! - **corrupt-upload**: a corrupted net is refused with the CRC error code, commit finds
 //!   nothing staged, the active n_u keeps its CRC and the controller keeps running.
 //! - **watchdog**: the plant (real time) stops; fw-sim must send zero torque with the
-//!   watchdog flag after its bound (5 periods) and within [`WATCHDOG_SLACK_MS`] of it.
+//!   watchdog flag after its bound ([`WATCHDOG_PERIODS`] periods) and within
+//!   [`WATCHDOG_SLACK_MS`] of it.
 //!
 //!
 //! A second boot ([`m4`]) puts the Cortex-M4 image itself on the guest's CAN bus: the node
@@ -54,8 +55,13 @@ mod m4;
 /// How late after its bound the watchdog frame may come: fw-sim polls every 1 ms, but the
 /// TCG guest shares two host cores with builds (measured 2-13 ms late).
 const WATCHDOG_SLACK_MS: f64 = 100.0;
-/// The watchdog bound of fw-sim's default configuration: 5 periods of 10 ms.
-const WATCHDOG_BOUND_MS: f64 = 50.0;
+/// The watchdog periods fw-sim runs with in the guest (`xtask/guest/init` passes
+/// `--watchdog-periods 20`). Its default, 5 periods of 10 ms, tripped in lockstep runs when the
+/// TCG guest was starved of the host's two cores for more than 50 ms (seen twice in five runs
+/// with builds alongside); the M4 image uses 20 too.
+pub const WATCHDOG_PERIODS: u32 = 20;
+/// The watchdog bound in the guest: [`WATCHDOG_PERIODS`] periods of 10 ms.
+const WATCHDOG_BOUND_MS: f64 = WATCHDOG_PERIODS as f64 * 10.0;
 /// Nominal bit rate for the bus-time figures.
 const BIT_RATE: f64 = 500_000.0;
 
@@ -857,6 +863,21 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
             "  real time at 100 Hz over vcan ({last}): {}",
             latency_figures(l)
         );
+    }
+    // The real-time loop at 0, 1 and 2 samples of sensor delay: figures, not checks (a law
+    // designed without a delay predictor may rightly fall with a delay).
+    for (d, step) in [(0, "plant-rt"), (1, "plant-rt-d1"), (2, "plant-rt-d2")] {
+        if let Some(m) = fields_of(console, &format!("[{step}] METRICS")) {
+            let get = |k: &str| m.get(k).map_or("?", String::as_str);
+            let _ = writeln!(
+                f,
+                "  real time, {d} sample(s) of delay ({last}, setpoint): stayed up {}, settling {} s, final |beta| {} rad, lost {}",
+                get("stayed_up"),
+                get("settling_s"),
+                get("final_abs_beta"),
+                get("lost"),
+            );
+        }
     }
     if let Some(p2) = fields_of(console, "[plant2] METRICS") {
         let _ = writeln!(
