@@ -311,6 +311,11 @@ impl Default for ExperimentConfig {
     }
 }
 
+/// Largest sample count of any data set or experiment a config may ask for.
+pub const MAX_SAMPLES: usize = 100_000;
+/// Largest number of training cycles (excitation amplitudes) a config may ask for.
+pub const MAX_CYCLES: usize = 100;
+
 impl ExperimentConfig {
     /// Parse TOML text (`origin` names it in errors) and check every field.
     pub fn parse(text: &str, origin: &str, base_dir: &Path) -> Result<Self, PipelineError> {
@@ -377,6 +382,24 @@ impl ExperimentConfig {
         }
         if d.train_samples < 2 {
             return Err(self.bad("data.train_samples", "must be at least 2"));
+        }
+        // Sizes are bounded before anything is allocated (the identifier's Jacobian is
+        // samples × weights f64 values).
+        for (field, n) in [
+            ("data.train_samples", d.train_samples),
+            ("data.validation_samples", d.validation_samples),
+            ("data.test_samples", d.test_samples),
+            ("test.samples", self.test.samples),
+        ] {
+            if n > MAX_SAMPLES {
+                return Err(self.bad(field, format!("{n} is above the limit of {MAX_SAMPLES}")));
+            }
+        }
+        if self.excitation.amplitudes.len() > MAX_CYCLES {
+            return Err(self.bad(
+                "excitation.amplitudes",
+                format!("{} cycles, at most {MAX_CYCLES}", self.excitation.amplitudes.len()),
+            ));
         }
         if d.test_samples == 0 {
             return Err(self.bad("data.test_samples", "must be at least 1"));
@@ -677,7 +700,7 @@ impl Context {
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), PipelineError> {
-    std::fs::write(path, bytes).map_err(io(path))
+    crate::fs::write_atomic(path, bytes).map_err(io(path))
 }
 
 fn write_trajectory(path: &Path, t: &Trajectory) -> Result<(), PipelineError> {

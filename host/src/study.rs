@@ -568,7 +568,7 @@ pub fn run(
     ));
     report.push(s);
     let path = out.join("study.md");
-    std::fs::write(&path, report.to_markdown())
+    crate::fs::write_atomic(&path, report.to_markdown().as_bytes())
         .map_err(|source| PipelineError::Io { path, source })?;
     Ok(report)
 }

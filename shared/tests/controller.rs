@@ -229,3 +229,21 @@ fn a_predictor_names_its_model_and_a_delay_it_can_undo() {
         DecodeError::BadController(ConfigError::Limit("predictor.delay"))
     );
 }
+
+#[test]
+fn an_overlong_varint_in_a_controller_file_is_refused() {
+    let bytes = pd().to_bytes().unwrap();
+    let body = &bytes[10..bytes.len() - 4];
+    assert_eq!(body[0], 5, "kind controller");
+    // Kind 5 as two varint bytes: the same value, a second encoding.
+    let mut padded = vec![0x85, 0x00];
+    padded.extend_from_slice(&body[1..]);
+    let total = 10 + padded.len() + 4;
+    let mut file = b"NCAN".to_vec();
+    file.extend(FORMAT_VERSION.to_le_bytes());
+    file.extend((total as u32).to_le_bytes());
+    file.extend(&padded);
+    let crc = FILE_CRC.checksum(&file);
+    file.extend(crc.to_le_bytes());
+    assert_eq!(decode_controller(&file), Err(DecodeError::NonCanonical));
+}

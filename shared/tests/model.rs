@@ -722,3 +722,50 @@ fn header_lists_longer_than_the_format_allows_are_refused() {
         })
     );
 }
+
+#[test]
+fn overlong_varints_are_refused_so_one_model_has_one_encoding() {
+    let body = &GOLDEN[PREFIX_LEN..GOLDEN.len() - 4];
+    // Every field of the body in turn would parse with a padded varint; the decoder reads
+    // postcard, so pad the first one (the kind, varint 0 = mlp) and the weight count.
+    let mut padded_kind = vec![0x80, 0x00];
+    padded_kind.extend_from_slice(&body[1..]);
+    assert_eq!(
+        decode(&with_prefix_and_crc(&padded_kind)),
+        Err(DecodeError::NonCanonical)
+    );
+    let header_len = {
+        let (_, rest) =
+            postcard::take_from_bytes::<neurocan_shared::model::ModelHeader<'_>>(body).unwrap();
+        body.len() - rest.len()
+    };
+    let count = body[header_len];
+    assert!(count < 0x80, "the fixture's weight count is one varint byte");
+    let mut padded_count = body[..header_len].to_vec();
+    padded_count.extend([count | 0x80, 0x00]);
+    padded_count.extend_from_slice(&body[header_len + 1..]);
+    assert_eq!(
+        decode(&with_prefix_and_crc(&padded_count)),
+        Err(DecodeError::NonCanonical)
+    );
+    // The unpadded body is the golden file itself.
+    assert_eq!(with_prefix_and_crc(body), GOLDEN);
+    assert!(decode(&GOLDEN).is_ok());
+}
+
+#[test]
+fn unknown_fields_inside_nested_objects_are_refused() {
+    for (from, to, field) in [
+        ("\"bias\": true", "\"bias\": true, \"dropout\": 0.5", "dropout"),
+        ("\"scale\": 0.25", "\"scale\": 0.25, \"shift\": 1", "shift"),
+    ] {
+        let text = small_model().to_json();
+        let at = text.find(from).unwrap_or_else(|| panic!("{from:?} in {text}"));
+        let json = format!("{}{to}{}", &text[..at], &text[at + from.len()..]);
+        let error = json_error(&json);
+        assert!(
+            error.contains(&format!("unknown field `{field}`")),
+            "{error}"
+        );
+    }
+}

@@ -68,24 +68,33 @@ pub fn parse(text: &str) -> Result<Vec<LogLine>, LogError> {
             .strip_prefix('(')
             .and_then(|s| s.strip_suffix(')'))
             .and_then(|s| s.parse::<f64>().ok())
+            .filter(|t| t.is_finite() && *t >= 0.0)
             .ok_or_else(|| err("bad time stamp"))?;
         let interface = parts.next().ok_or_else(|| err("missing interface"))?;
         let frame = parts.next().ok_or_else(|| err("missing frame"))?;
         let (id, data) = frame
             .split_once('#')
             .ok_or_else(|| err("frame without '#'"))?;
-        if id.len() != 3 {
+        if id.len() != 3 || !id.bytes().all(|b| b.is_ascii_hexdigit()) {
             return Err(err("not an 11-bit identifier"));
         }
         let id = u16::from_str_radix(id, 16).map_err(|_| err("bad identifier"))?;
+        if id > 0x7FF {
+            return Err(err("identifier above 0x7FF"));
+        }
+        // Bytes, not characters: a non-ASCII character is a bad data byte, never a slice
+        // through the middle of a character.
+        if !data.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(err("bad data byte"));
+        }
         if data.len() % 2 != 0 || data.len() > 16 {
             return Err(err("bad data length"));
         }
-        let data = (0..data.len())
-            .step_by(2)
-            .map(|i| u8::from_str_radix(&data[i..i + 2], 16))
-            .collect::<Result<Vec<u8>, _>>()
-            .map_err(|_| err("bad data byte"))?;
+        let data = data
+            .as_bytes()
+            .chunks_exact(2)
+            .map(|pair| (hex_digit(pair[0]) << 4) | hex_digit(pair[1]))
+            .collect::<Vec<u8>>();
         out.push(LogLine {
             time,
             interface: interface.to_owned(),
@@ -94,6 +103,16 @@ pub fn parse(text: &str) -> Result<Vec<LogLine>, LogError> {
         });
     }
     Ok(out)
+}
+
+/// The value of an ASCII hex digit (the caller checked it is one).
+fn hex_digit(b: u8) -> u8 {
+    match b {
+        b'0'..=b'9' => b - b'0',
+        b'a'..=b'f' => b - b'a' + 10,
+        b'A'..=b'F' => b - b'A' + 10,
+        _ => 0,
+    }
 }
 
 impl LogLine {
@@ -130,5 +149,21 @@ mod tests {
             parse("(1.0) vcan0 12345678#00").unwrap_err().reason,
             "not an 11-bit identifier"
         );
+    }
+
+    #[test]
+    fn non_ascii_data_and_odd_values_are_errors_not_panics() {
+        for (line, reason) in [
+            ("(1.0) vcan0 021#a\u{e9}b", "bad data byte"),
+            ("(1.0) vcan0 021#\u{e9}", "bad data byte"),
+            ("(1.0) vcan0 0\u{e9}#00", "not an 11-bit identifier"),
+            ("(1.0) vcan0 +21#00", "not an 11-bit identifier"),
+            ("(1.0) vcan0 FFF#00", "identifier above 0x7FF"),
+            ("(inf) vcan0 021#00", "bad time stamp"),
+            ("(NaN) vcan0 021#00", "bad time stamp"),
+        ] {
+            assert_eq!(parse(line).unwrap_err().reason, reason, "{line}");
+        }
+        assert_eq!(parse("(0.5) vcan0 7fF#aB").unwrap()[0].data, [0xAB]);
     }
 }

@@ -556,19 +556,30 @@ pub fn run(command: CanCommand) -> Result<()> {
             seconds,
         } => {
             let mut link = SocketLink::open(&target.interface)?;
-            let mut file = std::fs::File::create(&out)
-                .with_context(|| format!("{}: cannot create", out.display()))?;
             let epoch = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .unwrap_or_default();
-            listen(&mut link, Some(seconds), |t, frame| {
-                writeln!(
-                    file,
-                    "{}",
-                    log::format_line(epoch + t, &target.interface, frame)
-                )
-                .with_context(|| format!("{}: write failed", out.display()))
-            })?;
+            // Recorded into a temporary file and renamed at the end: a reader never sees
+            // a capture cut off in the middle of a line.
+            crate::fs::replace_with(
+                &out,
+                |tmp| {
+                    let file = std::fs::File::create(tmp)
+                        .with_context(|| format!("{}: cannot create", out.display()))?;
+                    let mut file = std::io::BufWriter::new(file);
+                    listen(&mut link, Some(seconds), |t, frame| {
+                        writeln!(
+                            file,
+                            "{}",
+                            log::format_line(epoch + t, &target.interface, frame)
+                        )
+                        .with_context(|| format!("{}: write failed", out.display()))
+                    })?;
+                    file.flush()
+                        .with_context(|| format!("{}: write failed", out.display()))
+                },
+                |e| anyhow::anyhow!("{}: {e}", out.display()),
+            )?;
         }
         CanCommand::Plant {
             target,

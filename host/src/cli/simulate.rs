@@ -42,6 +42,9 @@ pub struct SimulateArgs {
     pub out: PathBuf,
 }
 
+/// Largest magnitude of an initial-state component (rad, rad/s or the first-order state).
+const MAX_X0: f64 = 1e6;
+
 fn parse_x0(text: &str, n: usize) -> Result<Vec<f64>> {
     let values: Vec<f64> = text
         .split(',')
@@ -50,10 +53,10 @@ fn parse_x0(text: &str, n: usize) -> Result<Vec<f64>> {
             v.trim()
                 .parse::<f64>()
                 .ok()
-                .filter(|x| x.is_finite())
+                .filter(|x| x.is_finite() && x.abs() <= MAX_X0)
                 .with_context(|| {
                     format!(
-                        "--x0: component {} `{}` is not a finite number",
+                        "--x0: component {} `{}` is not a number in [-{MAX_X0:e}, {MAX_X0:e}]",
                         i + 1,
                         v.trim()
                     )
@@ -82,7 +85,41 @@ fn input_samples(spec: &str, n: usize, dt: f64) -> Result<Vec<f64>> {
     Ok(signal.sample(n, dt)?)
 }
 
-/// Run `neurocan simulate`.
+/// Most samples one run writes (about 100 MB of CSV); a longer run is refused before
+/// anything is allocated.
+pub const MAX_SAMPLES: usize = 1_000_000;
+
+/// The number of samples of a run of `duration` s at `dt` s, or an error naming the
+/// option, before anything is allocated.
+fn sample_count(duration: f64, dt: f64) -> Result<usize> {
+    let n = (duration / dt + 1e-9).floor() + 1.0;
+    if !(n.is_finite() && n <= MAX_SAMPLES as f64) {
+        bail!(
+            "--duration {duration:e} s at --dt {dt:e} s is {n:e} samples; at most \
+             {MAX_SAMPLES} are written"
+        );
+    }
+    Ok(n as usize)
+}
+
+/// The first non-finite value of `rows` (time, then the row's values named by `columns`),
+/// as an error naming the sample, its time and the column.
+fn check_finite(columns: &[&str], rows: impl Iterator<Item = (f64, Vec<f64>)>) -> Result<()> {
+    for (k, (t, row)) in rows.enumerate() {
+        if let Some(c) = row.iter().position(|v| !v.is_finite()) {
+            bail!(
+                "the simulation is not finite: {} = {} at sample {k} (t = {t} s); \
+                 nothing was written",
+                columns.get(c).copied().unwrap_or("a value"),
+                row[c]
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Run `neurocan simulate`. Every check (options, initial state, input, a finite result)
+/// runs before the output is replaced, and the output is written atomically.
 pub fn run(args: SimulateArgs) -> Result<()> {
     if !(args.duration.is_finite() && args.duration > 0.0) {
         bail!(
@@ -96,12 +133,17 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         }
         _ => anyhow::anyhow!("--substeps: must be at least 1"),
     })?;
-    let n = (args.duration / args.dt + 1e-9).floor() as usize + 1;
+    let n = sample_count(args.duration, args.dt)?;
     let plant = plant::by_name(&args.plant, args.params.as_deref())?;
     let inputs = input_samples(&args.input, n, args.dt)?;
-    let out = std::fs::File::create(&args.out)
-        .with_context(|| format!("{}: cannot create", args.out.display()))?;
-    let mut out = std::io::BufWriter::new(out);
+    if let Some(k) = inputs.iter().position(|u| !u.is_finite()) {
+        bail!(
+            "--input {}: sample {k} (t = {} s) is not finite",
+            args.input,
+            k as f64 * args.dt
+        );
+    }
+    let mut out = Vec::new();
     match plant {
         Plant::Furuta(p) => {
             let x0 = match &args.x0 {
@@ -112,8 +154,18 @@ pub fn run(args: SimulateArgs) -> Result<()> {
                 None => [0.0, std::f64::consts::PI, 0.0, 0.0],
             };
             let t = data::simulate_plant(&p, &integrator, x0, &inputs);
-            data::write_csv(&t, &mut out)
-                .with_context(|| format!("{}: cannot write", args.out.display()))?;
+            check_finite(
+                &[
+                    "alpha", "beta", "alpha_rate", "beta_rate", "alpha_accel", "beta_accel",
+                ],
+                (0..t.len()).map(|k| {
+                    let row = vec![
+                        t.q[k][0], t.q[k][1], t.qd[k][0], t.qd[k][1], t.qdd[k][0], t.qdd[k][1],
+                    ];
+                    (t.time[k], row)
+                }),
+            )?;
+            data::write_csv(&t, &mut out)?;
         }
         Plant::FirstOrder(p) => {
             let mut x = [match &args.x0 {
@@ -121,26 +173,25 @@ pub fn run(args: SimulateArgs) -> Result<()> {
                 None => 0.0,
             }];
             use std::io::Write;
-            let w = |r: std::io::Result<()>| {
-                r.with_context(|| format!("{}: cannot write", args.out.display()))
-            };
-            w(writeln!(out, "# NeuroCAN first-order plant (thesis Appendix E): q' = 5u - q - pi(atan 2q - atan q/2)"))?;
-            w(writeln!(out, "time[s],u[1],q[1],q_rate[1/s]"))?;
+            writeln!(out, "# NeuroCAN first-order plant (thesis Appendix E): q' = 5u - q - pi(atan 2q - atan q/2)")?;
+            writeln!(out, "time[s],u[1],q[1],q_rate[1/s]")?;
             for (k, &u) in inputs.iter().enumerate() {
                 let rate = p.derivative(&x, u)[0];
-                w(writeln!(
-                    out,
-                    "{},{},{},{}",
-                    k as f64 * args.dt,
-                    u,
-                    x[0],
-                    rate
-                ))?;
+                let t = k as f64 * args.dt;
+                for (name, v) in [("q", x[0]), ("q_rate", rate)] {
+                    if !v.is_finite() {
+                        bail!(
+                            "the simulation is not finite: {name} = {v} at sample {k} \
+                             (t = {t} s); nothing was written"
+                        );
+                    }
+                }
+                writeln!(out, "{t},{u},{},{rate}", x[0])?;
                 x = integrator.step(&p, &x, u);
             }
         }
     }
-    std::io::Write::flush(&mut out)
+    crate::fs::write_atomic(&args.out, &out)
         .with_context(|| format!("{}: cannot write", args.out.display()))?;
     eprintln!("{} samples written to {}", n, args.out.display());
     Ok(())

@@ -84,7 +84,7 @@ pub(crate) fn save_model<T, E: std::fmt::Display>(
     let built = build(&view).map_err(|e| failed(&format!("{name}: firmware build"), e))?;
     let file = format!("demo-{name}.ncan");
     let path = ctx.out_dir.join(&file);
-    std::fs::write(&path, &bytes).map_err(|source| DemoError::Io { path, source })?;
+    crate::fs::write_atomic(&path, &bytes).map_err(|source| DemoError::Io { path, source })?;
     Ok((
         SavedModel {
             file,

@@ -131,7 +131,7 @@ impl Report {
     /// Write `report.md` into `dir` and return its path.
     pub fn write(&self, dir: &Path) -> std::io::Result<PathBuf> {
         let path = dir.join("report.md");
-        std::fs::write(&path, self.to_markdown())?;
+        crate::fs::write_atomic(&path, self.to_markdown().as_bytes())?;
         Ok(path)
     }
 }

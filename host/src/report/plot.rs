@@ -133,14 +133,20 @@ pub fn draw(
         message: e,
     };
     let height = panel_height * panels.len().max(1) as u32;
-    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
-    let areas = root.split_evenly((panels.len().max(1), 1));
-    for (panel, area) in panels.iter().zip(areas.iter()) {
-        draw_panel(panel, area).map_err(fail)?;
-    }
-    root.present().map_err(|e| fail(e.to_string()))?;
-    Ok(())
+    // Drawn to a temporary file and renamed: never a half-written image.
+    crate::fs::replace_with(
+        path,
+        |tmp| {
+            let root = BitMapBackend::new(tmp, (width, height)).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
+            let areas = root.split_evenly((panels.len().max(1), 1));
+            for (panel, area) in panels.iter().zip(areas.iter()) {
+                draw_panel(panel, area).map_err(fail)?;
+            }
+            root.present().map_err(|e| fail(e.to_string()))
+        },
+        |e| fail(e.to_string()),
+    )
 }
 
 /// Tick labels: powers of ten on a log axis (`1e-5`), plain numbers otherwise.
@@ -308,14 +314,20 @@ pub fn draw_maps(path: &Path, panels: &[MapPanel<'_>], size: u32) -> Result<(), 
         message: e,
     };
     let width = size * panels.len().max(1) as u32;
-    let root = BitMapBackend::new(path, (width, size)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
-    let areas = root.split_evenly((1, panels.len().max(1)));
-    for (panel, area) in panels.iter().zip(areas.iter()) {
-        draw_map(panel, area).map_err(fail)?;
-    }
-    root.present().map_err(|e| fail(e.to_string()))?;
-    Ok(())
+    // Drawn to a temporary file and renamed: never a half-written image.
+    crate::fs::replace_with(
+        path,
+        |tmp| {
+            let root = BitMapBackend::new(tmp, (width, size)).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
+            let areas = root.split_evenly((1, panels.len().max(1)));
+            for (panel, area) in panels.iter().zip(areas.iter()) {
+                draw_map(panel, area).map_err(fail)?;
+            }
+            root.present().map_err(|e| fail(e.to_string()))
+        },
+        |e| fail(e.to_string()),
+    )
 }
 
 /// Light grey for the first layer (the data), then the line colours.

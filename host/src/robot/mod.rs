@@ -114,7 +114,7 @@ pub(crate) fn write_model(dir: &Path, name: &str, file: &ModelFile) -> Result<()
     let bytes = file
         .to_bytes()
         .map_err(|e| failure(&format!("encode {name}"), e))?;
-    std::fs::write(&path, bytes).map_err(|source| DemoError::Io { path, source })
+    crate::fs::write_atomic(&path, &bytes).map_err(|source| DemoError::Io { path, source })
 }
 
 /// Mean, maximum and 95th percentile of `values` (zeros for none).

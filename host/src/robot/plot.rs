@@ -108,13 +108,20 @@ pub fn draw(
         message,
     };
     let width = panel_width * scenes.len().max(1) as u32;
-    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
-    let areas = root.split_evenly((1, scenes.len().max(1)));
-    for (scene, area) in scenes.iter().zip(areas.iter()) {
-        draw_scene(scene, area).map_err(fail)?;
-    }
-    root.present().map_err(|e| fail(e.to_string()))
+    // Drawn to a temporary file and renamed: never a half-written image.
+    crate::fs::replace_with(
+        path,
+        |tmp| {
+            let root = BitMapBackend::new(tmp, (width, height)).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
+            let areas = root.split_evenly((1, scenes.len().max(1)));
+            for (scene, area) in scenes.iter().zip(areas.iter()) {
+                draw_scene(scene, area).map_err(fail)?;
+            }
+            root.present().map_err(|e| fail(e.to_string()))
+        },
+        |e| fail(e.to_string()),
+    )
 }
 
 fn draw_scene(

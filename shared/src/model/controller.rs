@@ -11,7 +11,8 @@
 //!
 //! # Contract
 //!
-//! [`decode_controller`] never panics and never allocates. If it returns `Ok`, the law's
+//! [`decode_controller`] never panics and never allocates, and is canonical like
+//! [`super::decode`] (one controller, one file, one CRC). If it returns `Ok`, the law's
 //! configuration passed [`LawConfig::validate`] (the firmware builds it without failing) and
 //! the net CRCs agree with the law: an NCTC law names both nets, PD and LQR name none, and a
 //! [`Predictor`] (any law may have one) names the identified model it runs. The
@@ -20,7 +21,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{body_kind, checked_body, frame, DecodeError, EncodeError, NetworkKind, PREFIX_LEN};
+use super::{body_kind, canonical, checked_body, frame, DecodeError, EncodeError, NetworkKind, PREFIX_LEN};
 use crate::control::{ConfigError, LawConfig, Predictor};
 
 /// The file CRCs of the nets a controller runs (`None`: the law runs no net).
@@ -149,6 +150,7 @@ pub fn decode_controller(bytes: &[u8]) -> Result<ControllerView<'_>, DecodeError
     if !rest.is_empty() {
         return Err(DecodeError::Malformed);
     }
+    canonical(&header, body.len())?;
     header.validate()?;
     Ok(ControllerView { header, crc })
 }

@@ -38,6 +38,10 @@
 //! `Truncated` (in the length field), or `BadCrc` (anywhere else: CRC-32 catches every
 //! single-bit error), and a cut-off file as `Truncated`.
 //!
+//! Decoding is canonical: a body that parses but is not byte for byte what [`encode`] writes
+//! for the same model (an overlong varint) is refused with [`DecodeError::NonCanonical`],
+//! so one model has one file and one CRC.
+//!
 //! A consumer that needs more (a kind, sizes, activations) checks the [`ModelView`] and
 //! reports [`DecodeError::WrongKind`], [`DecodeError::ShapeMismatch`] or
 //! [`DecodeError::UnsupportedActivation`], naming what it expected and what it found.
@@ -169,6 +173,7 @@ impl fmt::Display for Activation {
 /// One layer: its sizes, activation and whether it carries a bias (the thesis' nets have no
 /// output bias).
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq)]
+#[serde(deny_unknown_fields)]
 pub struct Layer {
     /// Inputs to the layer.
     pub inputs: u16,
@@ -198,6 +203,7 @@ impl Layer {
 /// For inputs it normalises: `x_n = (x - offset) * scale`. For outputs it de-normalises:
 /// `y = y_n * scale + offset`. The identity is `offset = 0, scale = 1`.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
 pub struct Affine {
     /// Subtracted from an input before scaling; added to an output after scaling.
     pub offset: f32,
@@ -215,6 +221,7 @@ impl Affine {
 
 /// The closed range of one input seen in training.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
 pub struct Interval {
     /// Smallest value seen.
     pub min: f32,
@@ -231,6 +238,7 @@ impl Interval {
 
 /// Everything in a model file but the weights. Strings borrow from the file's bytes.
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+#[serde(deny_unknown_fields)]
 pub struct ModelHeader<'a> {
     /// What kind of network the layers make.
     pub kind: NetworkKind,
@@ -496,6 +504,9 @@ pub enum DecodeError {
     },
     /// The body is not a valid postcard header followed by a weight sequence.
     Malformed,
+    /// The body parses but is not in its one canonical encoding (a number written with
+    /// more varint bytes than it needs): one model has exactly one file and one CRC.
+    NonCanonical,
     /// The file describes another kind of network than the consumer's.
     WrongKind {
         /// The kind the consumer runs.
@@ -591,6 +602,10 @@ impl fmt::Display for DecodeError {
                 "bad CRC: file says {stored:#010x}, contents give {computed:#010x}"
             ),
             Self::Malformed => write!(f, "malformed body: header or weights do not parse"),
+            Self::NonCanonical => write!(
+                f,
+                "non-canonical body: a number is written with more bytes than it needs"
+            ),
             Self::WrongKind { expected, found } => {
                 write!(f, "wrong network kind: expected {expected}, found {found}")
             }
@@ -757,6 +772,18 @@ fn checked_body(bytes: &[u8]) -> Result<(&[u8], u32), DecodeError> {
     Ok((body, computed))
 }
 
+/// Check that `value` took exactly the bytes [`encode`] writes for it. postcard reads an
+/// overlong varint (`0x80 0x00` for 0) as the same number, so without this one model would
+/// have several valid files and several CRCs; every other postcard field (fixed-width
+/// floats, 0/1 for bools and options, UTF-8 strings) has one encoding already, so equal
+/// lengths mean equal bytes.
+fn canonical<T: Serialize + ?Sized>(value: &T, consumed: usize) -> Result<(), DecodeError> {
+    match postcard::experimental::serialized_size(value) {
+        Ok(len) if len == consumed => Ok(()),
+        _ => Err(DecodeError::NonCanonical),
+    }
+}
+
 /// The kind a file's body says it is (its first field), without parsing the rest.
 fn body_kind(body: &[u8]) -> Result<NetworkKind, DecodeError> {
     postcard::take_from_bytes::<NetworkKind>(body)
@@ -779,8 +806,10 @@ pub fn decode(bytes: &[u8]) -> Result<ModelView<'_>, DecodeError> {
     }
     let (header, rest): (ModelHeader<'_>, _) =
         postcard::take_from_bytes(body).map_err(|_| DecodeError::Malformed)?;
+    canonical(&header, body.len() - rest.len())?;
     let (count, raw): (u32, _) =
         postcard::take_from_bytes(rest).map_err(|_| DecodeError::Malformed)?;
+    canonical(&count, rest.len() - raw.len())?;
     if (count as usize).checked_mul(4) != Some(raw.len()) {
         return Err(DecodeError::Malformed);
     }
