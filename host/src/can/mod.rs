@@ -11,6 +11,10 @@
 //! - [`dbc`]: the DBC file as an independent reading of the protocol.
 //! - [`sim`]: the setpoint scenario over a bus, and the node on an in-process thread.
 //! - [`nets`]: NCTC nets from the plant's linearisation, for transfer tests and vcan runs.
+//! - [`lockstep`]: a single-threaded wire with faults on a simulated clock: exact time
+//!   bounds, no threads.
+//! - [`soak`]: the node and a real-time plant for millions of steps on that wire, with
+//!   faults, uploads, commits and watchdog pauses, invariants checked at every tick.
 
 use std::time::{Duration, Instant};
 
@@ -19,9 +23,11 @@ use neurocan_shared::can::RawFrame;
 
 pub mod bus;
 pub mod dbc;
+pub mod lockstep;
 pub mod log;
 pub mod nets;
 pub mod sim;
+pub mod soak;
 pub mod tools;
 
 /// Why a link could not send or receive.

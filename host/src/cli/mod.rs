@@ -5,6 +5,7 @@ pub mod can;
 pub mod demo;
 pub mod model;
 pub mod simulate;
+pub mod soak;
 pub mod study;
 pub mod train;
 
@@ -31,6 +32,9 @@ enum Command {
     Train(train::TrainArgs),
     /// Reproduce the thesis' Appendix E comparisons as Markdown tables.
     Study(study::StudyArgs),
+    /// Soak the firmware node: millions of control steps with faults, uploads and watchdog
+    /// pauses on a simulated clock, invariants checked at every tick.
+    Soak(soak::SoakArgs),
     /// Run a demo of the network family or the robot neurocontrollers (`list` names them).
     Demo(demo::DemoArgs),
 }
@@ -45,5 +49,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::Train(args) => train::run(args),
         Command::Study(args) => study::run(args),
         Command::Demo(args) => demo::run(args),
+        Command::Soak(args) => soak::run(args),
     }
 }
