@@ -7,8 +7,11 @@
 //!
 //! The node (`NodeConfig::new`, 100 Hz, watchdog after 5 periods) and the factory plant
 //! (`twin::PLANT`, RK4 with 10 substeps) in phases of [`SoakOptions::phase_steps`] steps,
-//! one law per phase in turn: PD, LQR, NCTC (on the linearisation nets of
-//! [`super::nets`]). A phase starts over a clean wire: stop, upload the law's controller
+//! one law per phase in turn: LQR, and NCTC with arm feedback on the linearisation nets of
+//! [`super::nets`] (designed as `neurocan train` designs it, LQR as its safe law). PD is
+//! not soaked: it does not hold the arm, which drifts past the sensor frame's arm-angle
+//! range within seconds (issue 14), so "the pendulum stays up" is no invariant for it. A
+//! phase starts over a clean wire: stop, upload the law's controller
 //! file (and the nets), commit, arm, run, the plant at a 0.05 rad tilt. Then the faults of
 //! [`SoakOptions::rates`] act on every frame in both directions, and the plant runs in real
 //! time: one sensor frame per period, resent after [`RESEND_US`] and twice that while no
