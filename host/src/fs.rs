@@ -39,8 +39,11 @@ pub fn replace_with<T, E>(
     io_error: impl Fn(std::io::Error) -> E,
 ) -> Result<T, E> {
     let tmp = temp_sibling(path).map_err(&io_error)?;
-    let result = write(&tmp)
-        .and_then(|value| std::fs::rename(&tmp, path).map(|()| value).map_err(&io_error));
+    let result = write(&tmp).and_then(|value| {
+        std::fs::rename(&tmp, path)
+            .map(|()| value)
+            .map_err(&io_error)
+    });
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }

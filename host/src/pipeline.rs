@@ -449,7 +449,10 @@ impl ExperimentConfig {
         if self.excitation.amplitudes.len() > MAX_CYCLES {
             return Err(self.bad(
                 "excitation.amplitudes",
-                format!("{} cycles, at most {MAX_CYCLES}", self.excitation.amplitudes.len()),
+                format!(
+                    "{} cycles, at most {MAX_CYCLES}",
+                    self.excitation.amplitudes.len()
+                ),
             ));
         }
         if d.test_samples == 0 {

@@ -31,7 +31,12 @@ fn soak_at(rate: f64) {
     let r = soak(&o).unwrap_or_else(|e| panic!("soak at {rate}: {e}"));
     assert_eq!(r.steps, STEPS);
     assert_eq!(r.law_steps.iter().map(|(_, n)| n).sum::<u64>(), STEPS);
-    assert_eq!(r.law_steps.len(), 2, "LQR and NCTC+arm both ran: {:?}", r.law_steps);
+    assert_eq!(
+        r.law_steps.len(),
+        2,
+        "LQR and NCTC+arm both ran: {:?}",
+        r.law_steps
+    );
     assert_eq!(r.answered_first + r.answered_resent + r.held, STEPS);
     // Each fault hit frames, at about its rate: the drop decision is a Bernoulli trial per
     // frame, so its count lies within 6 standard deviations of rate·frames.

@@ -740,7 +740,10 @@ fn overlong_varints_are_refused_so_one_model_has_one_encoding() {
         body.len() - rest.len()
     };
     let count = body[header_len];
-    assert!(count < 0x80, "the fixture's weight count is one varint byte");
+    assert!(
+        count < 0x80,
+        "the fixture's weight count is one varint byte"
+    );
     let mut padded_count = body[..header_len].to_vec();
     padded_count.extend([count | 0x80, 0x00]);
     padded_count.extend_from_slice(&body[header_len + 1..]);
@@ -756,11 +759,17 @@ fn overlong_varints_are_refused_so_one_model_has_one_encoding() {
 #[test]
 fn unknown_fields_inside_nested_objects_are_refused() {
     for (from, to, field) in [
-        ("\"bias\": true", "\"bias\": true, \"dropout\": 0.5", "dropout"),
+        (
+            "\"bias\": true",
+            "\"bias\": true, \"dropout\": 0.5",
+            "dropout",
+        ),
         ("\"scale\": 0.25", "\"scale\": 0.25, \"shift\": 1", "shift"),
     ] {
         let text = small_model().to_json();
-        let at = text.find(from).unwrap_or_else(|| panic!("{from:?} in {text}"));
+        let at = text
+            .find(from)
+            .unwrap_or_else(|| panic!("{from:?} in {text}"));
         let json = format!("{}{to}{}", &text[..at], &text[at + from.len()..]);
         let error = json_error(&json);
         assert!(

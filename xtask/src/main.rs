@@ -4,12 +4,14 @@
 //! - `cargo xtask test`: every tier (lint, unit, thumb build, system, QEMU, vcan guest).
 //! - `cargo xtask qemu [--overwrite]`: the Cortex-M4 image under QEMU against golden files.
 //! - `cargo xtask hil`: vcan hardware-in-the-loop scenarios inside a QEMU Linux guest.
+//! - `cargo xtask fuzz --seconds N`: every cargo-fuzz target, executions and crashes each.
 //! - `cargo xtask flash`: build the board firmware and flash it with probe-rs.
 //! - `cargo xtask setup`: install what the tiers need on a fresh Debian 12 machine.
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 mod flash;
+mod fuzz;
 mod hil;
 mod qemu;
 mod setup;
@@ -35,6 +37,8 @@ enum Command {
     Qemu(qemu::QemuArgs),
     /// Run the vcan hardware-in-the-loop scenarios in a QEMU Linux guest.
     Hil(hil::HilArgs),
+    /// Run every fuzz target for N seconds; executions and crashes per target.
+    Fuzz(fuzz::FuzzArgs),
     /// Build the board firmware and flash it with probe-rs.
     Flash(flash::FlashArgs),
     /// Install the packages the test tiers need (Debian 12; needs root).
@@ -47,6 +51,7 @@ fn main() -> Result<()> {
         Command::Test(args) => test::run(args),
         Command::Qemu(args) => qemu::run(args),
         Command::Hil(args) => hil::run(args),
+        Command::Fuzz(args) => fuzz::run(args),
         Command::Flash(args) => flash::run(args),
         Command::Setup(args) => setup::run(args),
     }

@@ -2,7 +2,9 @@
 //!
 //! Idempotent: a package already installed is not installed again. Needs root (CI runs as
 //! root). The QEMU packages come from bookworm-backports, whose sources file this writes,
-//! because bookworm's own QEMU conflicts with the image's `qemu-utils`.
+//! because bookworm's own QEMU conflicts with the image's `qemu-utils`. The fuzz tier's
+//! tools come last: rustup's nightly toolchain (if rustup lacks it) and cargo-fuzz from
+//! crates.io, at the version measured to work.
 use std::path::Path;
 use std::process::Command;
 
@@ -64,12 +66,57 @@ fn apt_install(packages: &[&str], backports: bool) -> Result<()> {
     exec(cmd.args(packages))
 }
 
+/// The cargo-fuzz release the fuzz tier was measured with.
+const CARGO_FUZZ_VERSION: &str = "0.13.2";
+
+fn answers(program: &str, args: &[&str]) -> bool {
+    Command::new(program)
+        .args(args)
+        .env_remove("RUSTUP_TOOLCHAIN")
+        .env_remove("CARGO")
+        .env_remove("RUSTC")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false)
+}
+
+/// The nightly toolchain and cargo-fuzz for `cargo xtask fuzz` and the fuzz tier.
+fn fuzz_tools() -> Result<()> {
+    if !answers("cargo", &["+nightly", "--version"]) {
+        exec(Command::new("rustup").args([
+            "toolchain",
+            "install",
+            "nightly",
+            "--profile",
+            "minimal",
+        ]))?;
+    }
+    if !answers("cargo", &["+nightly", "fuzz", "--version"]) {
+        exec(
+            Command::new("cargo")
+                .env_remove("RUSTUP_TOOLCHAIN")
+                .env_remove("CARGO")
+                .env_remove("RUSTC")
+                .args([
+                    "install",
+                    "cargo-fuzz",
+                    "--locked",
+                    "--version",
+                    CARGO_FUZZ_VERSION,
+                ]),
+        )?;
+    }
+    Ok(())
+}
+
 pub fn run(_args: SetupArgs) -> Result<()> {
     let main = missing(MAIN_PACKAGES);
     let backports = missing(BACKPORTS_PACKAGES);
     if main.is_empty() && backports.is_empty() {
         eprintln!("setup: every package is installed");
-        return Ok(());
+        return fuzz_tools();
     }
     let is_root = Command::new("id")
         .arg("-u")
@@ -93,5 +140,5 @@ pub fn run(_args: SetupArgs) -> Result<()> {
     if !backports.is_empty() {
         apt_install(&backports, true)?;
     }
-    Ok(())
+    fuzz_tools()
 }

@@ -2,7 +2,9 @@
 //!
 //! Tiers: `lint` (fmt, clippy, rustdoc), `unit` (cargo test of every crate but the system
 //! tests), `thumb` (the no_std crates built for a Cortex-M4F, so std cannot creep in),
-//! `system` (the `neurocan-tests` crate), `qemu` (the Cortex-M4 image against golden files)
+//! `system` (the `neurocan-tests` crate), `fuzz` (every fuzz target for
+//! [`FUZZ_SMOKE_SECONDS`] after replaying its checked-in regression inputs; fails, saying
+//! so, without the nightly toolchain and cargo-fuzz), `qemu` (the Cortex-M4 image against golden files)
 //! and `hil` (vcan scenarios in a QEMU Linux guest). A tier that cannot run here fails with
 //! the reason; none is skipped silently.
 use std::time::Instant;
@@ -14,6 +16,8 @@ use crate::util::{cargo, exec, CrossToolchain};
 
 /// The Cortex-M target the no_std crates must build for.
 pub const THUMB_TARGET: &str = "thumbv7em-none-eabihf";
+/// Seconds per fuzz target in the test tier (a smoke; `cargo xtask fuzz` runs longer).
+pub const FUZZ_SMOKE_SECONDS: u64 = 5;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Tier {
@@ -21,16 +25,18 @@ pub enum Tier {
     Unit,
     Thumb,
     System,
+    Fuzz,
     Qemu,
     Hil,
 }
 
 impl Tier {
-    const ALL: [Tier; 6] = [
+    const ALL: [Tier; 7] = [
         Tier::Lint,
         Tier::Unit,
         Tier::Thumb,
         Tier::System,
+        Tier::Fuzz,
         Tier::Qemu,
         Tier::Hil,
     ];
@@ -96,6 +102,7 @@ fn run_tier(tier: Tier) -> Result<()> {
         Tier::Unit => unit(),
         Tier::Thumb => thumb(),
         Tier::System => system(),
+        Tier::Fuzz => crate::fuzz::fuzz(FUZZ_SMOKE_SECONDS, &[]).map(|_| ()),
         Tier::Qemu => crate::qemu::run(Default::default()),
         Tier::Hil => crate::hil::run(Default::default()),
     }

@@ -370,7 +370,10 @@ mod tests {
         wire.send_to_node(0, frame(2));
         assert_eq!(wire.pump(0).delivered_to_node, [frame(2), frame(1)]);
         wire.send_to_node(10, frame(3));
-        assert!(wire.pump(10 + REORDER_HOLD_US - 1).delivered_to_node.is_empty());
+        assert!(wire
+            .pump(10 + REORDER_HOLD_US - 1)
+            .delivered_to_node
+            .is_empty());
         assert_eq!(
             wire.pump(10 + REORDER_HOLD_US).delivered_to_node,
             [frame(3)]
@@ -405,5 +408,54 @@ mod tests {
         assert_eq!(flipped, 1, "exactly one bit flipped");
         let stats = wire.stats();
         assert_eq!((stats.duplicated, stats.corrupted, stats.frames), (1, 1, 1));
+    }
+
+    /// The node's watchdog on this clock: armed, with one sensor frame at `t0`, it trips at
+    /// the first poll after `t0 + watchdog_us` and not at the one before, to the microsecond.
+    #[test]
+    fn the_node_watchdog_trips_exactly_after_its_bound() {
+        use neurocan_firmware::node::{Node, NodeConfig};
+        use neurocan_shared::can::{Message, ModeCommand, NodeId, NodeMode, SensorState};
+        let id = NodeId::new(1).unwrap();
+        let clock = SimClock::default();
+        let (mut wire, port) = Wire::new(FaultRates::default(), 1);
+        let mut node = Node::<_, _>::new(port, clock.clone(), NodeConfig::new(id)).unwrap();
+        let bound = node.config().watchdog_us();
+        assert_eq!(bound, 5 * 10_000, "NodeConfig::new: 5 periods of 10 ms");
+        let send = |wire: &mut Wire, now: u64, m: Message| {
+            wire.send_to_node(now, m.encode(id).unwrap());
+            wire.pump(now);
+        };
+        send(&mut wire, 0, Message::Mode(ModeCommand::Arm));
+        node.poll();
+        assert_eq!(node.mode(), NodeMode::Armed);
+        clock.advance(1_000);
+        let t0 = clock.now();
+        let (sensor, _) = SensorState::from_plant_state(&[0.0, 0.0, 0.0, 0.0], 1);
+        send(&mut wire, t0, Message::Sensor(sensor));
+        node.poll();
+        // Polls every microsecond near the bound: still armed at t0 + bound, tripped at
+        // t0 + bound + 1.
+        clock.advance(bound - 2);
+        for _ in 0..2 {
+            clock.advance(1);
+            node.poll();
+            assert_eq!(
+                node.mode(),
+                NodeMode::Armed,
+                "at t0 + {} µs",
+                clock.now() - t0
+            );
+        }
+        assert_eq!(node.status().watchdog_trips, 0);
+        clock.advance(1);
+        node.poll();
+        assert_eq!(
+            node.mode(),
+            NodeMode::Fault,
+            "at t0 + {} µs",
+            clock.now() - t0
+        );
+        assert_eq!(node.status().watchdog_trips, 1);
     }
 }

@@ -165,7 +165,8 @@ fn nctc_arm(n_cr: &[u8]) -> Result<LawConfig, String> {
     let jac = net
         .jacobian(&nalgebra::SVector::<f32, 5>::zeros())
         .map(f64::from);
-    let model = crate::control::design::feedback_linearised(jac[0], [jac[1], jac[2], jac[3], jac[4]]);
+    let model =
+        crate::control::design::feedback_linearised(jac[0], [jac[1], jac[2], jac[3], jac[4]]);
     let q = nalgebra::SMatrix::<f64, 4, 4>::from_diagonal(&nalgebra::SVector::<f64, 4>::new(
         0.01, 100.0, 1.0, 1.0,
     ));
@@ -640,9 +641,8 @@ impl<'f> Upload<'f> {
                             Some(UpOutcome::Refused)
                         }
                         Some(s) if s.result == TransferResult::Ok => {
-                            return Err(rig.fail(
-                                "the node committed another law's controller while running",
-                            ))
+                            return Err(rig
+                                .fail("the node committed another law's controller while running"))
                         }
                         _ if now - *sent_at >= REPLY_US => self.retry(rig)?,
                         _ => None,
@@ -709,7 +709,10 @@ pub fn soak(options: &SoakOptions) -> Result<SoakReport, SoakError> {
         time_us: 0,
         what,
     };
-    let laws = [LawConfig::Lqr(twin::LQR), nctc_arm(&n_cr).map_err(setup_error)?];
+    let laws = [
+        LawConfig::Lqr(twin::LQR),
+        nctc_arm(&n_cr).map_err(setup_error)?,
+    ];
     let mut files = Vec::new();
     for law in laws {
         let setup = |v| {
@@ -806,7 +809,12 @@ pub fn soak(options: &SoakOptions) -> Result<SoakReport, SoakError> {
                 } else {
                     &law_files.variants[(uploads_in_phase % 2) as usize]
                 };
-                upload = Some(Upload::start(&mut rig, ModelRole::Controller, file, refuse)?);
+                upload = Some(Upload::start(
+                    &mut rig,
+                    ModelRole::Controller,
+                    file,
+                    refuse,
+                )?);
             }
             seq = seq.wrapping_add(1);
             let (sensor, _) = SensorState::from_plant_state(&side.state, seq);

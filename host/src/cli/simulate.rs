@@ -168,7 +168,12 @@ pub fn run(args: SimulateArgs) -> Result<()> {
             let clean = data::simulate_plant(&p, &integrator, x0, &inputs);
             check_finite(
                 &[
-                    "alpha", "beta", "alpha_rate", "beta_rate", "alpha_accel", "beta_accel",
+                    "alpha",
+                    "beta",
+                    "alpha_rate",
+                    "beta_rate",
+                    "alpha_accel",
+                    "beta_accel",
                 ],
                 (0..clean.len()).map(|k| {
                     let row = vec![

@@ -42,7 +42,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let staging = crate::fs::temp_sibling(&out)?;
     let result = pipeline::run(config, &staging, !args.quiet);
     let elapsed = started.elapsed().as_secs_f64();
-    let shown = |text: String| text.replace(&staging.display().to_string(), &out.display().to_string());
+    let shown =
+        |text: String| text.replace(&staging.display().to_string(), &out.display().to_string());
     match result {
         Ok(ctx) => {
             replace_dir(&staging, &out)?;
@@ -58,9 +59,10 @@ pub fn run(args: TrainArgs) -> Result<()> {
             failed.push(".failed");
             let failed = PathBuf::from(failed);
             let kept = replace_dir(&staging, &failed);
-            let message = e
-                .to_string()
-                .replace(&staging.display().to_string(), &failed.display().to_string());
+            let message = e.to_string().replace(
+                &staging.display().to_string(),
+                &failed.display().to_string(),
+            );
             match kept {
                 Ok(()) => eprintln!(
                     "partial report: {} ({} was left as it was)",

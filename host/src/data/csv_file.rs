@@ -107,6 +107,15 @@ pub enum CsvError {
         /// This time.
         found: f64,
     },
+    /// A rate or acceleration derived from the angles is NaN or infinite (angles too far
+    /// apart for the time between them).
+    #[error("data row {row} ({name}, derived from the angles): value is not finite")]
+    DerivedNonFinite {
+        /// Data row (0 = the first after the header).
+        row: usize,
+        /// Column name.
+        name: &'static str,
+    },
     /// Too few rows to differentiate.
     #[error("{found} data rows; at least 3 are needed")]
     TooShort {
@@ -441,6 +450,19 @@ pub fn read_csv_with(
     let derived = column(6).is_none() || column(7).is_none();
     let alpha_accel = column(6).unwrap_or(alpha_dd);
     let beta_accel = column(7).unwrap_or(beta_dd);
+    for (slot, values) in [
+        (4, &alpha_rate),
+        (5, &beta_rate),
+        (6, &alpha_accel),
+        (7, &beta_accel),
+    ] {
+        if let Some(row) = values.iter().position(|v| !v.is_finite()) {
+            return Err(CsvError::DerivedNonFinite {
+                row,
+                name: COLUMNS[slot].0,
+            });
+        }
+    }
     let pair = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| [*x, *y]).collect();
     Ok(Trajectory {
         q: pair(&alpha, &beta),

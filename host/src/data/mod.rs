@@ -417,6 +417,19 @@ mod tests {
                 found: 3
             }
         );
+        // Finite angles whose difference over the time step is not (issue 14: every
+        // non-finite result is an error naming where it appeared).
+        let e = read(&format!(
+            "{head}0,0,1e308,0\n0.01,0,-1e308,0\n0.02,0,1e308,0\n0.03,0,0,0\n"
+        ))
+        .unwrap_err();
+        assert_eq!(
+            e,
+            CsvError::DerivedNonFinite {
+                row: 0,
+                name: "alpha_rate"
+            }
+        );
     }
 
     #[test]

@@ -21,7 +21,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::{body_kind, canonical, checked_body, frame, DecodeError, EncodeError, NetworkKind, PREFIX_LEN};
+use super::{
+    body_kind, canonical, checked_body, frame, DecodeError, EncodeError, NetworkKind, PREFIX_LEN,
+};
 use crate::control::{ConfigError, LawConfig, Predictor};
 
 /// The file CRCs of the nets a controller runs (`None`: the law runs no net).
