@@ -612,6 +612,8 @@ pub struct Context {
     pub started: Instant,
     /// What the stages found wrong with the run, for the report's banner.
     pub warnings: Vec<Warning>,
+    /// One line per finding for the report's opening summary (stages add theirs).
+    pub summary: Vec<String>,
 }
 
 /// A finding a stage reports at the top of the report.
@@ -727,6 +729,7 @@ impl Context {
             progress,
             started: Instant::now(),
             warnings: Vec::new(),
+            summary: Vec::new(),
         })
     }
 
@@ -755,6 +758,20 @@ impl Context {
                 )
             })
             .collect();
+        let mut summary = Section::new("Summary");
+        let mut lines = self.summary.clone();
+        lines.push(match self.warnings.len() {
+            0 => "Warnings: none.".to_owned(),
+            n => format!("Warnings: {n}, listed above the summary."),
+        });
+        summary.paragraph(
+            lines
+                .iter()
+                .map(|l| format!("- {l}"))
+                .collect::<Vec<_>>()
+                .join("\n"),
+        );
+        self.report.sections.insert(0, summary);
         let mut s = Section::new("Run");
         s.paragraph(format!(
             "Wall time of the whole run: {:.1} s.",
@@ -764,6 +781,8 @@ impl Context {
         self.report
             .write(&self.out_dir)
             .map_err(io(&self.out_dir.join("report.md")))?;
+        crate::manifest::write(&self.out_dir)
+            .map_err(io(&self.out_dir.join(crate::manifest::FILE)))?;
         Ok(())
     }
 }
@@ -781,6 +800,21 @@ fn write_trajectory(path: &Path, t: &Trajectory) -> Result<(), PipelineError> {
 /// The identification stage (see the module doc).
 pub fn identify_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     let identification = identify(ctx)?;
+    if let Some(last) = identification.cycles.last() {
+        let fit = last.simulation.angles.fit_percent;
+        ctx.summary.push(format!(
+            "Identification: {} cycle(s), {}; the last cycle's net as a simulation model on the \
+             held-out input fits α {} % and β {} %{}.",
+            identification.cycles.len(),
+            ctx.config.training.model.describe(),
+            num(fit[0]),
+            num(fit[1]),
+            match last.simulation.diverged_at {
+                Some(k) => format!(" (diverged at sample {k})"),
+                None => String::new(),
+            }
+        ));
+    }
     ctx.identification = Some(identification);
     Ok(())
 }
@@ -1014,14 +1048,11 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         });
     }
     let last = cycles.last().map(|c| c.net.clone()).unwrap_or(net);
-    let (_, model_bytes) = FirmwareIdentifier::from_reference(
-        &last,
-        "furuta-identifier",
-        &cycles
-            .last()
-            .map(|c| provenance(ctx, c.cycle, &c.source, &c.report))
-            .unwrap_or_default(),
-    )?;
+    // `identifier.ncan` is the last cycle's file, byte for byte: the same CRC as its row.
+    let model_bytes = match cycles.last() {
+        Some(c) => std::fs::read(&c.model_file).map_err(io(&c.model_file))?,
+        None => FirmwareIdentifier::from_reference(&last, "furuta-identifier", "no cycle ran")?.1,
+    };
     let model_path = ctx.out_dir.join("identifier.ncan");
     write_file(&model_path, &model_bytes)?;
     let identification = Identification {
@@ -1057,7 +1088,7 @@ fn coordinate_panel<'a>(
     }
     Panel {
         title: title.to_owned(),
-        x_label: "t [s]".into(),
+        x_label: "t (s)".into(),
         y_label: y.to_owned(),
         log_y: false,
         series,
@@ -1164,7 +1195,11 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
                 r.cycle.to_string(),
                 r.source.clone(),
                 format!("{:.2} / {:.2}", swing[0], swing[1]),
-                r.report.total_epochs().to_string(),
+                format!(
+                    "{} / {}",
+                    best.history.len().saturating_sub(1),
+                    r.report.total_epochs()
+                ),
                 best.stop.to_string(),
                 num(best.best_train_loss),
                 best.best_validation_loss.map_or("-".into(), num),
@@ -1188,7 +1223,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
             "cycle",
             "data (T0 in N·m or V)",
             "swing α / β (rad)",
-            "epochs",
+            "epochs (plotted run / all runs)",
             "stop",
             "train loss",
             "val loss",
@@ -1219,9 +1254,17 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
     if !simulation_rows.is_empty() {
         s.paragraph(format!(
             "Simulation-model training (Levenberg–Marquardt through the model's own RK4 \
-             trajectory over each training block, exact sensitivities, at most {} epochs; the \
-             loss is the normalised acceleration error at the model's own states):",
-            c.training.simulation_epochs
+             trajectory over each training block, exact sensitivities, at most {} epochs, the \
+             weights whose simulation of the validation block is best kept); the loss is {}:",
+            c.training.simulation_epochs,
+            match c.training.simulation_fit {
+                SimulationFit::Angles =>
+                    "the mean squared angle error of the model's own \
+                                          trajectory, in units of each angle's spread",
+                SimulationFit::Accelerations =>
+                    "the normalised acceleration error at the \
+                                                 model's own states",
+            }
         ));
         s.table(
             &[
@@ -1252,6 +1295,42 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         id.model_bytes.len()
     ));
     s.table(&["input", "min", "max"], &env);
+    if let Some(last) = id.cycles.last().filter(|r| r.data.test.len() > 25) {
+        const LAGS: usize = 20;
+        let tests = identify::residual_tests(&id.net, &last.data.test, LAGS);
+        let outside = tests.outside();
+        let row = |c: usize, name: &str| {
+            let max = |v: &[f64]| v.iter().fold(0.0f64, |m, r| m.max(r.abs()));
+            vec![
+                name.to_owned(),
+                num(max(&tests.auto[c])),
+                format!("{:.0} %", 100.0 * outside[c].0),
+                num(max(&tests.cross[c])),
+                format!("{:.0} %", 100.0 * outside[c].1),
+            ]
+        };
+        s.paragraph(format!(
+            "Residual tests of the identified net's one-step accelerations on cycle {}'s test \
+             block ({} samples): auto-correlation of each residual at lags 1–{LAGS} and \
+             cross-correlation with the input at lags 0–{LAGS}, against the 95 % bound \
+             1.96/√N = {}. A model that has captured the dynamics leaves a white residual \
+             uncorrelated with the input (about 5 % of lags outside); many lags outside mean \
+             unmodelled dynamics (auto) or input effects the net missed (cross).",
+            last.cycle,
+            tests.samples,
+            num(tests.bound)
+        ));
+        s.table(
+            &[
+                "residual",
+                "max |r_εε|",
+                "lags outside (auto)",
+                "max |r_εu|",
+                "lags outside (cross)",
+            ],
+            &[row(0, "α̈"), row(1, "β̈")],
+        );
+    }
 
     // Figures.
     let curves: Vec<(String, Vec<f64>, Vec<f64>)> = id
@@ -1268,7 +1347,14 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
                 .collect();
             [
                 (format!("cycle {} train", r.cycle), x.clone(), train),
-                (format!("cycle {} validation", r.cycle), x, val),
+                (
+                    format!(
+                        "cycle {} validation, kept epoch {}",
+                        r.cycle, best.best_epoch
+                    ),
+                    x,
+                    val,
+                ),
             ]
         })
         .collect();
@@ -1279,7 +1365,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         .collect();
     let val_series: Vec<Series<'_>> = curves
         .iter()
-        .filter(|(l, _, _)| l.ends_with("validation"))
+        .filter(|(l, _, _)| l.contains("validation"))
         .map(|(l, x, y)| Series::dashed(l.clone(), x, y))
         .collect();
     plot::draw(
@@ -1305,7 +1391,8 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
     )?;
     s.figure(
         "training.png",
-        "Training and validation loss per training cycle (log scale).",
+        "Training and validation loss per training cycle (log scale); the legend names the \
+         epoch whose weights each cycle kept.",
     );
 
     let t = &id.test_plant;
@@ -1328,7 +1415,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
     let n_last = last.map_or(0, |r| r.cycle);
     let u_panel = Panel {
         title: "Held-out test input".into(),
-        x_label: "t [s]".into(),
+        x_label: "t (s)".into(),
         y_label: "u".into(),
         log_y: false,
         series: vec![Series::solid("u", &t.time, &t.input)],
@@ -1383,7 +1470,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         &[
             Panel {
                 title: "Training inputs".into(),
-                x_label: "t [s]".into(),
+                x_label: "t (s)".into(),
                 y_label: "u".into(),
                 log_y: false,
                 series: train_plots
@@ -1393,8 +1480,8 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
             },
             Panel {
                 title: "Pendulum angle β in the training blocks".into(),
-                x_label: "t [s]".into(),
-                y_label: "β [rad]".into(),
+                x_label: "t (s)".into(),
+                y_label: "β (rad)".into(),
                 log_y: false,
                 series: train_plots
                     .iter()

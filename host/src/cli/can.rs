@@ -20,7 +20,7 @@ use neurocan_shared::model::{self, controller::decode_controller, NetworkKind};
 use neurocan_shared::plant::{furuta_set, FurutaPendulum};
 
 use crate::can::bus::Bus;
-use crate::can::dbc::{default_path, Database};
+use crate::can::dbc::Database;
 use crate::can::sim::{deploy, run_scenario, spawn_node, trace_of};
 use crate::can::tools::{self, PlantOptions, PlantRun};
 use crate::can::{log, nets, CanLink, SocketLink};
@@ -35,7 +35,7 @@ pub struct Target {
     #[arg(long, short, default_value = "vcan0")]
     interface: String,
     /// Node id of the board (0..=15).
-    #[arg(long, short, default_value_t = 1)]
+    #[arg(long, short, default_value_t = 1, value_parser = clap::value_parser!(u8).range(0..=15))]
     node: u8,
 }
 
@@ -209,40 +209,45 @@ pub enum CanCommand {
         #[arg(long, value_parser = law_parser())]
         law: ControllerId,
     },
-    /// Send a mode command: idle, arm, stop, or run-LAW (run-pd, run-nctc, run-lqr,
-    /// run-nctc-i, run-nctc-arm).
+    /// Send a mode command: idle, arm, stop, or run-LAW.
+    ///
+    /// Example: `neurocan mode arm && neurocan mode run-nctc-arm`.
     Mode {
         #[command(flatten)]
         target: Target,
         /// The command.
-        command: String,
+        #[arg(value_parser = mode_parser())]
+        command: ModeCommand,
     },
     /// Show the node's status, counters, files and heartbeat.
     Status {
         #[command(flatten)]
         target: Target,
         /// How long to listen (s).
-        #[arg(long, default_value_t = 1.5)]
+        #[arg(long, default_value_t = 1.5, value_parser = seconds_parser)]
         timeout: f64,
     },
     /// Print every frame on the bus, decoded.
     Monitor {
         #[command(flatten)]
         target: Target,
-        /// Stop after this many seconds.
-        #[arg(long)]
+        /// Stop after this many seconds (default: until interrupted).
+        #[arg(long, value_parser = seconds_parser)]
         seconds: Option<f64>,
     },
-    /// Write every frame on the bus in candump -L format.
+    /// Write every frame on the bus in candump -L format, line by line.
+    ///
+    /// Example: `neurocan record -o run.log` (Ctrl-C ends it; every line written so far is
+    /// in the file), then `neurocan check-log run.log`.
     Record {
         #[command(flatten)]
         target: Target,
         /// Output file.
         #[arg(long, short)]
         out: PathBuf,
-        /// Stop after this many seconds.
-        #[arg(long)]
-        seconds: f64,
+        /// Stop after this many seconds (default: until interrupted).
+        #[arg(long, value_parser = seconds_parser)]
+        seconds: Option<f64>,
     },
     /// Run the plant model as a bus node: publish the sensor state, apply the torque.
     Plant {
@@ -267,7 +272,7 @@ pub enum CanCommand {
     CheckLog {
         /// The log.
         log: PathBuf,
-        /// The DBC file (default: the repository's).
+        /// The DBC file (default: the one built into `neurocan`, see `neurocan dbc`).
         #[arg(long)]
         dbc: Option<PathBuf>,
     },
@@ -284,8 +289,12 @@ pub enum CanCommand {
         #[arg(long, value_parser = experiment_parser(), default_value = "setpoint")]
         experiment: Experiment,
         /// Fail unless the metrics equal the report's row for this controller.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "delay")]
         check_report: bool,
+        /// Samples of sensor delay in the loop (default: the delay the folder's controllers
+        /// were designed for, `[control] delay`; its predictor, if any, stays as designed).
+        #[arg(long, value_parser = clap::value_parser!(u8).range(0..=twin::MAX_DELAY as i64))]
+        delay: Option<u8>,
         /// Write the torques (one f32 bit pattern per line).
         #[arg(long)]
         torques: Option<PathBuf>,
@@ -300,6 +309,31 @@ pub enum CanCommand {
         #[arg(long)]
         emit_rust: Option<PathBuf>,
     },
+}
+
+/// Every mode command's name: idle, arm, stop, run-LAW for each law.
+const MODE_NAMES: [&str; 8] = [
+    "idle",
+    "arm",
+    "stop",
+    "run-pd",
+    "run-nctc",
+    "run-lqr",
+    "run-nctc-i",
+    "run-nctc-arm",
+];
+
+fn mode_parser() -> impl TypedValueParser<Value = ModeCommand> {
+    PossibleValuesParser::new(MODE_NAMES).try_map(|name| mode_command(&name))
+}
+
+/// A duration in seconds: positive and finite.
+fn seconds_parser(text: &str) -> std::result::Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s.is_finite() && s > 0.0 => Ok(s),
+        Ok(s) => Err(format!("{s}: a duration must be positive and finite (s)")),
+        Err(e) => Err(format!("{text:?}: {e}")),
+    }
 }
 
 fn mode_command(name: &str) -> Result<ModeCommand> {
@@ -494,7 +528,6 @@ pub fn run(command: CanCommand) -> Result<()> {
             );
         }
         CanCommand::Mode { target, command } => {
-            let command = mode_command(&command)?;
             let (mut link, node) = target.open()?;
             let status = tools::mode(&mut link, node, command)?;
             println!(
@@ -556,30 +589,21 @@ pub fn run(command: CanCommand) -> Result<()> {
             seconds,
         } => {
             let mut link = SocketLink::open(&target.interface)?;
+            // Written as it arrives, not through temp-file-and-rename: a recording runs until
+            // it is interrupted, and an interrupted capture must keep what it caught.
+            let mut file = std::fs::File::create(&out)
+                .with_context(|| format!("{}: cannot create", out.display()))?;
             let epoch = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .unwrap_or_default();
-            // Recorded into a temporary file and renamed at the end: a reader never sees
-            // a capture cut off in the middle of a line.
-            crate::fs::replace_with(
-                &out,
-                |tmp| {
-                    let file = std::fs::File::create(tmp)
-                        .with_context(|| format!("{}: cannot create", out.display()))?;
-                    let mut file = std::io::BufWriter::new(file);
-                    listen(&mut link, Some(seconds), |t, frame| {
-                        writeln!(
-                            file,
-                            "{}",
-                            log::format_line(epoch + t, &target.interface, frame)
-                        )
-                        .with_context(|| format!("{}: write failed", out.display()))
-                    })?;
-                    file.flush()
-                        .with_context(|| format!("{}: write failed", out.display()))
-                },
-                |e| anyhow::anyhow!("{}: {e}", out.display()),
-            )?;
+            listen(&mut link, seconds, |t, frame| {
+                writeln!(
+                    file,
+                    "{}",
+                    log::format_line(epoch + t, &target.interface, frame)
+                )
+                .with_context(|| format!("{}: write failed", out.display()))
+            })?;
         }
         CanCommand::Plant {
             target,
@@ -624,7 +648,10 @@ pub fn run(command: CanCommand) -> Result<()> {
             }
         }
         CanCommand::CheckLog { log: path, dbc } => {
-            let db = Database::load(dbc.as_deref().unwrap_or(default_path()))?;
+            let db = match dbc.as_deref() {
+                Some(path) => Database::load(path)?,
+                None => crate::can::dbc::embedded()?,
+            };
             let text = std::fs::read_to_string(&path)
                 .with_context(|| format!("{}: cannot read", path.display()))?;
             let lines = log::parse(&text).with_context(|| path.display().to_string())?;
@@ -647,8 +674,16 @@ pub fn run(command: CanCommand) -> Result<()> {
             law,
             experiment,
             check_report,
+            delay,
             torques,
-        } => scenario(&dir, law, experiment, check_report, torques.as_deref())?,
+        } => scenario(
+            &dir,
+            law,
+            experiment,
+            check_report,
+            delay,
+            torques.as_deref(),
+        )?,
         CanCommand::Twin { dir, emit_rust } => twin_traces(&dir, emit_rust.as_deref())?,
     }
     Ok(())
@@ -684,12 +719,16 @@ fn scenario(
     law: ControllerId,
     experiment: Experiment,
     check_report: bool,
+    delay: Option<u8>,
     torques: Option<&Path>,
 ) -> Result<()> {
     let deployment = Deployment::load(dir)?;
     let controller = deployment.controller(dir, law)?;
     let plant = deployment.plant().map_err(anyhow::Error::msg)?;
-    let scenario = deployment.scenario(experiment);
+    let mut scenario = deployment.scenario(experiment);
+    if let Some(delay) = delay {
+        scenario.delay = delay;
+    }
     let node = NodeId::new(1).context("node 1")?;
     let bus = Bus::new(0);
     let thread =

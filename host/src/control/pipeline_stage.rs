@@ -82,6 +82,125 @@ impl Default for ControlConfig {
     }
 }
 
+/// The identified linearisation about upright beside the true plant's (both by central
+/// differences at x = 0, u = 0), with the continuous-time poles of each: what a control
+/// engineer checks before trusting a design made from the identified model.
+fn linearisation_table(
+    identified: &super::lqr::LinearModel<4>,
+    truth: &impl super::design::AccelerationModel,
+    unit: &str,
+) -> String {
+    let (true_linear, _) = super::design::linearise(truth, 1e-5);
+    let row = |name: &str, m: &super::lqr::LinearModel<4>| {
+        let mut poles: Vec<_> = m.a.complex_eigenvalues().iter().copied().collect();
+        poles.sort_by(|p, q| p.re.total_cmp(&q.re).then(p.im.total_cmp(&q.im)));
+        let poles = poles
+            .iter()
+            .map(|p| {
+                if p.im.abs() < 1e-9 {
+                    num(p.re)
+                } else {
+                    format!(
+                        "{} {} {}i",
+                        num(p.re),
+                        if p.im < 0.0 { "−" } else { "+" },
+                        num(p.im.abs())
+                    )
+                }
+            })
+            .collect::<Vec<_>>()
+            .join(", ");
+        let mut cells = vec![name.to_owned()];
+        for r in [2, 3] {
+            cells.extend((1..4).map(|c| num(m.a[(r, c)])));
+            cells.push(num(m.b[r]));
+        }
+        cells.push(poles);
+        cells
+    };
+    let u = format!("∂/∂u (per {unit})");
+    let header = [
+        "model",
+        "α̈: ∂/∂β",
+        "α̈: ∂/∂α̇",
+        "α̈: ∂/∂β̇",
+        &format!("α̈: {u}"),
+        "β̈: ∂/∂β",
+        "β̈: ∂/∂α̇",
+        "β̈: ∂/∂β̇",
+        &format!("β̈: {u}"),
+        "poles (1/s)",
+    ];
+    let mut s = crate::report::Section::new("");
+    s.paragraph(
+        "Linearisation about upright, identified against true (the true plant's by the same \
+         central differences; α̈ and β̈ do not depend on α). A design made from the identified \
+         model is as good as this agreement, and the unstable pole sets how fast the loop must be:",
+    );
+    s.table(
+        &header,
+        &[
+            row("identified (`identifier_upright.ncan`)", identified),
+            row("true plant", &true_linear),
+        ],
+    );
+    s.body
+}
+
+/// `|G(jω)|` in dB from the input to state `output` of `ẋ = A·x + B·u`, at each `ω`.
+pub fn gain_db(m: &super::lqr::LinearModel<4>, output: usize, omegas: &[f64]) -> Vec<f64> {
+    use nalgebra::{Complex, SMatrix};
+    omegas
+        .iter()
+        .map(|&w| {
+            let jw = SMatrix::<Complex<f64>, 4, 4>::identity() * Complex::new(0.0, w);
+            let a = m.a.map(|v| Complex::new(v, 0.0));
+            let b = m.b.map(|v| Complex::new(v, 0.0));
+            match (jw - a).try_inverse() {
+                Some(inv) => 20.0 * (inv * b)[output].norm().log10(),
+                None => f64::NAN,
+            }
+        })
+        .collect()
+}
+
+fn bode_plot(
+    path: &std::path::Path,
+    identified: &super::lqr::LinearModel<4>,
+    truth: &super::lqr::LinearModel<4>,
+    unit: &str,
+) -> Result<(), crate::report::plot::PlotError> {
+    use crate::report::plot::{draw, Panel, Series};
+    // 0.1 to 1000 rad/s, 40 points a decade, on a log10 axis.
+    let log_w: Vec<f64> = (0..=160).map(|k| -1.0 + k as f64 / 40.0).collect();
+    let omegas: Vec<f64> = log_w.iter().map(|l| 10f64.powf(*l)).collect();
+    let curves: Vec<[Vec<f64>; 2]> = [1usize, 0]
+        .iter()
+        .map(|&c| [gain_db(identified, c, &omegas), gain_db(truth, c, &omegas)])
+        .collect();
+    fn panel<'a>(title: &str, unit: &str, log_w: &'a [f64], c: &'a [Vec<f64>; 2]) -> Panel<'a> {
+        Panel {
+            title: title.into(),
+            x_label: "log10 ω (ω in rad/s)".into(),
+            y_label: format!("gain (dB re 1 rad per {unit})"),
+            log_y: false,
+            series: vec![
+                Series::solid("identified", log_w, &c[0]),
+                Series::dashed("true plant", log_w, &c[1]),
+            ],
+        }
+    }
+    draw(
+        path,
+        &[
+            panel("u → β (pendulum)", unit, &log_w, &curves[0]),
+            panel("u → α (arm)", unit, &log_w, &curves[1]),
+        ],
+        900,
+        330,
+    )
+}
+
 fn stage_error(message: impl std::fmt::Display) -> PipelineError {
     PipelineError::Stage {
         stage: "control",
@@ -236,6 +355,23 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
             );
         }
     }
+    ctx.summary.push(format!(
+        "Identifier used for control: `{}` (5-{}-2, trained near upright, where the controllers \
+         work): RMS error α̈ {} and β̈ {} rad/s² in the control region{}.",
+        super::deploy::MODEL_FILE,
+        upright_settings.hidden,
+        num(upright_error.0[0]),
+        num(upright_error.0[1]),
+        main_error.map_or(String::new(), |(e, _)| format!(
+            ", against {} and {} for the main identifier",
+            num(e[0]),
+            num(e[1])
+        )),
+    ));
+    for experiment in super::experiment::Experiment::ALL {
+        ctx.summary
+            .push(super::report::best_law_line(&stage.rows, experiment));
+    }
     let path = ctx.out_dir.join(super::deploy::MODEL_FILE);
     let bytes = upright_file.to_bytes().map_err(stage_error)?;
     crate::fs::write_atomic(&path, &bytes).map_err(|source| PipelineError::Io {
@@ -266,10 +402,11 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     let mut intro = format!(
         "Data source of the controller design. The controllers work near upright; the main \
          identifier was excited from x0 = {:?}. Its error in the control region \
-         (|β| ≤ 60°, |α̇| ≤ 25 rad/s, |β̇| ≤ 12 rad/s, |u| ≤ {} N·m; 2000 random points) against the \
+         (|β| ≤ 60°, |α̇| ≤ 25 rad/s, |β̇| ≤ 12 rad/s, |u| ≤ {} {}; 2000 random points) against the \
          plant: ",
         ctx.config.data.x0,
         num(torque_limit),
+        plant.actuation().unit(),
     );
     match main_error {
         Some((e, size)) => intro.push_str(&format!(
@@ -284,7 +421,7 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     intro.push_str(&format!(
         " So a second identifier (5-{}-2, LM, {} epochs, {} training and {} validation samples \
          from {} short open-loop records started near upright under a random held torque of up to \
-         ±{} N·m, cut at |β| = 70°; `identifier_upright.ncan`) is the data source of the inverse \
+         ±{} {}, cut at |β| = 70°; `identifier_upright.ncan`) is the data source of the inverse \
          nets and of the linearisation, as the thesis recommends (training data from several \
          sets, each exciting another region). Its error in the same region: α̈ {} and β̈ {} rad/s²; \
          validation loss {}.",
@@ -294,6 +431,7 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         upright.validation_samples,
         upright_settings.records,
         num(torque_limit),
+        plant.actuation().unit(),
         num(upright_error.0[0]),
         num(upright_error.0[1]),
         upright
@@ -302,7 +440,25 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
             .best_validation_loss
             .map_or("-".into(), num),
     ));
-    section.body = format!("{}\n\n{}", intro, section.body);
+    section.body = format!(
+        "{}\n\n{}{}",
+        intro,
+        linearisation_table(&stage.linear, &truth, plant.actuation().unit()),
+        section.body
+    );
+    let (true_linear, _) = super::design::linearise(&truth, 1e-5);
+    bode_plot(
+        &ctx.out_dir.join("bode.png"),
+        &stage.linear,
+        &true_linear,
+        plant.actuation().unit(),
+    )
+    .map_err(stage_error)?;
+    section.figure(
+        "bode.png",
+        "Frequency response of the linearisation about upright, identified (solid) against the \
+         true plant (dashed): gain from the input to the pendulum angle β and to the arm angle α.",
+    );
     ctx.report.push(section);
     bar.inc(1);
     bar.finish_and_clear();
@@ -328,5 +484,27 @@ mod tests {
             ControlConfig::from_table(&toml::Table::new()).unwrap(),
             ControlConfig::default()
         );
+    }
+}
+
+#[cfg(test)]
+mod bode_tests {
+    use super::*;
+    use nalgebra::{SMatrix, SVector};
+
+    #[test]
+    fn a_double_integrator_falls_40_db_a_decade() {
+        // α̈ = β̈ = u: G(jω) = 1/(jω)², so |G| = 1/ω², −40 dB per decade through 0 dB at 1 rad/s.
+        let mut a = SMatrix::<f64, 4, 4>::zeros();
+        a[(0, 2)] = 1.0;
+        a[(1, 3)] = 1.0;
+        let m = super::super::lqr::LinearModel {
+            a,
+            b: SVector::<f64, 4>::new(0.0, 0.0, 1.0, 1.0),
+        };
+        let g = gain_db(&m, 1, &[1.0, 10.0, 100.0]);
+        for (got, want) in g.iter().zip([0.0, -40.0, -80.0]) {
+            assert!((got - want).abs() < 1e-9, "{g:?}");
+        }
     }
 }
