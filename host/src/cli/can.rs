@@ -589,6 +589,8 @@ pub fn run(command: CanCommand) -> Result<()> {
             seconds,
         } => {
             let mut link = SocketLink::open(&target.interface)?;
+            // Written as it arrives, not through temp-file-and-rename: a recording runs until
+            // it is interrupted, and an interrupted capture must keep what it caught.
             let mut file = std::fs::File::create(&out)
                 .with_context(|| format!("{}: cannot create", out.display()))?;
             let epoch = std::time::SystemTime::now()

@@ -134,7 +134,7 @@ fn write(path: &Path, t: &Trajectory, angles_only: bool) -> Result<(), PipelineE
             source,
         }
     })?;
-    std::fs::write(path, bytes).map_err(|source| PipelineError::Io {
+    crate::fs::write_atomic(path, &bytes).map_err(|source| PipelineError::Io {
         path: path.to_owned(),
         source,
     })
