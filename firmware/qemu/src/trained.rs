@@ -59,12 +59,12 @@ pub fn run(console: &mut Console) {
                     None
                 };
                 let model = if view.header.predictor.is_some() {
-                let view = model::decode(files::MODEL).map_err(|_| "model")?;
-                Some(ModelNet::from_model(&view).map_err(|_| "model")?)
-            } else {
-                None
-            };
-            AnyController::from_file(&view, nets, model).map_err(|_| "controller and nets")
+                    let view = model::decode(files::MODEL).map_err(|_| "model")?;
+                    Some(ModelNet::from_model(&view).map_err(|_| "model")?)
+                } else {
+                    None
+                };
+                AnyController::from_file(&view, nets, model).map_err(|_| "controller and nets")
             });
         let mut controller = match built {
             Ok(c) => c,
