@@ -46,11 +46,12 @@ use crate::control::pd::PdConfig;
 use crate::control::{ConfigError, Controller, Reference, StepFlags};
 use crate::node::sensor::SensorDecoder;
 
-/// The activation kernel this build's controllers use (`fast` with the `fast-math` feature).
+/// The activation kernel this build's controllers use: `minimax` (`nn::Minimax`, the
+/// default), `fast` with the `fast-math` feature.
 pub const KERNEL: &str = if cfg!(feature = "fast-math") {
     "fast"
 } else {
-    "exact"
+    "minimax"
 };
 
 /// The plant of the factory controllers and of the golden twin traces: the built-in

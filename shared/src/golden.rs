@@ -46,6 +46,8 @@ pub enum KernelId {
     Exact,
     /// `micromath` activations (`neurocan_firmware::nn::Fast`).
     Fast,
+    /// The fitted rational tanh, the firmware's default (`neurocan_firmware::nn::Minimax`).
+    Minimax,
 }
 
 impl KernelId {
@@ -54,6 +56,7 @@ impl KernelId {
         match self {
             Self::Exact => 0,
             Self::Fast => 1,
+            Self::Minimax => 2,
         }
     }
 
@@ -62,15 +65,17 @@ impl KernelId {
         match code {
             0 => Some(Self::Exact),
             1 => Some(Self::Fast),
+            2 => Some(Self::Minimax),
             _ => None,
         }
     }
 
-    /// `exact` or `fast`.
+    /// `exact`, `fast` or `minimax`.
     pub const fn name(self) -> &'static str {
         match self {
             Self::Exact => "exact",
             Self::Fast => "fast",
+            Self::Minimax => "minimax",
         }
     }
 }

@@ -9,7 +9,7 @@
 use std::path::PathBuf;
 
 use nalgebra::SVector;
-use neurocan_firmware::nn::{Exact, Fast, Kernel, Mlp, Rational};
+use neurocan_firmware::nn::{Exact, Fast, Kernel, Minimax, Mlp, Rational};
 use neurocan_host::reference::{ReferenceMlp, Scaling};
 use neurocan_shared::golden::{self, GoldenVectors, KernelId};
 use neurocan_shared::model::{decode, Activation, ModelFile};
@@ -177,7 +177,8 @@ fn golden_inputs(envelope: &[(f64, f64)], seed: u8, random: usize) -> Vec<Vec<f3
 }
 
 /// Everything that goes into `tests/golden/` for one net: the model, then per kernel the
-/// file-name suffix (`""` for exact, `"_fast"`), the binary vectors and their text twin.
+/// file-name suffix (`""` for exact, `"_fast"`, `"_minimax"`), the binary vectors and their
+/// text twin.
 struct GoldenSet {
     model: Vec<u8>,
     vectors: Vec<(&'static str, Vec<u8>, String)>,
@@ -238,6 +239,11 @@ fn generate(net: &GoldenNet) -> GoldenSet {
             "_fast",
             KernelId::Fast,
             outputs_with::<Fast>(net, &model, &inputs),
+        ),
+        (
+            "_minimax",
+            KernelId::Minimax,
+            outputs_with::<Minimax>(net, &model, &inputs),
         ),
     ];
     let mut vectors = Vec::new();
@@ -380,6 +386,15 @@ fn firmware_reproduces_the_stored_output_bits() {
         check_stored_bits::<5, 20, 1, Fast>("mlp_5_20_1", "_fast", fast),
         520
     );
+    let minimax = KernelId::Minimax;
+    assert_eq!(
+        check_stored_bits::<5, 40, 2, Minimax>("mlp_5_40_2", "_minimax", minimax),
+        520
+    );
+    assert_eq!(
+        check_stored_bits::<5, 20, 1, Minimax>("mlp_5_20_1", "_minimax", minimax),
+        520
+    );
 }
 
 #[test]
@@ -418,12 +433,13 @@ const U: f64 = f32::EPSILON as f64 / 2.0;
 ///   `o` and `s` to f32 give `|Δx_n| ≤ ε_x = U·(2·max|o·s| + 3)` for `|x_n| ≤ 1`;
 /// - hidden pre-activation `z_j = Σ_i W1_ji x_n,i + b1_j`, an (I+1)-term sum of rounded
 ///   weights: `|Δz_j| ≤ ‖W1_j‖₁·ε_x + (I+2)·U·(‖W1_j‖₁ + |b1_j|)`;
-/// - `h_j = tanh(z_j)` (slope ≤ 1; `libm::tanhf` within 2 ulp, ulp ≤ U below 1):
-///   `|Δh_j| ≤ |Δz_j| + 2U`;
+/// - `h_j = tanh(z_j)` (slope ≤ 1; the kernel's tanh within `tanh_error` of the true value:
+///   `libm::tanhf` within 2 ulp, ulp ≤ U below 1, so `2U`; [`Minimax`] within
+///   [`MINIMAX_TANH_ERROR`]): `|Δh_j| ≤ |Δz_j| + tanh_error`;
 /// - output `y_n = Σ_j W2_kj h_j + b2_k`, an (H+1)-term sum: `|Δy_n| ≤ Σ_j |W2_kj|·|Δh_j| +
 ///   (H+2)·U·(‖W2_k‖₁ + |b2_k|)`;
 /// - de-normalisation `y = y_n·s' + o'`: `3U` relative to `|s'|·(‖W2_k‖₁ + |b2_k|) + |o'|`.
-fn normalised_error_bound(net: &ReferenceMlp, k: usize) -> f64 {
+fn normalised_error_bound(net: &ReferenceMlp, k: usize, tanh_error: f64) -> f64 {
     let (i, h) = (net.inputs() as f64, net.hidden() as f64);
     let max_os = net
         .input_norm
@@ -435,7 +451,7 @@ fn normalised_error_bound(net: &ReferenceMlp, k: usize) -> f64 {
         .map(|j| {
             let row_l1: f64 = net.w1.row(j).iter().map(|w| w.abs()).sum();
             let dz = row_l1 * eps_x + (i + 2.0) * U * (row_l1 + net.b1[j].abs());
-            dz + 2.0 * U
+            dz + tanh_error
         })
         .collect();
     let w2_l1: f64 = net.w2.row(k).iter().map(|w| w.abs()).sum();
@@ -526,36 +542,49 @@ fn f32_firmware_matches_the_f64_reference() {
         let inputs: Vec<Vec<f32>> = (0..10_000)
             .map(|_| inside_envelope(&mut rng, &net.reference.envelope))
             .collect();
-        let got = outputs_with::<Exact>(&net, &model, &inputs);
-        let against_trained = errors(&net.reference, &inputs, &got, &net.reference);
-        let arithmetic_only = errors(&net.reference, &inputs, &got, &rounded);
-        for k in 0..net.reference.outputs() {
-            let bound = normalised_error_bound(&net.reference, k);
-            println!(
-                "{} output {k}: max normalised error {:.3e} (arithmetic only {:.3e}), \
-                 bound {bound:.3e} = {:.0} U; max plain relative error away from zero \
-                 {:.3e}",
-                net.stem,
-                against_trained.normalised[k],
-                arithmetic_only.normalised[k],
-                bound / U,
-                against_trained.relative[k],
-            );
-            assert!(
-                against_trained.normalised[k] <= bound,
-                "{} output {k}: error {} above the bound {bound}",
-                net.stem,
-                against_trained.normalised[k]
-            );
-            assert!(arithmetic_only.normalised[k] <= bound);
-            // Where |y| is at least 1% of the magnitude scale, the plain relative error is
-            // at most 100 times the normalised one.
-            assert!(against_trained.relative[k] <= 100.0 * bound);
-            // The bound itself is small: a few hundred roundings at most.
-            assert!(bound < 500.0 * U, "{}: bound {bound}", net.stem);
+        let kernels = [
+            ("exact", 2.0 * U, outputs_with::<Exact>(&net, &model, &inputs)),
+            (
+                "minimax",
+                MINIMAX_TANH_ERROR,
+                outputs_with::<Minimax>(&net, &model, &inputs),
+            ),
+        ];
+        for (kernel, tanh_error, got) in kernels {
+            let against_trained = errors(&net.reference, &inputs, &got, &net.reference);
+            let arithmetic_only = errors(&net.reference, &inputs, &got, &rounded);
+            for k in 0..net.reference.outputs() {
+                let bound = normalised_error_bound(&net.reference, k, tanh_error);
+                println!(
+                    "{} output {k}, {kernel} kernel: max normalised error {:.3e} (arithmetic \
+                     only {:.3e}), bound {bound:.3e} = {:.0} U; max plain relative error away \
+                     from zero {:.3e}",
+                    net.stem,
+                    against_trained.normalised[k],
+                    arithmetic_only.normalised[k],
+                    bound / U,
+                    against_trained.relative[k],
+                );
+                assert!(
+                    against_trained.normalised[k] <= bound,
+                    "{} output {k} ({kernel}): error {} above the bound {bound}",
+                    net.stem,
+                    against_trained.normalised[k]
+                );
+                assert!(arithmetic_only.normalised[k] <= bound);
+                // Where |y| is at least 1% of the magnitude scale, the plain relative error
+                // is at most 100 times the normalised one.
+                assert!(against_trained.relative[k] <= 100.0 * bound);
+                // The bound itself is small: a few hundred roundings at most.
+                assert!(bound < 500.0 * U, "{}: bound {bound}", net.stem);
+            }
         }
     }
 }
+
+/// The bound of the default kernel's tanh against the true tanh, from the exhaustive test
+/// `minimax_tanh_is_within_its_bound_for_every_f32` in `firmware/src/nn/activation.rs`.
+const MINIMAX_TANH_ERROR: f64 = 3.5e-7;
 
 /// Measured bound of the fast activations (`firmware/src/nn/activation.rs`): maximum
 /// `|tanh_fast - tanh_exact|` over all inputs is 1.06e-3 (near |z| = 0.35).
@@ -563,7 +592,7 @@ const FAST_TANH_ERROR: f64 = 1.2e-3;
 /// The same for the rational kernel: 9.6e-5 (near the clamp at |z| = 4.97).
 const RATIONAL_TANH_ERROR: f64 = 1e-4;
 
-/// What the fast (and the rational) kernel costs in accuracy on a whole net: each hidden unit is off by at most
+/// What the fast (and the rational, and the minimax) kernel costs in accuracy on a whole net: each hidden unit is off by at most
 /// `FAST_TANH_ERROR`, so output `k` is off by at most `|s'|·‖W2_k‖₁·FAST_TANH_ERROR` (plus
 /// f32 noise), i.e. at most `FAST_TANH_ERROR` of the output's magnitude scale.
 #[test]
@@ -582,6 +611,7 @@ fn fast_kernel_error_on_the_golden_nets() {
         let outputs = net.reference.outputs();
         let mut worst = vec![0.0f64; outputs];
         let mut worst_rational = vec![0.0f64; outputs];
+        let mut worst_minimax = vec![0.0f64; outputs];
         macro_rules! measure {
             ($i:literal, $h:literal, $o:literal) => {{
                 let mlp = Mlp::<$i, $h, $o>::from_model(&view).unwrap();
@@ -590,12 +620,15 @@ fn fast_kernel_error_on_the_golden_nets() {
                     let exact = mlp.forward_with::<Exact>(&x).output;
                     let fast = mlp.forward_with::<Fast>(&x).output;
                     let rational = mlp.forward_with::<Rational>(&x).output;
+                    let minimax = mlp.forward_with::<Minimax>(&x).output;
                     for k in 0..$o {
                         let magnitude = output_magnitude(&net.reference, k);
                         let diff = f64::from((fast[k] - exact[k]).abs());
                         worst[k] = worst[k].max(diff / magnitude);
                         let diff = f64::from((rational[k] - exact[k]).abs());
                         worst_rational[k] = worst_rational[k].max(diff / magnitude);
+                        let diff = f64::from((minimax[k] - exact[k]).abs());
+                        worst_minimax[k] = worst_minimax[k].max(diff / magnitude);
                     }
                 }
             }};
@@ -616,6 +649,12 @@ fn fast_kernel_error_on_the_golden_nets() {
                 net.stem, worst_rational[k], RATIONAL_TANH_ERROR
             );
             assert!(worst_rational[k] <= RATIONAL_TANH_ERROR + 1e-6);
+            println!(
+                "{} output {k}: minimax kernel max normalised error {:.3e} (bound {:.1e} + \
+                 the exact kernel's 2 U)",
+                net.stem, worst_minimax[k], MINIMAX_TANH_ERROR
+            );
+            assert!(worst_minimax[k] <= MINIMAX_TANH_ERROR + 2.0 * U + 1e-7);
         }
     }
 }

@@ -4,8 +4,9 @@
 //! (`## golden NAME` are compared with `golden/NAME.txt`, `## report NAME` are measurements):
 //!
 //! - `vectors`: H1's golden vectors (`tests/golden/*.vectors`, embedded at build time) run
-//!   through the firmware `Mlp` on the target and compared bit for bit *on the target* with
-//!   the host's outputs; the section holds the pass/fail counts, and any mismatch fails the run.
+//!   through the firmware `Mlp` on the target with the exact kernel and the default
+//!   (`Minimax`) one, and compared bit for bit *on the target* with the host's outputs; the
+//!   section holds the pass/fail counts, and any mismatch fails the run.
 //! - `twin-pd`, `twin-lqr`, `twin-nctc`, `twin-nctc-linear`: the closed loop of
 //!   `firmware::twin` with the factory controllers on the target, one row per control period
 //!   in IEEE bit patterns; the host test `tests/tests/twin.rs` runs the same code on x86-64
@@ -35,15 +36,15 @@ use core::hint::black_box;
 use cortex_m_rt::entry;
 use nalgebra::SVector;
 use neurocan_firmware::control::{Controller, Lqr, Nctc, Pd, PendulumState, Reference};
-use neurocan_firmware::nn::{Exact, Fast, Kernel, Mlp, Rational};
+use neurocan_firmware::nn::{Exact, Fast, Kernel, Minimax, Mlp, Rational};
 use neurocan_firmware::node::{Node, NodeConfig};
 use neurocan_firmware::twin::{self, Header, Scenario};
 use neurocan_shared::can::isotp;
 use neurocan_shared::can::{
-    ControllerId, IsoTpBytes, Message, ModeCommand, ModelRole, NodeId, NodeMode, SensorState,
+    ActuatorCommand, ControllerId, IsoTpBytes, Message, ModeCommand, ModelRole, NodeId, NodeMode, SensorState,
     TransferControl,
 };
-use neurocan_shared::golden::GoldenVectors;
+use neurocan_shared::golden::{GoldenVectors, KernelId};
 use neurocan_shared::model;
 use neurocan_shared::plant::{FurutaPendulum, Integrator};
 
@@ -64,6 +65,11 @@ static VECTORS_5_40_2: &[u8] = include_bytes!("../../../tests/golden/mlp_5_40_2.
 /// The controller-sized golden net and its vectors.
 static MLP_5_20_1: &[u8] = include_bytes!("../../../tests/golden/mlp_5_20_1.ncan");
 static VECTORS_5_20_1: &[u8] = include_bytes!("../../../tests/golden/mlp_5_20_1.vectors");
+/// The same inputs through the default (`Minimax`) kernel.
+static VECTORS_5_40_2_MINIMAX: &[u8] =
+    include_bytes!("../../../tests/golden/mlp_5_40_2_minimax.vectors");
+static VECTORS_5_20_1_MINIMAX: &[u8] =
+    include_bytes!("../../../tests/golden/mlp_5_20_1_minimax.vectors");
 
 /// NCTC nets from the twin plant's linearisation (written by the host test
 /// `tests/tests/twin.rs::linear_nets_are_current`).
@@ -73,12 +79,14 @@ static NCTC_N_CR: &[u8] = include_bytes!("../golden/nctc-n_cr.ncan");
 /// Printed mismatches per net at most (the count covers all of them).
 const SHOWN_MISMATCHES: usize = 8;
 
-/// Build `Mlp<I, H, O>` from `model_bytes`, run every golden vector through it with the
-/// exact kernel (the one the vectors were made with) and compare the output bits on the
-/// target. Prints one summary line (and the first mismatches); returns the net if it built.
-fn check_vectors<const I: usize, const H: usize, const O: usize>(
+/// Build `Mlp<I, H, O>` from `model_bytes`, run every golden vector through it with kernel
+/// `K` (the one the vectors were made with, `kernel`; a file of another kernel fails) and
+/// compare the output bits on the target. Prints one summary line (and the first
+/// mismatches); returns the net if it built.
+fn check_vectors<K: Kernel, const I: usize, const H: usize, const O: usize>(
     console: &mut Console,
     name: &str,
+    kernel: KernelId,
     model_bytes: &[u8],
     vector_bytes: &[u8],
 ) -> Option<Mlp<I, H, O>> {
@@ -105,6 +113,16 @@ fn check_vectors<const I: usize, const H: usize, const O: usize>(
             return Some(mlp);
         }
     };
+    if golden.kernel() != kernel {
+        outln!(
+            console,
+            "{name}: vectors are for the {} kernel, not {}",
+            golden.kernel().name(),
+            kernel.name()
+        );
+        console.fail();
+        return Some(mlp);
+    }
     if golden.model_crc() != mlp.model_crc() {
         outln!(
             console,
@@ -126,7 +144,7 @@ fn check_vectors<const I: usize, const H: usize, const O: usize>(
     let (mut vectors, mut outputs, mut identical, mut shown) = (0usize, 0usize, 0usize, 0usize);
     for (index, record) in records.enumerate() {
         let y: [f32; O] = mlp
-            .forward_with::<Exact>(&SVector::from(record.inputs))
+            .forward_with::<K>(&SVector::from(record.inputs))
             .output
             .into();
         vectors += 1;
@@ -436,6 +454,38 @@ fn count_node(console: &mut Console, counter: &mut InstructionCounter) {
             }
         }
     }
+    // Where a poll's instructions go besides the control step.
+    let parts = [
+        (
+            "poll without a frame (timers only)",
+            counter.measure(1000, || node.poll()),
+        ),
+        (
+            "sensor frame decode (Message::decode_frame)",
+            counter.measure(1000, || Message::decode_frame(black_box(&even)).is_ok()),
+        ),
+        (
+            "actuator frame encode (Message::encode)",
+            counter.measure(1000, || {
+                Message::Actuator(black_box(ActuatorCommand {
+                    torque: 1.25,
+                    seq: 3,
+                    ..ActuatorCommand::default()
+                }))
+                    .encode::<bus::CanFrame>(id)
+                    .is_ok()
+            }),
+        ),
+    ];
+    for (what, count) in parts {
+        match count {
+            Ok(n) => outln!(console, "node part: {what}: {n} instructions"),
+            Err(e) => {
+                outln!(console, "node part: {what}: no count ({e})");
+                console.fail();
+            }
+        }
+    }
 }
 
 /// `a / b` with two decimals.
@@ -477,9 +527,36 @@ fn main() -> ! {
     };
 
     outln!(console, "## golden vectors");
-    let identifier =
-        check_vectors::<5, 40, 2>(&mut console, "mlp_5_40_2", MLP_5_40_2, VECTORS_5_40_2);
-    let inverse = check_vectors::<5, 20, 1>(&mut console, "mlp_5_20_1", MLP_5_20_1, VECTORS_5_20_1);
+    let exact = KernelId::Exact;
+    let identifier = check_vectors::<Exact, 5, 40, 2>(
+        &mut console,
+        "mlp_5_40_2",
+        exact,
+        MLP_5_40_2,
+        VECTORS_5_40_2,
+    );
+    let inverse = check_vectors::<Exact, 5, 20, 1>(
+        &mut console,
+        "mlp_5_20_1",
+        exact,
+        MLP_5_20_1,
+        VECTORS_5_20_1,
+    );
+    let minimax = KernelId::Minimax;
+    check_vectors::<Minimax, 5, 40, 2>(
+        &mut console,
+        "mlp_5_40_2_minimax",
+        minimax,
+        MLP_5_40_2,
+        VECTORS_5_40_2_MINIMAX,
+    );
+    check_vectors::<Minimax, 5, 20, 1>(
+        &mut console,
+        "mlp_5_20_1_minimax",
+        minimax,
+        MLP_5_20_1,
+        VECTORS_5_20_1_MINIMAX,
+    );
 
     trace(&mut console, &plant, &mut pd, &twin::tilt("pd"));
     trace(&mut console, &plant, &mut lqr, &twin::tilt("lqr"));
@@ -515,11 +592,20 @@ fn main() -> ! {
         "method: -icount shift=0, SysTick at 40 instructions per tick, loop overhead removed; \
          instructions, not cycles"
     );
+    count_tanh::<Minimax>(&mut console, &mut counter, "minimax");
     count_tanh::<Exact>(&mut console, &mut counter, "exact");
     count_tanh::<Fast>(&mut console, &mut counter, "fast");
     count_tanh::<Rational>(&mut console, &mut counter, "rational");
     let x = SVector::<f32, 5>::from([0.5, 0.05, 0.02, -0.1, 0.05]);
     if let Some(mlp) = &identifier {
+        count_forward::<Minimax, 5, 40, 2>(
+            &mut console,
+            &mut counter,
+            "Mlp<5,40,2>",
+            "minimax",
+            mlp,
+            &x,
+        );
         count_forward::<Exact, 5, 40, 2>(
             &mut console,
             &mut counter,
@@ -531,6 +617,14 @@ fn main() -> ! {
         count_forward::<Fast, 5, 40, 2>(&mut console, &mut counter, "Mlp<5,40,2>", "fast", mlp, &x);
     }
     if let Some(mlp) = &inverse {
+        count_forward::<Minimax, 5, 20, 1>(
+            &mut console,
+            &mut counter,
+            "Mlp<5,20,1>",
+            "minimax",
+            mlp,
+            &x,
+        );
         count_forward::<Exact, 5, 20, 1>(
             &mut console,
             &mut counter,
@@ -555,7 +649,7 @@ fn main() -> ! {
         count_step(
             &mut console,
             &mut counter,
-            "nctc (two Mlp<5,20,1>, exact kernel)",
+            "nctc (two Mlp<5,20,1>, minimax kernel)",
             nctc,
         );
     }

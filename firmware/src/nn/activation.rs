@@ -1,10 +1,11 @@
-//! Activation functions: exact (`libm`), fast (`micromath`, feature `micromath`) and
-//! rational (a continued fraction, always available).
+//! Activation functions: minimax (the default, a fitted rational function), exact (`libm`,
+//! the reference), fast (`micromath`, feature `micromath`) and rational (a continued
+//! fraction).
 //!
 //! A [`Kernel`] is a set of activations; networks are generic over it so the same network
-//! can be evaluated both ways (the benchmark and the error tests do). [`DefaultKernel`] is
-//! what `predict` and the controllers use: [`Exact`], or `Fast` when the `fast-math` feature
-//! is on.
+//! can be evaluated several ways (the benchmarks and the error tests do). [`DefaultKernel`]
+//! is what `predict` and the controllers use: [`Minimax`], or `Fast` when the `fast-math`
+//! feature is on.
 //!
 //! Two features, on purpose: `micromath` only makes `Fast` available (benchmarks and error
 //! tests enable it), `fast-math` also switches [`DefaultKernel`]. Cargo unifies features
@@ -12,46 +13,60 @@
 //! change what every other crate's controllers compute; no crate in the root workspace, the
 //! QEMU image or the board image turns it on.
 //!
+//! # The default: [`Minimax`]
+//!
+//! `tanh(x) = x·P(x²) / Q(x²)` with `P` and `Q` of degree 4 (a [9/8] odd rational function),
+//! the input clamped to `±7.9`; `σ(x) = ½ + ½·tanh(x/2)`; `exp` is `libm`'s. The
+//! coefficients were fitted here (iteratively reweighted least squares towards the minimax
+//! fit of `tanh` on `[0, 7.9]`, then rounded to `f32`); `Q ≥ 1` on the whole range, so the
+//! division never loses precision, and `P(0) = Q(0) = 1` exactly, so `tanh(x) = x` for
+//! `|x| < 2⁻¹²`. Nine multiply-adds, one division, two compares and no branch: the compiler
+//! vectorises it across a hidden layer on the host, and it is plain `f32` `*`, `+`, `/` in
+//! a fixed order, so it gives the same bits on x86-64 and the Cortex-M4.
+//!
+//! **Bound** (test `minimax_tanh_is_within_its_bound_for_every_f32`, which evaluates every
+//! `f32` in `[2⁻¹², 9]`, checks `tanh(x) = x` below and `tanh(−x) = −tanh(x)` for every one,
+//! against `f64` `tanh`): `|Minimax::tanh(x) − tanh(x)| ≤ 3.5e-7` for every `f32` `x` (the
+//! measured maximum is 3.41e-7, at `x ≈ 3.997`; beyond `±9` the output is the constant at
+//! the clamp), and `|Minimax::tanh(x)| ≤ 1`. `libm`'s `tanhf` (the reference) is
+//! within about 6e-8 (one ulp near 1); the 1e-6 the product allows is three times the
+//! bound. On the golden nets it moves the outputs by at most 1.1e-7 of their scale from the
+//! exact kernel's, about the f32 rounding of the pass itself (test
+//! `fast_kernel_error_on_the_golden_nets` in `tests/tests/inference.rs`).
+//!
+//! Cost: about 25 instructions per tanh on the Cortex-M4 against 73 for `libm` (`cargo
+//! xtask qemu`), and a few ns per unit on the host, where the 40 units of `Mlp<5, 40, 2>`
+//! run four or eight at a time (`cargo xtask bench` has the figures).
+//!
+//! # `Fast` and [`Rational`]
+//!
 //! The fast kernel computes `tanh(x) = 1 - 2 / (exp(2x) + 1)` (input clamped to ±9) and
 //! `σ(x) = 1 / (1 + exp(-x))` (clamped to ±80) with micromath's `exp`: a range reduction to
-//! `2^n · e^f` and a 4-term Taylor series for `e^f`, `|f| < ln 2`.
+//! `2^n · e^f` and a 4-term Taylor series for `e^f`, `|f| < ln 2`. micromath's `exp` spends
+//! four divisions on its series, so `Fast` is *slower* than `Exact` on the Cortex-M4 (85
+//! against 73 instructions per tanh) and a thousand times less accurate than [`Minimax`]:
+//! `fast-math` still selects it, as the feature was specified. [`Rational`] is a continued
+//! fraction clamped at `±4.97`: cheap, but 9.6e-5 off near the clamp.
 //!
-//! # Measured error of the fast kernel
-//!
-//! Against [`Exact`], on grids of step 1e-4 (1e-5 on `[-2, 2]`), measured by the tests
-//! below (`cargo test -p neurocan-firmware --features fast-math --lib activation --
+//! Measured against [`Exact`], on grids of step 1e-4 (1e-5 on `[-2, 2]`), by the tests
+//! below (`cargo test -p neurocan-firmware --features micromath --lib activation --
 //! --nocapture` prints them):
 //!
 //! | function | range | max abs error | where |
 //! | --- | --- | --- | --- |
-//! | tanh | `[-10, 10]` (beyond, both are ±1 to 1e-6) | 1.06e-3 | `|x| ≈ 0.347` (`2x = ±ln 2`) |
-//! | tanh | `[-2, 2]`, where a trained hidden layer mostly works | 1.06e-3 | same |
-//! | sigmoid | `[-20, 20]` | 5.3e-4 | `x ≈ ±0.693` |
-//! | exp (relative) | `[-20, 20]` | 2.4e-3 | |
+//! | fast tanh | `[-10, 10]` (beyond, both are ±1 to 1e-6) | 1.06e-3 | `|x| ≈ 0.347` (`2x = ±ln 2`) |
+//! | fast sigmoid | `[-20, 20]` | 5.3e-4 | `x ≈ ±0.693` |
+//! | fast exp (relative) | `[-20, 20]` | 2.4e-3 | |
 //! | [`Rational`] tanh | `[-20, 20]` | 9.6e-5 | `|x| ≈ 4.97` (the clamp) |
 //! | [`Rational`] tanh | `[-2, 2]` | 1.8e-7 | |
 //! | [`Rational`] sigmoid | `[-20, 20]` | 4.8e-5 | |
 //!
-//! The error is largest just where hidden units are most sensitive (small `|z|`), so it does
-//! not average away: on the two golden nets (`tests/golden/`, trained-like weights, 10,000
-//! inputs inside the envelope) the fast kernel moves the outputs by up to 1.4e-4 (5-40-2)
-//! and 2.4e-4 (5-20-1) of the output's magnitude scale `|s'|·‖W2_k‖₁` (test
-//! `fast_kernel_error_on_the_golden_nets` in `tests/tests/inference.rs`), about 2000 times
-//! the f32 rounding error of the exact kernel. The tests assert 1.2e-3 (tanh), 6e-4
-//! (sigmoid) and 2.5e-3 (exp, relative).
-//!
-//! # The fast kernel is not fast; [`Rational`] is
-//!
-//! micromath's `exp` spends four divisions on its series, so `Fast` is *slower* than
-//! `Exact`: per tanh 18 ns against 12 ns on the x86-64 host (criterion, `host/benches/
-//! inference.rs`) and 81 against 70 instructions on the Cortex-M4 (QEMU instruction count,
-//! `cargo xtask qemu`). [`Rational`] (a continued fraction, one division, no library) costs
-//! 5.5 ns per tanh on the host, is branch-free so the compiler vectorises it across the
-//! hidden units (`Mlp<5, 40, 2>`: 169 ns against 616 ns exact), and is accurate to 9.6e-5
-//! over all inputs and 1.8e-7 on `[-2, 2]`; on the golden nets it moves the outputs by at
-//! most 1.3e-7 of their scale, as little as f32 rounding. The product therefore runs
-//! [`Exact`]; `fast-math` still selects `Fast`, as the feature was specified. Making
-//! `Rational` the default would be a one-line change here plus re-blessing the golden traces.
+//! The fast kernel's error is largest just where hidden units are most sensitive (small
+//! `|z|`), so it does not average away: on the two golden nets (`tests/golden/`,
+//! trained-like weights, 10,000 inputs inside the envelope) it moves the outputs by up to
+//! 1.4e-4 (5-40-2) and 2.4e-4 (5-20-1) of the output's magnitude scale `|s'|·‖W2_k‖₁` (test
+//! `fast_kernel_error_on_the_golden_nets` in `tests/tests/inference.rs`). The tests assert
+//! 1.2e-3 (tanh), 6e-4 (sigmoid) and 2.5e-3 (exp, relative).
 
 /// A set of activation functions.
 pub trait Kernel {
@@ -64,7 +79,8 @@ pub trait Kernel {
 }
 
 /// Exact activations through `libm` (correctly rounded to within an ulp or so, and
-/// bit-identical on every target because `libm` is plain Rust).
+/// bit-identical on every target because `libm` is plain Rust): the reference the other
+/// kernels are measured against, and the kernel of the `*.vectors` golden files.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Exact;
 
@@ -111,7 +127,8 @@ impl Kernel for Fast {
 /// `x(135135 + 17325x² + 378x⁴ + x⁶) / (135135 + 62370x² + 3150x⁴ + 28x⁶)`, with the input
 /// clamped to `±4.97` where the fraction reaches 1 (to 6e-7), and `σ(x) = (1 + tanh(x/2)) / 2`. One division and ten
 /// multiply-adds, no branches but the clamps: about 3 times cheaper than [`Exact`]'s tanh
-/// and 10 times more accurate than `Fast` (see the module doc). `exp` is `libm`'s.
+/// and 10 times more accurate than `Fast`, but 9.6e-5 off near its clamp, where
+/// [`Minimax`] is within 3.5e-7 (see the module doc). `exp` is `libm`'s.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Rational;
 
@@ -134,9 +151,46 @@ impl Kernel for Rational {
     }
 }
 
+/// The default activations: `tanh` as a fitted odd rational function (see the module doc
+/// for its bound, its cost and why its bits are the same on every target), `σ` through it,
+/// `exp` from `libm`.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Minimax;
+
+impl Minimax {
+    /// Where the input is clamped: beyond, `tanh` is within 2.8e-7 of ±1.
+    pub const CLAMP: f32 = 7.9;
+    /// `P(t)`, lowest degree first.
+    const P: [f32; 5] = [1.0, 0.134_444_55, 0.003_571_699_6, 2.190_347e-5, 1.525_974_5e-8];
+    /// `Q(t)`, lowest degree first.
+    const Q: [f32; 5] = [1.0, 0.467_777_76, 0.026_164_427, 3.411_748_6e-4, 8.530_576_6e-7];
+}
+
+impl Kernel for Minimax {
+    #[inline]
+    fn tanh(x: f32) -> f32 {
+        // NaN stays NaN (as with `libm`), so a controller sees a non-finite output.
+        let x = x.clamp(-Self::CLAMP, Self::CLAMP);
+        let t = x * x;
+        let [p0, p1, p2, p3, p4] = Self::P;
+        let [q0, q1, q2, q3, q4] = Self::Q;
+        let p = (((p4 * t + p3) * t + p2) * t + p1) * t + p0;
+        let q = (((q4 * t + q3) * t + q2) * t + q1) * t + q0;
+        x * p / q
+    }
+    #[inline]
+    fn sigmoid(x: f32) -> f32 {
+        0.5 + 0.5 * Self::tanh(0.5 * x)
+    }
+    #[inline]
+    fn exp(x: f32) -> f32 {
+        libm::expf(x)
+    }
+}
+
 /// The kernel `predict` uses.
 #[cfg(not(feature = "fast-math"))]
-pub type DefaultKernel = Exact;
+pub type DefaultKernel = Minimax;
 /// The kernel `predict` uses.
 #[cfg(feature = "fast-math")]
 pub type DefaultKernel = Fast;
@@ -251,5 +305,65 @@ mod rational_tests {
         }
         assert_eq!(Rational::tanh(0.0), 0.0);
         assert_eq!(Rational::tanh(-1e-3), -Rational::tanh(1e-3), "odd");
+    }
+}
+
+#[cfg(test)]
+mod minimax_tests {
+    extern crate std;
+    use super::*;
+
+    /// Every `f32` in `[2⁻¹², 9]` against `f64` `tanh`, the identity below, oddness for
+    /// every one, saturation beyond: the bound stated in the module doc.
+    #[test]
+    fn minimax_tanh_is_within_its_bound_for_every_f32() {
+        const BOUND: f64 = 3.5e-7;
+        let (lo, hi) = (2f32.powi(-12).to_bits(), 9f32.to_bits());
+        let mut worst = (0.0f64, 0.0f32);
+        let mut odd_failures = 0u32;
+        for bits in lo..=hi {
+            let x = f32::from_bits(bits);
+            let y = Minimax::tanh(x);
+            let e = (f64::from(y) - libm::tanh(f64::from(x))).abs();
+            if e > worst.0 {
+                worst = (e, x);
+            }
+            odd_failures += u32::from(Minimax::tanh(-x).to_bits() != (-y).to_bits());
+            assert!(y.abs() <= 1.0, "|tanh({x})| = {y} exceeds 1");
+        }
+        std::println!(
+            "minimax tanh: max abs error {:.3e} at {} over every f32 in [2^-12, 9]",
+            worst.0,
+            worst.1
+        );
+        assert!(worst.0 <= BOUND, "error {} at {}", worst.0, worst.1);
+        assert_eq!(odd_failures, 0, "tanh(-x) != -tanh(x)");
+        // Below 2^-12, P(x²) and Q(x²) round to 1: the kernel is the identity there, and
+        // |x - tanh(x)| < x³/3 < 2e-11. Checked on every 97th f32 and the ends.
+        for bits in (0..lo).step_by(97).chain([lo - 1, 1, 0]) {
+            let x = f32::from_bits(bits);
+            assert_eq!(Minimax::tanh(x).to_bits(), x.to_bits(), "tanh({x})");
+            assert_eq!(Minimax::tanh(-x).to_bits(), (-x).to_bits(), "tanh(-{x})");
+        }
+        // Beyond 9 the output is the clamp's, and f64 tanh is 1 to 3e-8.
+        let top = Minimax::tanh(9.0);
+        for x in [9.5f32, 20.0, 1e3, 1e30, f32::MAX, f32::INFINITY] {
+            assert_eq!(Minimax::tanh(x), top, "tanh({x})");
+            assert_eq!(Minimax::tanh(-x), -top, "tanh(-{x})");
+            assert!((f64::from(top) - libm::tanh(f64::from(x))).abs() <= BOUND);
+        }
+        assert!(Minimax::tanh(f32::NAN).is_nan());
+    }
+
+    #[test]
+    fn minimax_sigmoid_follows_from_tanh() {
+        let mut worst = 0.0f64;
+        for i in 0..=400_000 {
+            let x = -20.0 + i as f32 * 1e-4;
+            let exact = 1.0 / (1.0 + libm::exp(-f64::from(x)));
+            worst = worst.max((f64::from(Minimax::sigmoid(x)) - exact).abs());
+        }
+        std::println!("minimax sigmoid: max abs error {worst:.3e} over [-20, 20]");
+        assert!(worst < 2.5e-7, "sigmoid error {worst}");
     }
 }

@@ -9,12 +9,13 @@
 //! # Same bits on every target
 //!
 //! With a given kernel, `forward_with` gives bit-identical results on x86-64 and the
-//! Cortex-M4F (`tests/golden/` pins them). nalgebra's fixed-size `matrix * vector` is
-//! `gemm` -> `gemv` -> `axcpy`: for each column `j` in order, `y += a_j * x_j` with a plain
-//! `*` and `+` (no `mul_add`; `matrixmultiply` is only used for dynamically sized matrices,
-//! and only with nalgebra's `std` feature). Rust never contracts `a * b + c` into a fused
-//! multiply-add, so LLVM emits separate or chained (`vmla`, rounded in between) operations,
-//! never `vfma`; `libm` and `micromath` are plain Rust. The summation order is therefore
+//! Cortex-M4F (`tests/golden/` pins them). Each hidden pre-activation and each output is a
+//! sum in index order starting from its first product, `((w_0 x_0 + w_1 x_1) + …) + b`, with
+//! a plain `*` and `+`: the order of nalgebra's fixed-size `matrix * vector` (`gemm` ->
+//! `gemv` -> `axcpy`, column by column), which the pass used before it went unit by unit
+//! (the golden `Exact` vectors did not change). Rust never contracts `a * b + c` into a
+//! fused multiply-add, so LLVM emits separate or chained (`vmla`, rounded in between)
+//! operations, never `vfma`; the kernels are plain Rust. The summation order is therefore
 //! fixed by this code, not by the target.
 
 use core::fmt;
@@ -80,6 +81,12 @@ pub struct Mlp<const I: usize, const H: usize, const O: usize> {
     envelope_min: SVector<f32, I>,
     envelope_max: SVector<f32, I>,
     crc: u32,
+}
+
+/// A fixed-size vector's entries as an array (no bounds checks left for the compiler).
+#[inline(always)]
+fn column<const N: usize>(v: &SVector<f32, N>) -> &[f32; N] {
+    &v.data.0[0]
 }
 
 fn shape(field: Field, expected: usize, found: usize) -> MlpError {
@@ -208,16 +215,52 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
     }
 
     /// Forward pass with kernel `K`.
+    ///
+    /// One pass over the hidden units: unit `j`'s row of `W1` against the normalised inputs
+    /// (held in registers), its bias and activation, then its column of `W2` into the `O`
+    /// output sums. Every sum runs in index order from its first product, exactly as
+    /// nalgebra's column-wise `gemv` adds (see the module doc), so the bits are those of
+    /// `W2 · φ(W1 · x + b1) + b2`; only the loop order differs, which keeps the
+    /// accumulators in registers instead of reloading `H` of them for every input.
     pub fn forward_with<K: Kernel>(&self, x: &SVector<f32, I>) -> Forward<H, O> {
-        let xn = (x - self.in_offset).component_mul(&self.in_scale);
-        let mut hidden = self.w1 * xn + self.b1;
         match self.activation {
-            HiddenActivation::Tanh => hidden.apply(|z| *z = K::tanh(*z)),
-            HiddenActivation::Sigmoid => hidden.apply(|z| *z = K::sigmoid(*z)),
+            HiddenActivation::Tanh => self.layers(x, K::tanh),
+            HiddenActivation::Sigmoid => self.layers(x, K::sigmoid),
         }
-        let yn = self.w2 * hidden + self.b2;
-        let output = yn.component_mul(&self.out_scale) + self.out_offset;
-        Forward { hidden, output }
+    }
+
+    #[inline(always)]
+    fn layers(&self, x: &SVector<f32, I>, phi: impl Fn(f32) -> f32) -> Forward<H, O> {
+        let (x, offset, scale) = (column(x), column(&self.in_offset), column(&self.in_scale));
+        let xn: [f32; I] = core::array::from_fn(|i| (x[i] - offset[i]) * scale[i]);
+        // Column-major storage: `w1[i]` is input `i`'s column, `w2[j]` hidden unit `j`'s.
+        let (w1, b1, w2) = (&self.w1.data.0, column(&self.b1), &self.w2.data.0);
+        let mut hidden = [0.0f32; H];
+        let mut sums = [0.0f32; O];
+        for (j, (h, w2_j)) in hidden.iter_mut().zip(w2).enumerate() {
+            let z = w1
+                .iter()
+                .zip(&xn)
+                .map(|(w1_i, x)| w1_i[j] * x)
+                .reduce(|sum, p| sum + p)
+                .unwrap_or(0.0);
+            *h = phi(z + b1[j]);
+            for (sum, w) in sums.iter_mut().zip(w2_j) {
+                let p = w * *h;
+                *sum = if j == 0 { p } else { *sum + p };
+            }
+        }
+        let (b2, out_scale, out_offset) = (
+            column(&self.b2),
+            column(&self.out_scale),
+            column(&self.out_offset),
+        );
+        let output: [f32; O] =
+            core::array::from_fn(|o| (sums[o] + b2[o]) * out_scale[o] + out_offset[o]);
+        Forward {
+            hidden: SVector::from(hidden),
+            output: SVector::from(output),
+        }
     }
 
     /// The Jacobian `∂y/∂x` (`O × I`) at raw inputs `x`, in raw units, with the default
@@ -227,6 +270,8 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
     }
 
     /// The Jacobian with kernel `K`: `diag(s_out) · W2 · diag(φ'(z)) · W1 · diag(s_in)`.
+    // `&W2 * inner`: nalgebra's `W2 * inner` takes `W2` by value, which copies it.
+    #[allow(clippy::op_ref)]
     pub fn jacobian_with<K: Kernel>(&self, x: &SVector<f32, I>) -> SMatrix<f32, O, I> {
         let hidden = self.forward_with::<K>(x).hidden;
         let slope = match self.activation {
@@ -240,7 +285,7 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         for (mut column, s) in inner.column_iter_mut().zip(self.in_scale.iter()) {
             column *= *s;
         }
-        let mut jac = self.w2 * inner;
+        let mut jac = &self.w2 * inner;
         for (mut row, s) in jac.row_iter_mut().zip(self.out_scale.iter()) {
             row *= *s;
         }

@@ -26,7 +26,7 @@ pub mod som;
 
 #[cfg(feature = "micromath")]
 pub use activation::Fast;
-pub use activation::{DefaultKernel, Exact, Kernel, Rational};
+pub use activation::{DefaultKernel, Exact, Kernel, Minimax, Rational};
 pub use competitive::Competitive;
 pub use esn::EchoState;
 pub use gng::Gng;
