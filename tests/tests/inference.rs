@@ -543,7 +543,11 @@ fn f32_firmware_matches_the_f64_reference() {
             .map(|_| inside_envelope(&mut rng, &net.reference.envelope))
             .collect();
         let kernels = [
-            ("exact", 2.0 * U, outputs_with::<Exact>(&net, &model, &inputs)),
+            (
+                "exact",
+                2.0 * U,
+                outputs_with::<Exact>(&net, &model, &inputs),
+            ),
             (
                 "minimax",
                 MINIMAX_TANH_ERROR,

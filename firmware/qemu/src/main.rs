@@ -41,8 +41,8 @@ use neurocan_firmware::node::{Node, NodeConfig};
 use neurocan_firmware::twin::{self, Header, Scenario};
 use neurocan_shared::can::isotp;
 use neurocan_shared::can::{
-    ActuatorCommand, ControllerId, IsoTpBytes, Message, ModeCommand, ModelRole, NodeId, NodeMode, SensorState,
-    TransferControl,
+    ActuatorCommand, ControllerId, IsoTpBytes, Message, ModeCommand, ModelRole, NodeId, NodeMode,
+    SensorState, TransferControl,
 };
 use neurocan_shared::golden::{GoldenVectors, KernelId};
 use neurocan_shared::model;
@@ -235,9 +235,11 @@ impl Kernel for Identity {
     }
 }
 
-/// Print the instructions of one forward pass of `mlp` with kernel `K`, split into the
-/// linear part and the activations, against the issue's target of 1.5 x (multiply-adds +
-/// activation cost), i.e. one instruction per multiply-add plus what the activations cost.
+/// Print the instructions of one pass of `mlp` with kernel `K` (`predict_with`: the outputs,
+/// what the controllers run), split into the linear part and the activations, against the
+/// issue's target of 1.5 x (multiply-adds + activation cost), i.e. one instruction per
+/// multiply-add plus what the activations cost; and `forward_with`, which also stores the
+/// hidden activations.
 fn count_forward<K: Kernel, const I: usize, const H: usize, const O: usize>(
     console: &mut Console,
     counter: &mut InstructionCounter,
@@ -247,13 +249,12 @@ fn count_forward<K: Kernel, const I: usize, const H: usize, const O: usize>(
     x: &SVector<f32, I>,
 ) {
     const REPEATS: u32 = 200;
-    let full = counter.measure(REPEATS, || mlp.forward_with::<K>(black_box(x)).output);
-    let linear = counter.measure(REPEATS, || {
-        mlp.forward_with::<Identity>(black_box(x)).output
-    });
-    let (full, linear) = match (full, linear) {
-        (Ok(full), Ok(linear)) => (full, linear),
-        (Err(e), _) | (_, Err(e)) => {
+    let full = counter.measure(REPEATS, || mlp.predict_with::<K>(black_box(x)));
+    let linear = counter.measure(REPEATS, || mlp.predict_with::<Identity>(black_box(x)));
+    let stored = counter.measure(REPEATS, || mlp.forward_with::<K>(black_box(x)));
+    let (full, linear, stored) = match (full, linear, stored) {
+        (Ok(full), Ok(linear), Ok(stored)) => (full, linear, stored),
+        (Err(e), _, _) | (_, Err(e), _) | (_, _, Err(e)) => {
             outln!(console, "{name} forward ({kernel}): no count ({e})");
             console.fail();
             return;
@@ -266,7 +267,8 @@ fn count_forward<K: Kernel, const I: usize, const H: usize, const O: usize>(
         console,
         "{name} forward ({kernel} kernel): {full} instructions = linear part {linear} \
          ({macs} multiply-adds, {} per multiply-add) + {H} activations {} ({} each); \
-         ratio to multiply-adds + activations: {}",
+         ratio to multiply-adds + activations: {}; {stored} with the hidden activations \
+         stored (forward_with)",
         Ratio(linear.centi, macs * 100),
         icount::Instructions { centi: activations },
         icount::Instructions {
@@ -472,8 +474,8 @@ fn count_node(console: &mut Console, counter: &mut InstructionCounter) {
                     seq: 3,
                     ..ActuatorCommand::default()
                 }))
-                    .encode::<bus::CanFrame>(id)
-                    .is_ok()
+                .encode::<bus::CanFrame>(id)
+                .is_ok()
             }),
         ),
     ];

@@ -161,9 +161,21 @@ impl Minimax {
     /// Where the input is clamped: beyond, `tanh` is within 2.8e-7 of ±1.
     pub const CLAMP: f32 = 7.9;
     /// `P(t)`, lowest degree first.
-    const P: [f32; 5] = [1.0, 0.134_444_55, 0.003_571_699_6, 2.190_347e-5, 1.525_974_5e-8];
+    const P: [f32; 5] = [
+        1.0,
+        0.134_444_55,
+        0.003_571_699_6,
+        2.190_347e-5,
+        1.525_974_5e-8,
+    ];
     /// `Q(t)`, lowest degree first.
-    const Q: [f32; 5] = [1.0, 0.467_777_76, 0.026_164_427, 3.411_748_6e-4, 8.530_576_6e-7];
+    const Q: [f32; 5] = [
+        1.0,
+        0.467_777_76,
+        0.026_164_427,
+        3.411_748_6e-4,
+        8.530_576_6e-7,
+    ];
 }
 
 impl Kernel for Minimax {

@@ -68,7 +68,9 @@ pub struct Forward<const H: usize, const O: usize> {
 /// A two-layer perceptron with `I` inputs, `H` hidden units and `O` linear outputs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mlp<const I: usize, const H: usize, const O: usize> {
-    w1: SMatrix<f32, H, I>,
+    /// `W1ᵀ`: column `j` holds hidden unit `j`'s input weights, contiguous, so the forward
+    /// pass loads a unit's row with one instruction (`vldm` on the Cortex-M4).
+    w1t: SMatrix<f32, I, H>,
     b1: SVector<f32, H>,
     w2: SMatrix<f32, O, H>,
     /// Zero when the model has no output bias.
@@ -175,7 +177,7 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         let envelope = &header.envelope;
         let built = (|| {
             Some(Self {
-                w1: rows_from::<H, I>(w1)?,
+                w1t: rows_from::<H, I>(w1)?.transpose(),
                 b1: b1?,
                 w2: rows_from::<O, H>(w2)?,
                 b2: b2?,
@@ -205,13 +207,22 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
     /// Predict the outputs for raw (un-normalised) inputs `x`, with the default kernel.
     #[inline]
     pub fn predict(&self, x: &SVector<f32, I>) -> SVector<f32, O> {
-        self.forward_with::<DefaultKernel>(x).output
+        self.predict_with::<DefaultKernel>(x)
     }
 
     /// Forward pass with the default kernel, returning the hidden activations too.
     #[inline]
     pub fn forward(&self, x: &SVector<f32, I>) -> Forward<H, O> {
         self.forward_with::<DefaultKernel>(x)
+    }
+
+    /// The outputs with kernel `K`: the bits of [`Self::forward_with`]'s, without storing the
+    /// hidden activations.
+    pub fn predict_with<K: Kernel>(&self, x: &SVector<f32, I>) -> SVector<f32, O> {
+        match self.activation {
+            HiddenActivation::Tanh => self.pass(x, K::tanh, |_, _| {}),
+            HiddenActivation::Sigmoid => self.pass(x, K::sigmoid, |_, _| {}),
+        }
     }
 
     /// Forward pass with kernel `K`.
@@ -223,30 +234,44 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
     /// `W2 · φ(W1 · x + b1) + b2`; only the loop order differs, which keeps the
     /// accumulators in registers instead of reloading `H` of them for every input.
     pub fn forward_with<K: Kernel>(&self, x: &SVector<f32, I>) -> Forward<H, O> {
-        match self.activation {
-            HiddenActivation::Tanh => self.layers(x, K::tanh),
-            HiddenActivation::Sigmoid => self.layers(x, K::sigmoid),
-        }
+        let mut hidden = SVector::<f32, H>::zeros();
+        let store = |j: usize, h: f32| {
+            if let Some(slot) = hidden.get_mut(j) {
+                *slot = h;
+            }
+        };
+        let output = match self.activation {
+            HiddenActivation::Tanh => self.pass(x, K::tanh, store),
+            HiddenActivation::Sigmoid => self.pass(x, K::sigmoid, store),
+        };
+        Forward { hidden, output }
     }
 
+    /// The pass of [`Self::forward_with`]; `hidden(j, h)` sees every hidden activation.
     #[inline(always)]
-    fn layers(&self, x: &SVector<f32, I>, phi: impl Fn(f32) -> f32) -> Forward<H, O> {
+    fn pass(
+        &self,
+        x: &SVector<f32, I>,
+        phi: impl Fn(f32) -> f32,
+        mut hidden: impl FnMut(usize, f32),
+    ) -> SVector<f32, O> {
         let (x, offset, scale) = (column(x), column(&self.in_offset), column(&self.in_scale));
         let xn: [f32; I] = core::array::from_fn(|i| (x[i] - offset[i]) * scale[i]);
-        // Column-major storage: `w1[i]` is input `i`'s column, `w2[j]` hidden unit `j`'s.
-        let (w1, b1, w2) = (&self.w1.data.0, column(&self.b1), &self.w2.data.0);
-        let mut hidden = [0.0f32; H];
+        // Column-major storage: `w1t[j]` is unit `j`'s input weights, `w2[j]` its output
+        // weights.
+        let (w1t, b1, w2) = (&self.w1t.data.0, column(&self.b1), &self.w2.data.0);
         let mut sums = [0.0f32; O];
-        for (j, (h, w2_j)) in hidden.iter_mut().zip(w2).enumerate() {
-            let z = w1
+        for (j, ((w1_j, b1_j), w2_j)) in w1t.iter().zip(b1).zip(w2).enumerate() {
+            let z = w1_j
                 .iter()
                 .zip(&xn)
-                .map(|(w1_i, x)| w1_i[j] * x)
+                .map(|(w, x)| w * x)
                 .reduce(|sum, p| sum + p)
                 .unwrap_or(0.0);
-            *h = phi(z + b1[j]);
+            let h = phi(z + b1_j);
+            hidden(j, h);
             for (sum, w) in sums.iter_mut().zip(w2_j) {
-                let p = w * *h;
+                let p = w * h;
                 *sum = if j == 0 { p } else { *sum + p };
             }
         }
@@ -255,12 +280,9 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
             column(&self.out_scale),
             column(&self.out_offset),
         );
-        let output: [f32; O] =
-            core::array::from_fn(|o| (sums[o] + b2[o]) * out_scale[o] + out_offset[o]);
-        Forward {
-            hidden: SVector::from(hidden),
-            output: SVector::from(output),
-        }
+        SVector::from(core::array::from_fn::<f32, O, _>(|o| {
+            (sums[o] + b2[o]) * out_scale[o] + out_offset[o]
+        }))
     }
 
     /// The Jacobian `∂y/∂x` (`O × I`) at raw inputs `x`, in raw units, with the default
@@ -278,7 +300,7 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
             HiddenActivation::Tanh => hidden.map(|h| 1.0 - h * h),
             HiddenActivation::Sigmoid => hidden.map(|h| h * (1.0 - h)),
         };
-        let mut inner = self.w1;
+        let mut inner = self.w1t.transpose();
         for (mut row, s) in inner.row_iter_mut().zip(slope.iter()) {
             row *= *s;
         }

@@ -136,12 +136,14 @@ impl MessageKind {
     }
 
     /// The 11-bit identifier of this message for `node`.
+    #[inline(always)]
     pub fn id(self, node: NodeId) -> StandardId {
         // (0x0C << 4) | 15 = 0xCF < 0x7FF: always a valid standard id.
         StandardId::new(((self as u16) << 4) | u16::from(node.get())).unwrap_or(StandardId::ZERO)
     }
 
     /// The layout of this message.
+    #[inline(always)]
     pub fn spec(self) -> &'static MessageSpec {
         signal::spec(self)
     }
@@ -729,6 +731,7 @@ struct Packer {
 }
 
 impl Packer {
+    #[inline(always)]
     fn new(kind: MessageKind) -> Self {
         Self {
             spec: kind.spec(),
@@ -736,6 +739,7 @@ impl Packer {
         }
     }
 
+    #[inline(always)]
     fn signal(&self, index: usize) -> Result<&'static SignalSpec, EncodeError> {
         self.spec
             .signals
@@ -743,6 +747,7 @@ impl Packer {
             .ok_or(EncodeError::FrameRejected)
     }
 
+    #[inline(always)]
     fn raw(&mut self, index: usize, raw: i64) -> Result<(), EncodeError> {
         let s = self.signal(index)?;
         if raw < s.raw_min() || raw > s.raw_max() {
@@ -752,10 +757,12 @@ impl Packer {
         Ok(())
     }
 
+    #[inline(always)]
     fn uint(&mut self, index: usize, value: u64) -> Result<(), EncodeError> {
         self.raw(index, value.min(i64::MAX as u64) as i64)
     }
 
+    #[inline(always)]
     fn flag(&mut self, index: usize, value: bool) -> Result<(), EncodeError> {
         self.raw(index, i64::from(value))
     }
@@ -763,6 +770,7 @@ impl Packer {
     /// A physical value; with `not_available`, NaN is sent as the most negative raw value and
     /// that raw value is not used for numbers. Scaled signals are at most 24 bits wide, so
     /// every raw value is exact in `f32` and the scaling is done in `f32` alone.
+    #[inline(always)]
     fn float(&mut self, index: usize, value: f32, not_available: bool) -> Result<(), EncodeError> {
         let s = self.signal(index)?;
         if value.is_nan() && not_available {
@@ -783,6 +791,7 @@ impl Packer {
         self.raw(index, i64::from(raw as i32))
     }
 
+    #[inline(always)]
     fn finish<F: Frame>(self, node: NodeId) -> Result<F, EncodeError> {
         let len = usize::from(self.spec.dlc);
         let data = self.data.get(..len).ok_or(EncodeError::FrameRejected)?;
@@ -796,24 +805,29 @@ struct Unpacker<'a> {
 }
 
 impl Unpacker<'_> {
+    #[inline(always)]
     fn signal(&self, index: usize) -> Option<&'static SignalSpec> {
         self.spec.signals.get(index)
     }
 
+    #[inline(always)]
     fn raw(&self, index: usize) -> i64 {
         self.signal(index).map_or(0, |s| {
             signal::extract_signed(self.data, s.start, s.len, s.signed)
         })
     }
 
+    #[inline(always)]
     fn uint(&self, index: usize) -> u64 {
         self.raw(index).max(0) as u64
     }
 
+    #[inline(always)]
     fn flag(&self, index: usize) -> bool {
         self.raw(index) != 0
     }
 
+    #[inline(always)]
     fn float(&self, index: usize, not_available: bool) -> f32 {
         let Some(s) = self.signal(index) else {
             return f32::NAN;
@@ -836,6 +850,7 @@ impl Unpacker<'_> {
         }
     }
 
+    #[inline(always)]
     fn enumerated<T>(
         &self,
         index: usize,
@@ -865,10 +880,15 @@ impl Message {
     }
 
     /// Write this message as a frame to or from `node`.
+    ///
+    /// Each arm packs with its own message's table, known at compile time, so the compiler
+    /// turns the table-driven packing into constant shifts and masks (the node's actuator
+    /// frame costs a few dozen instructions on the Cortex-M4, not hundreds).
     pub fn encode<F: Frame>(&self, node: NodeId) -> Result<F, EncodeError> {
-        let mut p = Packer::new(self.kind());
+        let mut p;
         match *self {
             Self::Mode(cmd) => {
+                p = Packer::new(MessageKind::ModeCommand);
                 let (code, controller) = match cmd {
                     ModeCommand::Idle => (0, 0),
                     ModeCommand::Arm => (1, 0),
@@ -879,6 +899,7 @@ impl Message {
                 p.uint(1, controller)?;
             }
             Self::Sensor(s) => {
+                p = Packer::new(MessageKind::SensorState);
                 p.float(0, s.alpha, true)?;
                 p.float(1, s.beta, true)?;
                 p.float(2, s.alpha_rate, true)?;
@@ -886,6 +907,7 @@ impl Message {
                 p.uint(4, u64::from(s.seq))?;
             }
             Self::Actuator(a) => {
+                p = Packer::new(MessageKind::ActuatorCommand);
                 p.float(0, a.torque, false)?;
                 p.uint(1, u64::from(a.seq))?;
                 p.flag(2, a.flags.saturated)?;
@@ -898,25 +920,30 @@ impl Message {
                 p.uint(9, a.mode as u64)?;
             }
             Self::Reference(r) => {
+                p = Packer::new(MessageKind::Reference);
                 p.float(0, r.beta, false)?;
                 p.float(1, r.beta_rate, false)?;
                 p.float(2, r.beta_accel, false)?;
             }
-            Self::TransferControl(t) => match t {
-                TransferControl::Begin {
-                    role,
-                    length,
-                    file_crc,
-                } => {
-                    p.uint(0, 1)?;
-                    p.uint(1, role as u64)?;
-                    p.uint(2, u64::from(length))?;
-                    p.uint(3, u64::from(file_crc))?;
+            Self::TransferControl(t) => {
+                p = Packer::new(MessageKind::TransferControl);
+                match t {
+                    TransferControl::Begin {
+                        role,
+                        length,
+                        file_crc,
+                    } => {
+                        p.uint(0, 1)?;
+                        p.uint(1, role as u64)?;
+                        p.uint(2, u64::from(length))?;
+                        p.uint(3, u64::from(file_crc))?;
+                    }
+                    TransferControl::Commit => p.uint(0, 2)?,
+                    TransferControl::Abort => p.uint(0, 3)?,
                 }
-                TransferControl::Commit => p.uint(0, 2)?,
-                TransferControl::Abort => p.uint(0, 3)?,
-            },
+            }
             Self::TransferStatus(t) => {
+                p = Packer::new(MessageKind::TransferStatus);
                 p.uint(0, t.op as u64)?;
                 p.uint(1, u64::from(t.role))?;
                 p.uint(2, t.result as u64)?;
@@ -926,6 +953,7 @@ impl Message {
                 p.uint(6, u64::from(t.active_roles))?;
             }
             Self::Status(s) => {
+                p = Packer::new(MessageKind::Status);
                 p.uint(0, s.mode as u64)?;
                 p.uint(1, s.controller as u64)?;
                 p.uint(2, u64::from(s.faults.0))?;
@@ -935,12 +963,14 @@ impl Message {
                 p.uint(6, u64::from(s.seq))?;
             }
             Self::Counters(c) => {
+                p = Packer::new(MessageKind::Counters);
                 p.uint(0, u64::from(c.unknown_ids))?;
                 p.uint(1, u64::from(c.bad_frames))?;
                 p.uint(2, u64::from(c.non_finite_inputs))?;
                 p.uint(3, u64::from(c.bus_errors))?;
             }
             Self::ModelInfo(m) => {
+                p = Packer::new(MessageKind::ModelInfo);
                 p.uint(0, m.role as u64)?;
                 p.flag(1, m.active_crc.is_some())?;
                 p.flag(2, m.staged)?;
@@ -950,6 +980,7 @@ impl Message {
                 p.uint(6, m.law.map_or(0, |l| l as u64))?;
             }
             Self::Heartbeat(h) => {
+                p = Packer::new(MessageKind::Heartbeat);
                 p.uint(0, u64::from(h.counter))?;
                 p.uint(1, h.mode as u64)?;
                 p.uint(2, u64::from(h.uptime_s))?;
@@ -991,91 +1022,126 @@ impl Message {
                 found,
             });
         }
-        let u = Unpacker { spec, data };
+        // Each arm reads with its own message's table (known there at compile time, see
+        // `encode`).
+        let unpacker = |kind: MessageKind| Unpacker {
+            spec: kind.spec(),
+            data,
+        };
         let message = match kind {
-            MessageKind::ModeCommand => Self::Mode(match u.uint(0) {
-                0 => ModeCommand::Idle,
-                1 => ModeCommand::Arm,
-                2 => ModeCommand::Run(u.enumerated(1, ControllerId::from_code)?),
-                3 => ModeCommand::Stop,
-                _ => return Err(u.bad(0)),
-            }),
-            MessageKind::SensorState => Self::Sensor(SensorState {
-                alpha: u.float(0, true),
-                beta: u.float(1, true),
-                alpha_rate: u.float(2, true),
-                beta_rate: u.float(3, true),
-                seq: u.uint(4) as u8,
-            }),
-            MessageKind::ActuatorCommand => Self::Actuator(ActuatorCommand {
-                torque: u.float(0, false),
-                seq: u.uint(1) as u8,
-                flags: ActuatorFlags {
-                    saturated: u.flag(2),
-                    envelope_violation: u.flag(3),
-                    fallback: u.flag(4),
-                    non_finite_input: u.flag(5),
-                    watchdog: u.flag(6),
-                    fault: u.flag(7),
-                },
-                controller: u.enumerated(8, ControllerId::from_code)?,
-                mode: u.enumerated(9, NodeMode::from_code)?,
-            }),
-            MessageKind::Reference => Self::Reference(ReferenceSetpoint {
-                beta: u.float(0, false),
-                beta_rate: u.float(1, false),
-                beta_accel: u.float(2, false),
-            }),
-            MessageKind::TransferControl => Self::TransferControl(match u.uint(0) {
-                1 => TransferControl::Begin {
-                    role: u.enumerated(1, ModelRole::from_code)?,
-                    length: u.uint(2) as u16,
-                    file_crc: u.uint(3) as u32,
-                },
-                2 => TransferControl::Commit,
-                3 => TransferControl::Abort,
-                _ => return Err(u.bad(0)),
-            }),
-            MessageKind::TransferStatus => Self::TransferStatus(TransferStatus {
-                op: u.enumerated(0, TransferOp::from_code)?,
-                role: u.uint(1) as u8,
-                result: u.enumerated(2, TransferResult::from_code)?,
-                detail: u.uint(3) as u8,
-                received: u.uint(4) as u16,
-                staged_roles: u.uint(5) as u8,
-                active_roles: u.uint(6) as u8,
-            }),
-            MessageKind::Status => Self::Status(Status {
-                mode: u.enumerated(0, NodeMode::from_code)?,
-                controller: u.enumerated(1, ControllerId::from_code)?,
-                faults: FaultFlags(u.uint(2) as u8),
-                overruns: u.uint(3) as u16,
-                envelope_violations: u.uint(4) as u16,
-                watchdog_trips: u.uint(5) as u8,
-                seq: u.uint(6) as u8,
-            }),
-            MessageKind::Counters => Self::Counters(Counters {
-                unknown_ids: u.uint(0) as u16,
-                bad_frames: u.uint(1) as u16,
-                non_finite_inputs: u.uint(2) as u16,
-                bus_errors: u.uint(3) as u16,
-            }),
-            MessageKind::ModelInfo => Self::ModelInfo(ModelInfo {
-                role: u.enumerated(0, ModelRole::from_code)?,
-                active_crc: u.flag(1).then(|| u.uint(3) as u32),
-                staged: u.flag(2),
-                active_slot: u.uint(4) as u8,
-                law: if u.flag(5) {
-                    Some(u.enumerated(6, ControllerId::from_code)?)
-                } else {
-                    None
-                },
-            }),
-            MessageKind::Heartbeat => Self::Heartbeat(Heartbeat {
-                counter: u.uint(0) as u8,
-                mode: u.enumerated(1, NodeMode::from_code)?,
-                uptime_s: u.uint(2) as u16,
-            }),
+            MessageKind::ModeCommand => {
+                let u = unpacker(MessageKind::ModeCommand);
+                Self::Mode(match u.uint(0) {
+                    0 => ModeCommand::Idle,
+                    1 => ModeCommand::Arm,
+                    2 => ModeCommand::Run(u.enumerated(1, ControllerId::from_code)?),
+                    3 => ModeCommand::Stop,
+                    _ => return Err(u.bad(0)),
+                })
+            }
+            MessageKind::SensorState => {
+                let u = unpacker(MessageKind::SensorState);
+                Self::Sensor(SensorState {
+                    alpha: u.float(0, true),
+                    beta: u.float(1, true),
+                    alpha_rate: u.float(2, true),
+                    beta_rate: u.float(3, true),
+                    seq: u.uint(4) as u8,
+                })
+            }
+            MessageKind::ActuatorCommand => {
+                let u = unpacker(MessageKind::ActuatorCommand);
+                Self::Actuator(ActuatorCommand {
+                    torque: u.float(0, false),
+                    seq: u.uint(1) as u8,
+                    flags: ActuatorFlags {
+                        saturated: u.flag(2),
+                        envelope_violation: u.flag(3),
+                        fallback: u.flag(4),
+                        non_finite_input: u.flag(5),
+                        watchdog: u.flag(6),
+                        fault: u.flag(7),
+                    },
+                    controller: u.enumerated(8, ControllerId::from_code)?,
+                    mode: u.enumerated(9, NodeMode::from_code)?,
+                })
+            }
+            MessageKind::Reference => {
+                let u = unpacker(MessageKind::Reference);
+                Self::Reference(ReferenceSetpoint {
+                    beta: u.float(0, false),
+                    beta_rate: u.float(1, false),
+                    beta_accel: u.float(2, false),
+                })
+            }
+            MessageKind::TransferControl => {
+                let u = unpacker(MessageKind::TransferControl);
+                Self::TransferControl(match u.uint(0) {
+                    1 => TransferControl::Begin {
+                        role: u.enumerated(1, ModelRole::from_code)?,
+                        length: u.uint(2) as u16,
+                        file_crc: u.uint(3) as u32,
+                    },
+                    2 => TransferControl::Commit,
+                    3 => TransferControl::Abort,
+                    _ => return Err(u.bad(0)),
+                })
+            }
+            MessageKind::TransferStatus => {
+                let u = unpacker(MessageKind::TransferStatus);
+                Self::TransferStatus(TransferStatus {
+                    op: u.enumerated(0, TransferOp::from_code)?,
+                    role: u.uint(1) as u8,
+                    result: u.enumerated(2, TransferResult::from_code)?,
+                    detail: u.uint(3) as u8,
+                    received: u.uint(4) as u16,
+                    staged_roles: u.uint(5) as u8,
+                    active_roles: u.uint(6) as u8,
+                })
+            }
+            MessageKind::Status => {
+                let u = unpacker(MessageKind::Status);
+                Self::Status(Status {
+                    mode: u.enumerated(0, NodeMode::from_code)?,
+                    controller: u.enumerated(1, ControllerId::from_code)?,
+                    faults: FaultFlags(u.uint(2) as u8),
+                    overruns: u.uint(3) as u16,
+                    envelope_violations: u.uint(4) as u16,
+                    watchdog_trips: u.uint(5) as u8,
+                    seq: u.uint(6) as u8,
+                })
+            }
+            MessageKind::Counters => {
+                let u = unpacker(MessageKind::Counters);
+                Self::Counters(Counters {
+                    unknown_ids: u.uint(0) as u16,
+                    bad_frames: u.uint(1) as u16,
+                    non_finite_inputs: u.uint(2) as u16,
+                    bus_errors: u.uint(3) as u16,
+                })
+            }
+            MessageKind::ModelInfo => {
+                let u = unpacker(MessageKind::ModelInfo);
+                Self::ModelInfo(ModelInfo {
+                    role: u.enumerated(0, ModelRole::from_code)?,
+                    active_crc: u.flag(1).then(|| u.uint(3) as u32),
+                    staged: u.flag(2),
+                    active_slot: u.uint(4) as u8,
+                    law: if u.flag(5) {
+                        Some(u.enumerated(6, ControllerId::from_code)?)
+                    } else {
+                        None
+                    },
+                })
+            }
+            MessageKind::Heartbeat => {
+                let u = unpacker(MessageKind::Heartbeat);
+                Self::Heartbeat(Heartbeat {
+                    counter: u.uint(0) as u8,
+                    mode: u.enumerated(1, NodeMode::from_code)?,
+                    uptime_s: u.uint(2) as u16,
+                })
+            }
             MessageKind::IsoTpData | MessageKind::IsoTpFlow => {
                 let mut bytes = IsoTpBytes {
                     len: found,

@@ -39,6 +39,7 @@ pub struct SignalSpec {
 
 impl SignalSpec {
     /// Smallest raw value the field holds.
+    #[inline(always)]
     pub const fn raw_min(&self) -> i64 {
         if self.signed {
             -(1i64 << (self.len - 1))
@@ -48,6 +49,7 @@ impl SignalSpec {
     }
 
     /// Largest raw value the field holds.
+    #[inline(always)]
     pub const fn raw_max(&self) -> i64 {
         if self.signed {
             (1i64 << (self.len - 1)) - 1
@@ -306,6 +308,7 @@ pub const MESSAGES: [MessageSpec; 12] = [
 ];
 
 /// The spec of `kind`.
+#[inline(always)]
 pub fn spec(kind: MessageKind) -> &'static MessageSpec {
     match kind {
         MessageKind::ModeCommand => &MODE_COMMAND,
@@ -325,6 +328,7 @@ pub fn spec(kind: MessageKind) -> &'static MessageSpec {
 
 /// Write the low `len` bits of `raw` at bit `start` (Intel order). Bits past the data are
 /// dropped.
+#[inline(always)]
 pub fn insert(data: &mut [u8; 8], start: u8, len: u8, raw: u64) {
     if start >= 64 || len == 0 {
         return;
@@ -336,6 +340,7 @@ pub fn insert(data: &mut [u8; 8], start: u8, len: u8, raw: u64) {
 }
 
 /// Read `len` bits at bit `start` (Intel order), unsigned. Bits past the data read as zero.
+#[inline(always)]
 pub fn extract(data: &[u8], start: u8, len: u8) -> u64 {
     if start >= 64 || len == 0 {
         return 0;
@@ -348,6 +353,7 @@ pub fn extract(data: &[u8], start: u8, len: u8) -> u64 {
 }
 
 /// The low `len` bits set (`len` in 1..=64).
+#[inline(always)]
 const fn field_mask(len: u8) -> u64 {
     if len >= 64 {
         u64::MAX
@@ -357,6 +363,7 @@ const fn field_mask(len: u8) -> u64 {
 }
 
 /// Read a field as a signed value when `signed` (sign-extending from `len` bits).
+#[inline(always)]
 pub fn extract_signed(data: &[u8], start: u8, len: u8, signed: bool) -> i64 {
     let raw = extract(data, start, len);
     if signed && len > 0 && len < 64 && raw & (1 << (len - 1)) != 0 {

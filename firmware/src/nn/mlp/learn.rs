@@ -79,7 +79,7 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
             if !finite(w1_step.as_slice()) || !finite(b1_step.as_slice()) {
                 return None;
             }
-            self.w1 -= w1_step;
+            self.w1t -= w1_step.transpose();
             self.b1 -= b1_step;
         }
         self.w2 -= w2_step;
