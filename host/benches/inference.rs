@@ -1,6 +1,6 @@
 //! One forward pass of the firmware's `Mlp<5, 40, 2>` (the thesis' identifier) and
-//! `Mlp<5, 20, 1>` (its controller net), with the exact (`libm`), fast (`micromath`) and
-//! rational activations, on the golden models of `tests/golden/` (trained-like weights).
+//! `Mlp<5, 20, 1>` (its controller net), with the minimax (the default), exact (`libm`), fast
+//! (`micromath`) and rational activations, on the golden models of `tests/golden/` (trained-like weights).
 //!
 //! Target (issue 2): within 2x of `MULTIPLY_ADDS` at one multiply-add per cycle plus the
 //! activation cost. The `tanh` benches measure that activation cost per call, so the target
@@ -13,7 +13,7 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::SVector;
-use neurocan_firmware::nn::{Exact, Fast, Kernel, Mlp, Rational};
+use neurocan_firmware::nn::{Exact, Fast, Kernel, Minimax, Mlp, Rational};
 use neurocan_shared::model::decode;
 
 static IDENTIFIER: &[u8] = include_bytes!("../../tests/golden/mlp_5_40_2.ncan");
@@ -66,12 +66,15 @@ fn forward_passes(c: &mut Criterion) {
         Mlp::<5, 40, 2>::MULTIPLY_ADDS,
         Mlp::<5, 20, 1>::MULTIPLY_ADDS
     );
+    bench_net::<40, 2, Minimax>(c, "mlp_5_40_2/minimax", IDENTIFIER);
+    bench_net::<20, 1, Minimax>(c, "mlp_5_20_1/minimax", CONTROLLER);
     bench_net::<40, 2, Exact>(c, "mlp_5_40_2/exact", IDENTIFIER);
     bench_net::<40, 2, Fast>(c, "mlp_5_40_2/fast", IDENTIFIER);
     bench_net::<20, 1, Exact>(c, "mlp_5_20_1/exact", CONTROLLER);
     bench_net::<20, 1, Fast>(c, "mlp_5_20_1/fast", CONTROLLER);
     bench_net::<40, 2, Rational>(c, "mlp_5_40_2/rational", IDENTIFIER);
     bench_net::<20, 1, Rational>(c, "mlp_5_20_1/rational", CONTROLLER);
+    bench_tanh::<Minimax>(c, "tanh/minimax");
     bench_tanh::<Exact>(c, "tanh/exact");
     bench_tanh::<Fast>(c, "tanh/fast");
     bench_tanh::<Rational>(c, "tanh/rational");

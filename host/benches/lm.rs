@@ -1,5 +1,6 @@
 //! One Levenberg–Marquardt epoch for the thesis' case: 501 samples, a 5-40-2 net without
-//! output bias (320 weights, a 1002 × 320 Jacobian). Target: at most 5 ms per epoch.
+//! output bias (320 weights, a 1002 × 320 Jacobian), target at most 2 ms per epoch (issue
+//! 13); and a larger case for scale, 1001 samples of a 5-100-2 net (800 weights).
 //!
 //! An epoch is what `train` does per epoch: forward pass, `JᵀJ` and `Jᵀe`, Cholesky of
 //! `JᵀJ + μI`, the trial step and its loss (one trial, since `μ₀` is accepted here).
@@ -10,8 +11,12 @@ use neurocan_host::train::{initialise, normal_equations, train, Init, Samples, T
 use neurocan_shared::model::Activation;
 
 fn thesis_case() -> (ReferenceMlp, Samples) {
-    // Deterministic smooth data of the identifier's shape (5 inputs, 2 outputs).
-    let n = 501;
+    case(501, 40)
+}
+
+/// `n` samples of deterministic smooth data of the identifier's shape (5 inputs, 2
+/// outputs) and a 5-`hidden`-2 net initialised on them.
+fn case(n: usize, hidden: usize) -> (ReferenceMlp, Samples) {
     let inputs = DMatrix::from_fn(n, 5, |k, c| {
         let t = k as f64 * 0.01;
         (t * (1.0 + c as f64) * 1.7).sin() * (1.0 + c as f64)
@@ -21,7 +26,7 @@ fn thesis_case() -> (ReferenceMlp, Samples) {
         (x[1] + 0.3 * x[0]).sin() * 10.0 - x[3] * (o as f64 + 1.0) + 0.1 * x[4] * x[2]
     });
     let samples = Samples::new(inputs, targets).expect("finite samples");
-    let mut net = ReferenceMlp::zeros(5, 40, 2, Activation::Tanh, false);
+    let mut net = ReferenceMlp::zeros(5, hidden, 2, Activation::Tanh, false);
     initialise(&mut net, &samples, Init::InputScaled, 1);
     (net, samples)
 }
@@ -70,6 +75,17 @@ fn lm_epoch(c: &mut Criterion) {
     c.bench_function("loss_501x5-40-2", |b| {
         b.iter(|| neurocan_host::train::loss(&net, &samples))
     });
+    let (big, big_samples) = case(1001, 100);
+    assert_eq!(big.parameter_count(), 800);
+    let mut group = c.benchmark_group("large");
+    group.sample_size(10);
+    group.bench_function("lm_epoch_1001x5-100-2", |b| {
+        b.iter(|| {
+            let mut n = big.clone();
+            train(&mut n, &big_samples, None, &options).expect("valid options")
+        })
+    });
+    group.finish();
 }
 
 criterion_group!(benches, lm_epoch);

@@ -750,6 +750,8 @@ pub fn run(args: HilArgs) -> Result<()> {
     for line in &report.lines {
         println!("{line}");
     }
+    // `cargo xtask bench --vcan` reads the figures from here.
+    std::fs::write(hil.join("figures.txt"), report.lines.join("\n"))?;
     println!(
         "hil: trained folder {}, guest {guest_secs:.1} s, tier {:.1} s; console and logs in {}",
         trained.dir.display(),

@@ -5,10 +5,13 @@
 //! - `cargo xtask qemu [--overwrite]`: the Cortex-M4 image under QEMU against golden files.
 //! - `cargo xtask hil`: vcan hardware-in-the-loop scenarios inside a QEMU Linux guest.
 //! - `cargo xtask flash`: build the board firmware and flash it with probe-rs.
+//! - `cargo xtask bench`: every speed figure (criterion, QEMU instruction counts, optionally
+//!   vcan) in one table with targets; not a test tier.
 //! - `cargo xtask setup`: install what the tiers need on a fresh Debian 12 machine.
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod flash;
 mod hil;
 mod qemu;
@@ -37,6 +40,8 @@ enum Command {
     Hil(hil::HilArgs),
     /// Build the board firmware and flash it with probe-rs.
     Flash(flash::FlashArgs),
+    /// Run every benchmark and print one table: figure, target, measured, ratio.
+    Bench(bench::BenchArgs),
     /// Install the packages the test tiers need (Debian 12; needs root).
     Setup(setup::SetupArgs),
 }
@@ -48,6 +53,7 @@ fn main() -> Result<()> {
         Command::Qemu(args) => qemu::run(args),
         Command::Hil(args) => hil::run(args),
         Command::Flash(args) => flash::run(args),
+        Command::Bench(args) => bench::run(args),
         Command::Setup(args) => setup::run(args),
     }
 }

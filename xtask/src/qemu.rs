@@ -54,6 +54,17 @@ pub struct QemuArgs {
     timeout: Option<u64>,
 }
 
+impl QemuArgs {
+    /// Compare with the golden files, leave out the board build (what `cargo xtask bench`
+    /// runs).
+    pub fn skip_board() -> Self {
+        Self {
+            skip_board: true,
+            ..Self::default()
+        }
+    }
+}
+
 /// Bytes an image occupies in flash and in RAM, from its ELF section headers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ImageSize {
