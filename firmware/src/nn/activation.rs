@@ -34,17 +34,18 @@
 //! exact kernel's, about the f32 rounding of the pass itself (test
 //! `fast_kernel_error_on_the_golden_nets` in `tests/tests/inference.rs`).
 //!
-//! Cost: about 25 instructions per tanh on the Cortex-M4 against 73 for `libm` (`cargo
-//! xtask qemu`), and a few ns per unit on the host, where the 40 units of `Mlp<5, 40, 2>`
-//! run four or eight at a time (`cargo xtask bench` has the figures).
+//! Cost: 30 instructions per tanh alone and 28–29 in a hidden layer on the Cortex-M4,
+//! against 79 and 74 for `libm` (`cargo xtask qemu`), and a few ns per unit on the host,
+//! where the 40 units of `Mlp<5, 40, 2>` run four or eight at a time (`cargo xtask bench`
+//! has the figures).
 //!
 //! # `Fast` and [`Rational`]
 //!
 //! The fast kernel computes `tanh(x) = 1 - 2 / (exp(2x) + 1)` (input clamped to ±9) and
 //! `σ(x) = 1 / (1 + exp(-x))` (clamped to ±80) with micromath's `exp`: a range reduction to
 //! `2^n · e^f` and a 4-term Taylor series for `e^f`, `|f| < ln 2`. micromath's `exp` spends
-//! four divisions on its series, so `Fast` is *slower* than `Exact` on the Cortex-M4 (85
-//! against 73 instructions per tanh) and a thousand times less accurate than [`Minimax`]:
+//! four divisions on its series, so `Fast` is *slower* than `Exact` on the Cortex-M4 (82
+//! against 79 instructions per tanh) and a thousand times less accurate than [`Minimax`]:
 //! `fast-math` still selects it, as the feature was specified. [`Rational`] is a continued
 //! fraction clamped at `±4.97`: cheap, but 9.6e-5 off near the clamp.
 //!

@@ -10,13 +10,15 @@
 //!
 //! With a given kernel, `forward_with` gives bit-identical results on x86-64 and the
 //! Cortex-M4F (`tests/golden/` pins them). Each hidden pre-activation and each output is a
-//! sum in index order starting from its first product, `((w_0 x_0 + w_1 x_1) + …) + b`, with
-//! a plain `*` and `+`: the order of nalgebra's fixed-size `matrix * vector` (`gemm` ->
-//! `gemv` -> `axcpy`, column by column), which the pass used before it went unit by unit
-//! (the golden `Exact` vectors did not change). Rust never contracts `a * b + c` into a
-//! fused multiply-add, so LLVM emits separate or chained (`vmla`, rounded in between)
-//! operations, never `vfma`; the kernels are plain Rust. The summation order is therefore
-//! fixed by this code, not by the target.
+//! sum that starts from its bias and adds the products in index order,
+//! `((b + w_0 x_0) + w_1 x_1) + …`, with a plain `*` and `+` (one chained `vmla` per
+//! product on the M4, no separate bias add); the inputs are normalised as
+//! `x · scale − (offset · scale)` with the product `offset · scale` rounded once at load.
+//! Rust never contracts `a * b + c` into a fused multiply-add, so LLVM emits separate or
+//! chained (`vmla`, rounded in between) operations, never `vfma`; the kernels are plain
+//! Rust. The summation order is therefore fixed by this code, not by the target. (Until
+//! issue 13 the sums ran in nalgebra's `gemv` order, bias last; the golden vectors and
+//! traces were regenerated for this order.)
 
 use core::fmt;
 
@@ -65,24 +67,46 @@ pub struct Forward<const H: usize, const O: usize> {
     pub output: SVector<f32, O>,
 }
 
+/// One hidden unit's parameters: its bias, its row of `W1`, its column of `W2`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Unit<const I: usize, const O: usize> {
+    b1: f32,
+    w1: [f32; I],
+    w2: [f32; O],
+}
+
 /// A two-layer perceptron with `I` inputs, `H` hidden units and `O` linear outputs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mlp<const I: usize, const H: usize, const O: usize> {
-    /// `W1ᵀ`: column `j` holds hidden unit `j`'s input weights, contiguous, so the forward
-    /// pass loads a unit's row with one instruction (`vldm` on the Cortex-M4).
-    w1t: SMatrix<f32, I, H>,
-    b1: SVector<f32, H>,
-    w2: SMatrix<f32, O, H>,
+    /// `W1`, `b1` and `W2` unit by unit: what the forward pass reads for hidden unit `j`
+    /// is one contiguous block, walked with one pointer.
+    units: [Unit<I, O>; H],
     /// Zero when the model has no output bias.
     b2: SVector<f32, O>,
     activation: HiddenActivation,
-    in_offset: SVector<f32, I>,
+    /// `offset · scale` of the input normalisation, rounded once at load: `N(x) = x · scale −
+    /// offset · scale`, one `vnmls` per input on the Cortex-M4.
+    in_shift: SVector<f32, I>,
     in_scale: SVector<f32, I>,
     out_offset: SVector<f32, O>,
     out_scale: SVector<f32, O>,
     envelope_min: SVector<f32, I>,
     envelope_max: SVector<f32, I>,
     crc: u32,
+}
+
+/// The units of `W1`, `b1`, `W2` (column-major storage: `w1.data.0[i][j]` is `W1[j, i]`).
+fn units<const I: usize, const H: usize, const O: usize>(
+    w1: &SMatrix<f32, H, I>,
+    b1: &SVector<f32, H>,
+    w2: &SMatrix<f32, O, H>,
+) -> [Unit<I, O>; H] {
+    let (w1, b1, w2) = (&w1.data.0, column(b1), &w2.data.0);
+    core::array::from_fn(|j| Unit {
+        b1: b1[j],
+        w1: core::array::from_fn(|i| w1[i][j]),
+        w2: w2[j],
+    })
 }
 
 /// A fixed-size vector's entries as an array (no bounds checks left for the compiler).
@@ -176,13 +200,12 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         let denorm = &header.output_denorm;
         let envelope = &header.envelope;
         let built = (|| {
+            let (w1, b1, w2) = (rows_from::<H, I>(w1)?, b1?, rows_from::<O, H>(w2)?);
             Some(Self {
-                w1t: rows_from::<H, I>(w1)?.transpose(),
-                b1: b1?,
-                w2: rows_from::<O, H>(w2)?,
+                units: units(&w1, &b1, &w2),
                 b2: b2?,
                 activation,
-                in_offset: vector_from(norm.iter().map(|a| a.offset))?,
+                in_shift: vector_from(norm.iter().map(|a| a.offset * a.scale))?,
                 in_scale: vector_from(norm.iter().map(|a| a.scale))?,
                 out_offset: vector_from(denorm.iter().map(|a| a.offset))?,
                 out_scale: vector_from(denorm.iter().map(|a| a.scale))?,
@@ -227,12 +250,11 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
 
     /// Forward pass with kernel `K`.
     ///
-    /// One pass over the hidden units: unit `j`'s row of `W1` against the normalised inputs
-    /// (held in registers), its bias and activation, then its column of `W2` into the `O`
-    /// output sums. Every sum runs in index order from its first product, exactly as
-    /// nalgebra's column-wise `gemv` adds (see the module doc), so the bits are those of
-    /// `W2 · φ(W1 · x + b1) + b2`; only the loop order differs, which keeps the
-    /// accumulators in registers instead of reloading `H` of them for every input.
+    /// One pass over the hidden units: unit `j`'s bias plus its row of `W1` against the
+    /// normalised inputs (held in registers), its activation, then its column of `W2` into
+    /// the `O` output sums, which start from `b2` (see the module doc for the order). The
+    /// accumulators stay in registers; nalgebra's column-wise product reloaded `H` of them
+    /// for every input.
     pub fn forward_with<K: Kernel>(&self, x: &SVector<f32, I>) -> Forward<H, O> {
         let mut hidden = SVector::<f32, H>::zeros();
         let store = |j: usize, h: f32| {
@@ -255,34 +277,67 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         phi: impl Fn(f32) -> f32,
         mut hidden: impl FnMut(usize, f32),
     ) -> SVector<f32, O> {
-        let (x, offset, scale) = (column(x), column(&self.in_offset), column(&self.in_scale));
-        let xn: [f32; I] = core::array::from_fn(|i| (x[i] - offset[i]) * scale[i]);
-        // Column-major storage: `w1t[j]` is unit `j`'s input weights, `w2[j]` its output
-        // weights.
-        let (w1t, b1, w2) = (&self.w1t.data.0, column(&self.b1), &self.w2.data.0);
-        let mut sums = [0.0f32; O];
-        for (j, ((w1_j, b1_j), w2_j)) in w1t.iter().zip(b1).zip(w2).enumerate() {
-            let z = w1_j
-                .iter()
-                .zip(&xn)
-                .map(|(w, x)| w * x)
-                .reduce(|sum, p| sum + p)
-                .unwrap_or(0.0);
-            let h = phi(z + b1_j);
+        let xn = self.normalise(x);
+        let mut sums = *column(&self.b2);
+        for (j, unit) in self.units.iter().enumerate() {
+            let z = unit.w1.iter().zip(&xn).fold(unit.b1, |z, (w, x)| z + w * x);
+            let h = phi(z);
             hidden(j, h);
-            for (sum, w) in sums.iter_mut().zip(w2_j) {
-                let p = w * h;
-                *sum = if j == 0 { p } else { *sum + p };
+            for (sum, w) in sums.iter_mut().zip(&unit.w2) {
+                *sum = *sum + w * h;
             }
         }
-        let (b2, out_scale, out_offset) = (
-            column(&self.b2),
-            column(&self.out_scale),
-            column(&self.out_offset),
-        );
+        let (out_scale, out_offset) = (column(&self.out_scale), column(&self.out_offset));
         SVector::from(core::array::from_fn::<f32, O, _>(|o| {
-            (sums[o] + b2[o]) * out_scale[o] + out_offset[o]
+            sums[o] * out_scale[o] + out_offset[o]
         }))
+    }
+
+    /// The normalised inputs `x · scale − offset · scale` (see `in_shift`).
+    #[inline(always)]
+    pub(crate) fn normalise(&self, x: &SVector<f32, I>) -> [f32; I] {
+        let (x, scale, shift) = (column(x), column(&self.in_scale), column(&self.in_shift));
+        core::array::from_fn(|i| x[i] * scale[i] - shift[i])
+    }
+
+    /// `W1` (`H × I`).
+    pub(crate) fn w1(&self) -> SMatrix<f32, H, I> {
+        SMatrix::from_fn(|j, i| self.unit(j).and_then(|u| u.w1.get(i)).map_or(0.0, |w| *w))
+    }
+
+    /// `W2` (`O × H`).
+    pub(crate) fn w2(&self) -> SMatrix<f32, O, H> {
+        SMatrix::from_fn(|o, j| self.unit(j).and_then(|u| u.w2.get(o)).map_or(0.0, |w| *w))
+    }
+
+    fn unit(&self, j: usize) -> Option<&Unit<I, O>> {
+        self.units.get(j)
+    }
+
+    /// Subtract `w2_step` from `W2` and, if given, `(w1_step, b1_step)` from `W1` and `b1`,
+    /// unit by unit in place (no copy of the weights).
+    pub(crate) fn step_weights(
+        &mut self,
+        w2_step: &SMatrix<f32, O, H>,
+        hidden: Option<&(SMatrix<f32, H, I>, SVector<f32, H>)>,
+    ) {
+        // Column-major storage: `w2_step.data.0[j]` is unit `j`'s output column,
+        // `w1_step.data.0[i][j]` is `W1[j, i]`.
+        for (j, (unit, w2_j)) in self.units.iter_mut().zip(&w2_step.data.0).enumerate() {
+            for (w, s) in unit.w2.iter_mut().zip(w2_j) {
+                *w -= *s;
+            }
+            if let Some((w1_step, b1_step)) = hidden {
+                for (w, column) in unit.w1.iter_mut().zip(&w1_step.data.0) {
+                    if let Some(s) = column.get(j) {
+                        *w -= *s;
+                    }
+                }
+                if let Some(s) = b1_step.get(j) {
+                    unit.b1 -= *s;
+                }
+            }
+        }
     }
 
     /// The Jacobian `∂y/∂x` (`O × I`) at raw inputs `x`, in raw units, with the default
@@ -292,22 +347,20 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
     }
 
     /// The Jacobian with kernel `K`: `diag(s_out) · W2 · diag(φ'(z)) · W1 · diag(s_in)`.
-    // `&W2 * inner`: nalgebra's `W2 * inner` takes `W2` by value, which copies it.
-    #[allow(clippy::op_ref)]
     pub fn jacobian_with<K: Kernel>(&self, x: &SVector<f32, I>) -> SMatrix<f32, O, I> {
         let hidden = self.forward_with::<K>(x).hidden;
         let slope = match self.activation {
             HiddenActivation::Tanh => hidden.map(|h| 1.0 - h * h),
             HiddenActivation::Sigmoid => hidden.map(|h| h * (1.0 - h)),
         };
-        let mut inner = self.w1t.transpose();
+        let mut inner = self.w1();
         for (mut row, s) in inner.row_iter_mut().zip(slope.iter()) {
             row *= *s;
         }
         for (mut column, s) in inner.column_iter_mut().zip(self.in_scale.iter()) {
             column *= *s;
         }
-        let mut jac = &self.w2 * inner;
+        let mut jac = self.w2() * inner;
         for (mut row, s) in jac.row_iter_mut().zip(self.out_scale.iter()) {
             row *= *s;
         }

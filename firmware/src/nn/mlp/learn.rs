@@ -58,8 +58,9 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         let Forward { hidden, output } = self.forward_with::<K>(x);
         // y_n − t_n = (y − t) / scale: the output's offset cancels.
         let error = (output - target).component_div(&self.out_scale);
-        let xn = (x - self.in_offset).component_mul(&self.in_scale);
+        let xn = SVector::from(self.normalise(x));
         let loss = 0.5 * error.norm_squared();
+        let w2 = self.w2();
         let w2_step = (error * hidden.transpose()) * rate;
         let hidden_step = match trainable {
             Trainable::OutputLayer => None,
@@ -68,7 +69,7 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
                     HiddenActivation::Tanh => hidden.map(|h| 1.0 - h * h),
                     HiddenActivation::Sigmoid => hidden.map(|h| h * (1.0 - h)),
                 };
-                let delta = (self.w2.transpose() * error).component_mul(&slope) * rate;
+                let delta = (w2.transpose() * error).component_mul(&slope) * rate;
                 Some((delta * xn.transpose(), delta))
             }
         };
@@ -79,10 +80,8 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
             if !finite(w1_step.as_slice()) || !finite(b1_step.as_slice()) {
                 return None;
             }
-            self.w1t -= w1_step.transpose();
-            self.b1 -= b1_step;
         }
-        self.w2 -= w2_step;
+        self.step_weights(&w2_step, hidden_step.as_ref());
         Some(loss)
     }
 }
