@@ -7,9 +7,13 @@
 //!
 //! [`normal_equations`] forms `JᵀJ` and `Jᵀe` without materialising `J`: the hidden-layer
 //! columns of output `o` are `W2[o, j] · φ'(z_kj) · x̃_k`, so their Gram matrix factors as
-//! `(W2ᵀW2)[j, j'] · Σ_k (φ'_kj x̃_k)(φ'_kj' x̃_k)ᵀ`, one `N × H(I+1)` product instead of an
-//! `NO × P` one. A test checks it against the explicit [`jacobian`], and that against
-//! finite differences.
+//! `(W2ᵀW2)[j, j'] · Σ_k (φ'_kj x̃_k)(φ'_kj' x̃_k)ᵀ`, instead of an `NO × P` product. The
+//! sum itself is symmetric in `(j, j')` and in `(c, c')` separately, so it is formed as
+//! `Σ_k (φ'_kj φ'_kj') (x̃_kc x̃_kc')` for `j' ≤ j`, `c' ≤ c` only: one GEMM of
+//! `H(H+1)/2 × N` by `N × (I+1)(I+2)/2` (8.6 M multiply-adds for the thesis' 501 samples of
+//! a 5-40-2 net, against 17 M for the lower half of the `N × H(I+1)` Gram matrix it
+//! replaced). A test checks it against the explicit [`jacobian`], and that against finite
+//! differences.
 
 use nalgebra::{DMatrix, DVector};
 
@@ -143,31 +147,43 @@ pub struct NormalEquations {
     pub loss: f64,
 }
 
-/// `BᵀB` computing only the blocks on and below the diagonal (then mirrored): about 60 % of
-/// the full product's work, each block one GEMM.
-fn symmetric_gram(bt: &DMatrix<f64>, bm: &DMatrix<f64>) -> DMatrix<f64> {
-    const BLOCK: usize = 64;
-    let (n, m) = (bm.nrows(), bm.ncols());
-    let mut out = DMatrix::zeros(m, m);
-    let mut i = 0;
-    while i < m {
-        let hi = BLOCK.min(m - i);
-        let rows = bt.view((i, 0), (hi, n));
-        let mut j = 0;
-        while j <= i {
-            let wj = BLOCK.min(m - j);
-            let cols = bm.view((0, j), (n, wj));
-            out.view_mut((i, j), (hi, wj)).gemm(1.0, &rows, &cols, 0.0);
-            j += BLOCK;
+/// Index of the unordered pair `(a, b)`, `b ≤ a`, in a packed lower triangle.
+#[inline(always)]
+fn pair(a: usize, b: usize) -> usize {
+    let (hi, lo) = if a >= b { (a, b) } else { (b, a) };
+    hi * (hi + 1) / 2 + lo
+}
+
+/// `G[pair(j, j'), pair(c, c')] = Σ_k φ'_kj φ'_kj' x̃_kc x̃_kc'` (see the module doc).
+fn hidden_gram(slope: &DMatrix<f64>, x1: &DMatrix<f64>) -> DMatrix<f64> {
+    let (n, h, w) = (slope.nrows(), slope.ncols(), x1.ncols());
+    let (hp, wp) = (h * (h + 1) / 2, w * (w + 1) / 2);
+    let st = slope.transpose();
+    // S2ᵀ (`hp × N`, column k the products of sample k's slopes).
+    let mut s2t = DMatrix::<f64>::zeros(hp, n);
+    for (col, s) in s2t
+        .as_mut_slice()
+        .chunks_exact_mut(hp)
+        .zip(st.as_slice().chunks_exact(h))
+    {
+        let mut products = col.iter_mut();
+        for (j, &sj) in s.iter().enumerate() {
+            // The slice first: `zip` stops on it without taking from `products`.
+            for (&sj2, out) in s[..=j].iter().zip(products.by_ref()) {
+                *out = sj * sj2;
+            }
         }
-        i += BLOCK;
     }
-    for c in 0..m {
-        for r in 0..c {
-            out[(r, c)] = out[(c, r)];
+    let mut x2 = DMatrix::<f64>::zeros(n, wp);
+    for c in 0..w {
+        for c2 in 0..=c {
+            let mut col = x2.column_mut(pair(c, c2));
+            for k in 0..n {
+                col[k] = x1[(k, c)] * x1[(k, c2)];
+            }
         }
     }
-    out
+    s2t * x2
 }
 
 /// Build the normal equations from a forward pass (see the module doc for the factoring).
@@ -185,7 +201,7 @@ pub(crate) fn normal_equations_of(net: &ReferenceMlp, b: &Batch) -> NormalEquati
         }
     }
     let bt = bm.transpose();
-    let gram_bb = symmetric_gram(&bt, &bm);
+    let gram_bb = hidden_gram(&b.slope, &b.x1);
     let gram_bh = &bt * &b.hidden;
     let ht = b.hidden.transpose();
     let gram_hh = &ht * &b.hidden;
@@ -196,11 +212,10 @@ pub(crate) fn normal_equations_of(net: &ReferenceMlp, b: &Batch) -> NormalEquati
     for j in 0..h {
         for c in 0..width {
             let r = w1_index(net, j, c);
-            let row = j * width + c;
             for j2 in 0..h {
-                let gj = g[(j, j2)];
+                let (gj, row) = (g[(j, j2)], pair(j, j2));
                 for c2 in 0..width {
-                    jtj[(r, w1_index(net, j2, c2))] = gj * gram_bb[(row, j2 * width + c2)];
+                    jtj[(r, w1_index(net, j2, c2))] = gj * gram_bb[(row, pair(c, c2))];
                 }
             }
         }
