@@ -121,7 +121,9 @@ fn table(rows: &[Row]) -> String {
             None => (format!("not measured: {}", row.missing), "—".into(), "—"),
             Some(m) => {
                 let (ratio, met) = match row.bound {
-                    Bound::AtMost(t) => (format!("{:.2}", m / t), if m <= t { "yes" } else { "no" }),
+                    Bound::AtMost(t) => {
+                        (format!("{:.2}", m / t), if m <= t { "yes" } else { "no" })
+                    }
                     Bound::AtLeast(t) => {
                         (format!("{:.2}", m / t), if m >= t { "yes" } else { "no" })
                     }
@@ -206,7 +208,12 @@ fn host_rows() -> Vec<Row> {
             Bound::None,
             ns("tanh/minimax"),
         ),
-        Row::new("host tanh, exact kernel", "ns", Bound::None, ns("tanh/exact")),
+        Row::new(
+            "host tanh, exact kernel",
+            "ns",
+            Bound::None,
+            ns("tanh/exact"),
+        ),
         Row::new(
             "host LM epoch, 501 samples, 5-40-2",
             "ms",
@@ -387,7 +394,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
     std::fs::write(&path, &text).with_context(|| format!("cannot write {}", path.display()))?;
     println!("\n{text}(written to {})", path.display());
     if !errors.is_empty() {
-        bail!("{} part(s) did not run: {}", errors.len(), errors.join("; "));
+        bail!(
+            "{} part(s) did not run: {}",
+            errors.len(),
+            errors.join("; ")
+        );
     }
     Ok(())
 }
@@ -413,7 +424,10 @@ mod tests {
         let line = "Mlp<5,40,2> forward (minimax kernel)";
         assert_eq!(report_number(report, line, "kernel):").unwrap(), 3096.0);
         assert_eq!(report_number(report, line, "multiply-adds,").unwrap(), 3.92);
-        assert_eq!(report_number(report, "tanh (minimax", "alone):").unwrap(), 24.5);
+        assert_eq!(
+            report_number(report, "tanh (minimax", "alone):").unwrap(),
+            24.5
+        );
         assert!(report_number(report, "nctc", "step:").is_err());
     }
 
@@ -425,8 +439,14 @@ mod tests {
             Row::new("c", "ns", Bound::None, Err(anyhow::anyhow!("skipped"))),
         ];
         let t = table(&rows);
-        assert!(t.contains("| a | ≤ 2.50 instr | 2.00 instr | 0.80 | yes |"), "{t}");
-        assert!(t.contains("| b | ≥ 5,000 steps/s | 1,208 steps/s | 0.24 | no |"), "{t}");
+        assert!(
+            t.contains("| a | ≤ 2.50 instr | 2.00 instr | 0.80 | yes |"),
+            "{t}"
+        );
+        assert!(
+            t.contains("| b | ≥ 5,000 steps/s | 1,208 steps/s | 0.24 | no |"),
+            "{t}"
+        );
         assert!(t.contains("not measured: skipped"), "{t}");
     }
 }
