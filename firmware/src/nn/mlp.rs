@@ -284,7 +284,7 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
             let h = phi(z);
             hidden(j, h);
             for (sum, w) in sums.iter_mut().zip(&unit.w2) {
-                *sum = *sum + w * h;
+                *sum += w * h;
             }
         }
         let (out_scale, out_offset) = (column(&self.out_scale), column(&self.out_offset));
