@@ -966,6 +966,8 @@ pub fn run(args: HilArgs) -> Result<()> {
         }
         failures.extend(report.failures);
     }
+    // `cargo xtask bench --vcan` reads the figures from here.
+    std::fs::write(hil.join("figures.txt"), report.lines.join("\n"))?;
     println!(
         "hil: trained folder {}, {}, tier {:.1} s; consoles and logs in {}",
         trained.dir.display(),

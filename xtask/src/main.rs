@@ -7,10 +7,13 @@
 //!   vcan, then the Cortex-M4 image on slcan0 through SLCAN.
 //! - `cargo xtask fuzz --seconds N`: every cargo-fuzz target, executions and crashes each.
 //! - `cargo xtask flash`: build the board firmware and flash it with probe-rs.
+//! - `cargo xtask bench`: every speed figure (criterion, QEMU instruction counts, optionally
+//!   vcan) in one table with targets; not a test tier.
 //! - `cargo xtask setup`: install what the tiers need on a fresh Debian 12 machine.
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod flash;
 mod fuzz;
 mod hil;
@@ -42,6 +45,8 @@ enum Command {
     Fuzz(fuzz::FuzzArgs),
     /// Build the board firmware and flash it with probe-rs.
     Flash(flash::FlashArgs),
+    /// Run every benchmark and print one table: figure, target, measured, ratio.
+    Bench(bench::BenchArgs),
     /// Install the packages the test tiers need (Debian 12; needs root).
     Setup(setup::SetupArgs),
 }
@@ -54,6 +59,7 @@ fn main() -> Result<()> {
         Command::Hil(args) => hil::run(args),
         Command::Fuzz(args) => fuzz::run(args),
         Command::Flash(args) => flash::run(args),
+        Command::Bench(args) => bench::run(args),
         Command::Setup(args) => setup::run(args),
     }
 }

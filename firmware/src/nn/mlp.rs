@@ -9,13 +9,16 @@
 //! # Same bits on every target
 //!
 //! With a given kernel, `forward_with` gives bit-identical results on x86-64 and the
-//! Cortex-M4F (`tests/golden/` pins them). nalgebra's fixed-size `matrix * vector` is
-//! `gemm` -> `gemv` -> `axcpy`: for each column `j` in order, `y += a_j * x_j` with a plain
-//! `*` and `+` (no `mul_add`; `matrixmultiply` is only used for dynamically sized matrices,
-//! and only with nalgebra's `std` feature). Rust never contracts `a * b + c` into a fused
-//! multiply-add, so LLVM emits separate or chained (`vmla`, rounded in between) operations,
-//! never `vfma`; `libm` and `micromath` are plain Rust. The summation order is therefore
-//! fixed by this code, not by the target.
+//! Cortex-M4F (`tests/golden/` pins them). Each hidden pre-activation and each output is a
+//! sum that starts from its bias and adds the products in index order,
+//! `((b + w_0 x_0) + w_1 x_1) + …`, with a plain `*` and `+` (one chained `vmla` per
+//! product on the M4, no separate bias add); the inputs are normalised as
+//! `x · scale − (offset · scale)` with the product `offset · scale` rounded once at load.
+//! Rust never contracts `a * b + c` into a fused multiply-add, so LLVM emits separate or
+//! chained (`vmla`, rounded in between) operations, never `vfma`; the kernels are plain
+//! Rust. The summation order is therefore fixed by this code, not by the target. (Until
+//! issue 13 the sums ran in nalgebra's `gemv` order, bias last; the golden vectors and
+//! traces were regenerated for this order.)
 
 use core::fmt;
 
@@ -64,22 +67,52 @@ pub struct Forward<const H: usize, const O: usize> {
     pub output: SVector<f32, O>,
 }
 
+/// One hidden unit's parameters: its bias, its row of `W1`, its column of `W2`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Unit<const I: usize, const O: usize> {
+    b1: f32,
+    w1: [f32; I],
+    w2: [f32; O],
+}
+
 /// A two-layer perceptron with `I` inputs, `H` hidden units and `O` linear outputs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mlp<const I: usize, const H: usize, const O: usize> {
-    w1: SMatrix<f32, H, I>,
-    b1: SVector<f32, H>,
-    w2: SMatrix<f32, O, H>,
+    /// `W1`, `b1` and `W2` unit by unit: what the forward pass reads for hidden unit `j`
+    /// is one contiguous block, walked with one pointer.
+    units: [Unit<I, O>; H],
     /// Zero when the model has no output bias.
     b2: SVector<f32, O>,
     activation: HiddenActivation,
-    in_offset: SVector<f32, I>,
+    /// `offset · scale` of the input normalisation, rounded once at load: `N(x) = x · scale −
+    /// offset · scale`, one `vnmls` per input on the Cortex-M4.
+    in_shift: SVector<f32, I>,
     in_scale: SVector<f32, I>,
     out_offset: SVector<f32, O>,
     out_scale: SVector<f32, O>,
     envelope_min: SVector<f32, I>,
     envelope_max: SVector<f32, I>,
     crc: u32,
+}
+
+/// The units of `W1`, `b1`, `W2` (column-major storage: `w1.data.0[i][j]` is `W1[j, i]`).
+fn units<const I: usize, const H: usize, const O: usize>(
+    w1: &SMatrix<f32, H, I>,
+    b1: &SVector<f32, H>,
+    w2: &SMatrix<f32, O, H>,
+) -> [Unit<I, O>; H] {
+    let (w1, b1, w2) = (&w1.data.0, column(b1), &w2.data.0);
+    core::array::from_fn(|j| Unit {
+        b1: b1[j],
+        w1: core::array::from_fn(|i| w1[i][j]),
+        w2: w2[j],
+    })
+}
+
+/// A fixed-size vector's entries as an array (no bounds checks left for the compiler).
+#[inline(always)]
+fn column<const N: usize>(v: &SVector<f32, N>) -> &[f32; N] {
+    &v.data.0[0]
 }
 
 fn shape(field: Field, expected: usize, found: usize) -> MlpError {
@@ -167,13 +200,12 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         let denorm = &header.output_denorm;
         let envelope = &header.envelope;
         let built = (|| {
+            let (w1, b1, w2) = (rows_from::<H, I>(w1)?, b1?, rows_from::<O, H>(w2)?);
             Some(Self {
-                w1: rows_from::<H, I>(w1)?,
-                b1: b1?,
-                w2: rows_from::<O, H>(w2)?,
+                units: units(&w1, &b1, &w2),
                 b2: b2?,
                 activation,
-                in_offset: vector_from(norm.iter().map(|a| a.offset))?,
+                in_shift: vector_from(norm.iter().map(|a| a.offset * a.scale))?,
                 in_scale: vector_from(norm.iter().map(|a| a.scale))?,
                 out_offset: vector_from(denorm.iter().map(|a| a.offset))?,
                 out_scale: vector_from(denorm.iter().map(|a| a.scale))?,
@@ -198,7 +230,7 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
     /// Predict the outputs for raw (un-normalised) inputs `x`, with the default kernel.
     #[inline]
     pub fn predict(&self, x: &SVector<f32, I>) -> SVector<f32, O> {
-        self.forward_with::<DefaultKernel>(x).output
+        self.predict_with::<DefaultKernel>(x)
     }
 
     /// Forward pass with the default kernel, returning the hidden activations too.
@@ -207,17 +239,105 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         self.forward_with::<DefaultKernel>(x)
     }
 
-    /// Forward pass with kernel `K`.
-    pub fn forward_with<K: Kernel>(&self, x: &SVector<f32, I>) -> Forward<H, O> {
-        let xn = (x - self.in_offset).component_mul(&self.in_scale);
-        let mut hidden = self.w1 * xn + self.b1;
+    /// The outputs with kernel `K`: the bits of [`Self::forward_with`]'s, without storing the
+    /// hidden activations.
+    pub fn predict_with<K: Kernel>(&self, x: &SVector<f32, I>) -> SVector<f32, O> {
         match self.activation {
-            HiddenActivation::Tanh => hidden.apply(|z| *z = K::tanh(*z)),
-            HiddenActivation::Sigmoid => hidden.apply(|z| *z = K::sigmoid(*z)),
+            HiddenActivation::Tanh => self.pass(x, K::tanh, |_, _| {}),
+            HiddenActivation::Sigmoid => self.pass(x, K::sigmoid, |_, _| {}),
         }
-        let yn = self.w2 * hidden + self.b2;
-        let output = yn.component_mul(&self.out_scale) + self.out_offset;
+    }
+
+    /// Forward pass with kernel `K`.
+    ///
+    /// One pass over the hidden units: unit `j`'s bias plus its row of `W1` against the
+    /// normalised inputs (held in registers), its activation, then its column of `W2` into
+    /// the `O` output sums, which start from `b2` (see the module doc for the order). The
+    /// accumulators stay in registers; nalgebra's column-wise product reloaded `H` of them
+    /// for every input.
+    pub fn forward_with<K: Kernel>(&self, x: &SVector<f32, I>) -> Forward<H, O> {
+        let mut hidden = SVector::<f32, H>::zeros();
+        let store = |j: usize, h: f32| {
+            if let Some(slot) = hidden.get_mut(j) {
+                *slot = h;
+            }
+        };
+        let output = match self.activation {
+            HiddenActivation::Tanh => self.pass(x, K::tanh, store),
+            HiddenActivation::Sigmoid => self.pass(x, K::sigmoid, store),
+        };
         Forward { hidden, output }
+    }
+
+    /// The pass of [`Self::forward_with`]; `hidden(j, h)` sees every hidden activation.
+    #[inline(always)]
+    fn pass(
+        &self,
+        x: &SVector<f32, I>,
+        phi: impl Fn(f32) -> f32,
+        mut hidden: impl FnMut(usize, f32),
+    ) -> SVector<f32, O> {
+        let xn = self.normalise(x);
+        let mut sums = *column(&self.b2);
+        for (j, unit) in self.units.iter().enumerate() {
+            let z = unit.w1.iter().zip(&xn).fold(unit.b1, |z, (w, x)| z + w * x);
+            let h = phi(z);
+            hidden(j, h);
+            for (sum, w) in sums.iter_mut().zip(&unit.w2) {
+                *sum += w * h;
+            }
+        }
+        let (out_scale, out_offset) = (column(&self.out_scale), column(&self.out_offset));
+        SVector::from(core::array::from_fn::<f32, O, _>(|o| {
+            sums[o] * out_scale[o] + out_offset[o]
+        }))
+    }
+
+    /// The normalised inputs `x · scale − offset · scale` (see `in_shift`).
+    #[inline(always)]
+    pub(crate) fn normalise(&self, x: &SVector<f32, I>) -> [f32; I] {
+        let (x, scale, shift) = (column(x), column(&self.in_scale), column(&self.in_shift));
+        core::array::from_fn(|i| x[i] * scale[i] - shift[i])
+    }
+
+    /// `W1` (`H × I`).
+    pub(crate) fn w1(&self) -> SMatrix<f32, H, I> {
+        SMatrix::from_fn(|j, i| self.unit(j).and_then(|u| u.w1.get(i)).map_or(0.0, |w| *w))
+    }
+
+    /// `W2` (`O × H`).
+    pub(crate) fn w2(&self) -> SMatrix<f32, O, H> {
+        SMatrix::from_fn(|o, j| self.unit(j).and_then(|u| u.w2.get(o)).map_or(0.0, |w| *w))
+    }
+
+    fn unit(&self, j: usize) -> Option<&Unit<I, O>> {
+        self.units.get(j)
+    }
+
+    /// Subtract `w2_step` from `W2` and, if given, `(w1_step, b1_step)` from `W1` and `b1`,
+    /// unit by unit in place (no copy of the weights).
+    pub(crate) fn step_weights(
+        &mut self,
+        w2_step: &SMatrix<f32, O, H>,
+        hidden: Option<&(SMatrix<f32, H, I>, SVector<f32, H>)>,
+    ) {
+        // Column-major storage: `w2_step.data.0[j]` is unit `j`'s output column,
+        // `w1_step.data.0[i][j]` is `W1[j, i]`.
+        for (j, (unit, w2_j)) in self.units.iter_mut().zip(&w2_step.data.0).enumerate() {
+            for (w, s) in unit.w2.iter_mut().zip(w2_j) {
+                *w -= *s;
+            }
+            if let Some((w1_step, b1_step)) = hidden {
+                for (w, column) in unit.w1.iter_mut().zip(&w1_step.data.0) {
+                    if let Some(s) = column.get(j) {
+                        *w -= *s;
+                    }
+                }
+                if let Some(s) = b1_step.get(j) {
+                    unit.b1 -= *s;
+                }
+            }
+        }
     }
 
     /// The Jacobian `∂y/∂x` (`O × I`) at raw inputs `x`, in raw units, with the default
@@ -233,14 +353,14 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
             HiddenActivation::Tanh => hidden.map(|h| 1.0 - h * h),
             HiddenActivation::Sigmoid => hidden.map(|h| h * (1.0 - h)),
         };
-        let mut inner = self.w1;
+        let mut inner = self.w1();
         for (mut row, s) in inner.row_iter_mut().zip(slope.iter()) {
             row *= *s;
         }
         for (mut column, s) in inner.column_iter_mut().zip(self.in_scale.iter()) {
             column *= *s;
         }
-        let mut jac = self.w2 * inner;
+        let mut jac = self.w2() * inner;
         for (mut row, s) in jac.row_iter_mut().zip(self.out_scale.iter()) {
             row *= *s;
         }
