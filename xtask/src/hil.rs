@@ -935,6 +935,7 @@ pub fn run(args: HilArgs) -> Result<()> {
     let mut failures = Vec::new();
     let mut times = Vec::new();
     let mut vcan = None;
+    let mut figure_lines: Vec<String> = Vec::new();
     if boots.contains(&Boot::Vcan) {
         let booted = Instant::now();
         let console = boot(&vmlinuz, &initrd, args.timeout)?;
@@ -950,6 +951,7 @@ pub fn run(args: HilArgs) -> Result<()> {
             println!("{line}");
         }
         failures.extend(result.report.failures.iter().cloned());
+        figure_lines.extend(result.report.lines.iter().cloned());
         vcan = Some(result);
     }
     if let Some(elf) = &node_elf {
@@ -965,9 +967,10 @@ pub fn run(args: HilArgs) -> Result<()> {
             println!("{line}");
         }
         failures.extend(report.failures);
+        figure_lines.extend(report.lines);
     }
     // `cargo xtask bench --vcan` reads the figures from here.
-    std::fs::write(hil.join("figures.txt"), report.lines.join("\n"))?;
+    std::fs::write(hil.join("figures.txt"), figure_lines.join("\n"))?;
     println!(
         "hil: trained folder {}, {}, tier {:.1} s; consoles and logs in {}",
         trained.dir.display(),
