@@ -1052,8 +1052,17 @@ impl Message {
             }
             MessageKind::ActuatorCommand => {
                 let u = unpacker(MessageKind::ActuatorCommand);
+                let torque = u.float(0, false);
+                // The encoder writes finite torques only; a NaN or infinite bit pattern is
+                // not a command (decode refuses what encode refuses: one value, one frame).
+                if !torque.is_finite() {
+                    return Err(DecodeError::BadValue {
+                        signal: "Torque",
+                        raw: torque.to_bits(),
+                    });
+                }
                 Self::Actuator(ActuatorCommand {
-                    torque: u.float(0, false),
+                    torque,
                     seq: u.uint(1) as u8,
                     flags: ActuatorFlags {
                         saturated: u.flag(2),

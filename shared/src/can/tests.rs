@@ -409,3 +409,23 @@ proptest! {
         prop_assert_eq!(s.seq, seq);
     }
 }
+
+#[test]
+fn a_non_finite_torque_frame_is_refused_as_the_encoder_would() {
+    // The fuzzer's frame (fuzz/regressions/frame_decode): id 0x031, torque bits 0xffb70300,
+    // a NaN, which the encoder refuses to write.
+    let id = StandardId::new(0x031).unwrap();
+    let data = [0x00, 0x03, 0xb7, 0xff, 0x3e, 0x00, 0x7e, 0x00];
+    match Message::decode(Id::Standard(id), &data) {
+        Err(DecodeError::BadValue { signal, raw }) => {
+            assert_eq!(signal, "Torque");
+            assert!(f32::from_bits(raw).is_nan());
+        }
+        other => panic!("a NaN torque decoded: {other:?}"),
+    }
+    for bits in [f32::INFINITY.to_bits(), f32::NEG_INFINITY.to_bits()] {
+        let mut d = [0u8; 8];
+        d[..4].copy_from_slice(&bits.to_le_bytes());
+        assert!(Message::decode(Id::Standard(id), &d).is_err());
+    }
+}
