@@ -61,7 +61,7 @@ pub const RESEND_US: u64 = 3_000;
 /// How long an upload step waits for the node's answer before it starts over (µs).
 const REPLY_US: u64 = 20_000;
 /// Attempts of one upload before it counts as failed.
-const UPLOAD_TRIES: u32 = 10;
+pub const UPLOAD_TRIES: u32 = 10;
 /// Most ticks a clean-wire setup exchange may take.
 const SETUP_TICKS: u32 = 2_000;
 
