@@ -307,27 +307,40 @@ fn map_range(panel: &MapPanel<'_>) -> ((f64, f64), (f64, f64)) {
     ((cx - half, cx + half), (cy - half, cy + half))
 }
 
-/// Draw `panels` side by side into a PNG of (`size` · count) × `size` pixels.
-pub fn draw_maps(path: &Path, panels: &[MapPanel<'_>], size: u32) -> Result<(), PlotError> {
-    let fail = |e: String| PlotError {
+/// One drawing area of a PNG.
+pub type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+
+/// Draw `items` side by side into a PNG of `panel_width × height` pixels per item, each with
+/// `draw_one`; written to a temporary file and renamed, never a half-written image.
+pub fn draw_side_by_side<T>(
+    path: &Path,
+    items: &[T],
+    (panel_width, height): (u32, u32),
+    draw_one: impl Fn(&T, &Area<'_>) -> Result<(), String>,
+) -> Result<(), PlotError> {
+    let fail = |message: String| PlotError {
         path: path.display().to_string(),
-        message: e,
+        message,
     };
-    let width = size * panels.len().max(1) as u32;
-    // Drawn to a temporary file and renamed: never a half-written image.
+    let width = panel_width * items.len().max(1) as u32;
     crate::fs::replace_with(
         path,
         |tmp| {
-            let root = BitMapBackend::new(tmp, (width, size)).into_drawing_area();
+            let root = BitMapBackend::new(tmp, (width, height)).into_drawing_area();
             root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
-            let areas = root.split_evenly((1, panels.len().max(1)));
-            for (panel, area) in panels.iter().zip(areas.iter()) {
-                draw_map(panel, area).map_err(fail)?;
+            let areas = root.split_evenly((1, items.len().max(1)));
+            for (item, area) in items.iter().zip(areas.iter()) {
+                draw_one(item, area).map_err(fail)?;
             }
             root.present().map_err(|e| fail(e.to_string()))
         },
         |e| fail(e.to_string()),
     )
+}
+
+/// Draw `panels` side by side into a PNG of (`size` · count) × `size` pixels.
+pub fn draw_maps(path: &Path, panels: &[MapPanel<'_>], size: u32) -> Result<(), PlotError> {
+    draw_side_by_side(path, panels, (size, size), draw_map)
 }
 
 /// Light grey for the first layer (the data), then the line colours.

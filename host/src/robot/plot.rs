@@ -103,25 +103,7 @@ pub fn draw(
     panel_width: u32,
     height: u32,
 ) -> Result<(), PlotError> {
-    let fail = |message: String| PlotError {
-        path: path.display().to_string(),
-        message,
-    };
-    let width = panel_width * scenes.len().max(1) as u32;
-    // Drawn to a temporary file and renamed: never a half-written image.
-    crate::fs::replace_with(
-        path,
-        |tmp| {
-            let root = BitMapBackend::new(tmp, (width, height)).into_drawing_area();
-            root.fill(&WHITE).map_err(|e| fail(e.to_string()))?;
-            let areas = root.split_evenly((1, scenes.len().max(1)));
-            for (scene, area) in scenes.iter().zip(areas.iter()) {
-                draw_scene(scene, area).map_err(fail)?;
-            }
-            root.present().map_err(|e| fail(e.to_string()))
-        },
-        |e| fail(e.to_string()),
-    )
+    crate::report::plot::draw_side_by_side(path, scenes, (panel_width, height), draw_scene)
 }
 
 fn draw_scene(
