@@ -15,7 +15,8 @@
 //!   motion planning, movement primitives: the robot demos.
 //! - [`family`]: the lecture's network family (perceptron … growing neural gas): training,
 //!   model files and demos.
-//! - [`pipeline`], [`report`]: the main job (`neurocan train`) and its Markdown/PNG report.
+//! - [`pipeline`], [`report`]: the main job (`neurocan train`) and its Markdown/PNG report;
+//!   [`findings`]: its table against the thesis' conclusions.
 //! - [`can`]: SocketCAN tools, the in-process bus with fault injection, the plant node.
 //! - [`cli`]: the `neurocan` command line.
 #![deny(unsafe_code)]
@@ -26,6 +27,7 @@ pub mod control;
 pub mod data;
 pub mod demo;
 pub mod family;
+pub mod findings;
 pub mod fs;
 pub mod identify;
 pub mod manifest;

@@ -23,14 +23,14 @@ use std::time::Instant;
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use neurocan_shared::plant::{FurutaPendulum, Integrator};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::data::{self, Measurement, Split, Trajectory};
 use crate::identify::{self, FirmwareIdentifier, Fit, SimulationTest};
 use crate::plant::{self, PlantError};
 use crate::reference::ReferenceMlp;
-use crate::report::plot::{self, Panel, Series};
+use crate::report::plot::{self, FigureFormat, Panel, Series};
 use crate::report::{num, Report, Section};
 use crate::signals::Signal;
 use crate::train::{self, Init, Optimizer, TrainOptions, TrainReport};
@@ -110,7 +110,7 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> PipelineError + '_ {
 }
 
 /// Which plant.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlantConfig {
     /// A built-in Furuta set.
@@ -129,7 +129,7 @@ impl Default for PlantConfig {
 }
 
 /// How data are generated and split.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DataConfig {
     /// Seconds per sample (thesis: 0.01).
@@ -167,7 +167,7 @@ impl Default for DataConfig {
 }
 
 /// The excitation of the training cycles.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ExcitationConfig {
     /// The signal; its amplitude is replaced by each cycle's `T0` and its seed by
@@ -187,7 +187,7 @@ impl Default for ExcitationConfig {
 }
 
 /// The held-out input for the simulation-model test.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TestConfig {
     /// The signal (thesis: amplitude 6 N·m).
@@ -206,7 +206,7 @@ impl Default for TestConfig {
 }
 
 /// The identifier's shape.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NetworkConfig {
     /// Hidden tanh units (firmware builds: 5, 20, 40, 100).
@@ -225,7 +225,7 @@ impl Default for NetworkConfig {
 }
 
 /// Training settings.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainingConfig {
     /// The optimiser (`{ method = "levenberg-marquardt" }`, …).
@@ -252,7 +252,7 @@ pub struct TrainingConfig {
 }
 
 /// What simulation-model training compares with the data.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SimulationFit {
     /// The model's angles with the measured angles.
@@ -262,7 +262,7 @@ pub enum SimulationFit {
 }
 
 /// Which model the identifier is trained as (the thesis' Section II).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum TrainingModel {
     /// Prediction (series-parallel) model on the measured states: the thesis' choice.
@@ -306,8 +306,24 @@ impl Default for TrainingConfig {
     }
 }
 
+/// The `[report]` table: how the report is written.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReportConfig {
+    /// Image format of the line charts: `"png"` (default) or `"svg"` (`neurocan train
+    /// --figures` overrides it). Maps and robot scenes are PNG either way.
+    pub figures: FigureFormat,
+}
+
+impl ReportConfig {
+    /// The file name of the figure `stem` in the configured format.
+    pub fn figure(&self, stem: &str) -> String {
+        self.figures.file(stem)
+    }
+}
+
 /// The whole experiment (the TOML file of `neurocan train --config`).
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ExperimentConfig {
     /// Seed of everything random.
@@ -330,6 +346,8 @@ pub struct ExperimentConfig {
     pub control: toml::Table,
     /// Settings of the demos stage (`crate::demo::pipeline_stage`), kept raw for it to parse.
     pub demos: toml::Table,
+    /// How the report is written.
+    pub report: ReportConfig,
     /// Whether a run whose checks fail (every controller falls, a net with fewer training
     /// samples than weights) is expected: then the report still carries the warning banner,
     /// but `neurocan train` exits 0.
@@ -355,6 +373,7 @@ impl Default for ExperimentConfig {
             training: TrainingConfig::default(),
             control: toml::Table::new(),
             demos: toml::Table::new(),
+            report: ReportConfig::default(),
             failures_expected: false,
             base_dir: PathBuf::from("."),
             origin: "default config".into(),
@@ -396,6 +415,26 @@ impl ExperimentConfig {
             Path::new("host/configs"),
         )
         .unwrap_or_default()
+    }
+
+    /// The report's last section: the configuration this run used, every default filled in,
+    /// as TOML a later run can take as its `--config` (with `--seed` and `--figures` applied).
+    pub fn resolved_section(&self) -> Section {
+        let mut s = Section::new("Resolved configuration");
+        match toml::to_string(self) {
+            Ok(text) => {
+                s.paragraph(format!(
+                    "From {}, with every default filled in (relative paths are relative to `{}`):",
+                    self.origin,
+                    self.base_dir.display()
+                ));
+                s.paragraph(format!("```toml\n{}```", text));
+            }
+            Err(e) => {
+                s.paragraph(format!("The configuration could not be written as TOML: {e}."));
+            }
+        }
+        s
     }
 
     fn bad(&self, field: &str, problem: impl std::fmt::Display) -> PipelineError {
@@ -606,6 +645,8 @@ pub struct Context {
     pub integrator: Integrator,
     /// Set by the identification stage.
     pub identification: Option<Identification>,
+    /// The control stage's result rows, nominal and robustness (empty until it ran).
+    pub control_rows: Vec<crate::control::experiment::ResultRow>,
     /// Show progress bars.
     pub progress: bool,
     /// When the run started.
@@ -657,6 +698,7 @@ pub const STAGES: &[(&str, Stage)] = &[
     ("identify", identify_stage),
     ("control", crate::control::pipeline_stage::control_stage),
     ("demos", crate::demo::pipeline_stage),
+    ("findings", crate::findings::findings_stage),
 ];
 
 /// Run every stage and write the report; returns the context with everything computed.
@@ -726,6 +768,7 @@ impl Context {
             plant,
             plant_description,
             identification: None,
+            control_rows: Vec::new(),
             progress,
             started: Instant::now(),
             warnings: Vec::new(),
@@ -778,6 +821,7 @@ impl Context {
             self.started.elapsed().as_secs_f64()
         ));
         self.report.push(s);
+        self.report.push(self.config.resolved_section());
         self.report
             .write(&self.out_dir)
             .map_err(io(&self.out_dir.join("report.md")))?;
@@ -1369,7 +1413,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         .map(|(l, x, y)| Series::dashed(l.clone(), x, y))
         .collect();
     plot::draw(
-        &ctx.out_dir.join("training.png"),
+        &ctx.out_dir.join(ctx.config.report.figure("training")),
         &[
             Panel {
                 title: "Training loss per cycle (chosen run)".into(),
@@ -1390,7 +1434,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         380,
     )?;
     s.figure(
-        "training.png",
+        ctx.config.report.figure("training"),
         "Training and validation loss per training cycle (log scale); the legend names the \
          epoch whose weights each cycle kept.",
     );
@@ -1421,7 +1465,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         series: vec![Series::solid("u", &t.time, &t.input)],
     };
     plot::draw(
-        &ctx.out_dir.join("simulation.png"),
+        &ctx.out_dir.join(ctx.config.report.figure("simulation")),
         &[
             u_panel,
             coordinate_panel(
@@ -1447,7 +1491,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         320,
     )?;
     s.figure(
-        "simulation.png",
+        ctx.config.report.figure("simulation"),
         "Simulation (parallel) model on the held-out input: the net's accelerations integrated twice, against the plant, per coordinate.",
     );
 
@@ -1466,7 +1510,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         })
         .collect();
     plot::draw(
-        &ctx.out_dir.join("data.png"),
+        &ctx.out_dir.join(ctx.config.report.figure("data")),
         &[
             Panel {
                 title: "Training inputs".into(),
@@ -1493,7 +1537,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         320,
     )?;
     s.figure(
-        "data.png",
+        ctx.config.report.figure("data"),
         "Training data: the thesis input per cycle and the pendulum's response.",
     );
     Ok(s)
@@ -1512,6 +1556,22 @@ mod tests {
             ..ExperimentConfig::default()
         };
         assert_eq!(parsed, code);
+    }
+
+    #[test]
+    fn the_resolved_configuration_parses_back_to_the_same_config() {
+        for name in ["default.toml", "ci.toml", "qube-servo-2.toml"] {
+            let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+            let config = ExperimentConfig::from_file(&dir.join(name)).unwrap();
+            let body = config.resolved_section().body;
+            let text = body
+                .split("```toml\n")
+                .nth(1)
+                .and_then(|t| t.split("```").next())
+                .unwrap_or_else(|| panic!("{name}: no TOML block in {body}"));
+            let again = ExperimentConfig::parse(text, name, &config.base_dir).unwrap();
+            assert_eq!(again, ExperimentConfig { origin: name.into(), ..config }, "{name}");
+        }
     }
 
     #[test]

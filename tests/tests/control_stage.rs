@@ -14,6 +14,7 @@ use neurocan_host::control::deploy::{Deployment, PlantEntry, Producer};
 use neurocan_host::control::experiment::{ControllerId, Experiment};
 use neurocan_host::control::metrics::metrics;
 use neurocan_host::control::report::{write_control_outputs, OutputContext};
+use neurocan_host::report::plot::FigureFormat;
 use neurocan_host::control::stage::{run_stage, StageSettings};
 use neurocan_shared::can::{ModelRole, NodeId};
 use neurocan_shared::plant::furuta::{Actuation, THESIS_LAB};
@@ -43,6 +44,7 @@ fn every_deployed_controller_runs_the_report_row_on_the_node() {
             params: THESIS_LAB,
             actuation: Actuation::Torque,
         },
+        figures: FigureFormat::Png,
     };
     let section =
         write_control_outputs(&stage, None, &settings.experiment, &context, &dir, 0.0).unwrap();

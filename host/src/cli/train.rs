@@ -5,6 +5,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 
 use crate::pipeline::{self, ExperimentConfig};
+use crate::report::plot::FigureFormat;
 
 /// Arguments of `neurocan train`.
 #[derive(Debug, Args)]
@@ -18,6 +19,9 @@ pub struct TrainArgs {
     /// Override the config's seed.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Image format of the report's line charts (overrides the config's `[report] figures`).
+    #[arg(long, value_enum)]
+    pub figures: Option<FigureFormat>,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
@@ -31,6 +35,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
     };
     if let Some(seed) = args.seed {
         config.seed = seed;
+    }
+    if let Some(figures) = args.figures {
+        config.report.figures = figures;
     }
     let out = args
         .out

@@ -9,6 +9,7 @@
 //! - [`experiment`]: setpoint and servo runs, robustness cases, the results table.
 //! - [`identified`]: the identification net as an acceleration model (the data source).
 //! - [`inverse`]: samples from the identified model, LM training of `n_u` and `n_CR`.
+//! - [`linear_check`]: identified against true linearisation: table, Bode, LQR step.
 //! - [`lqr`]: zero-order-hold discretisation and discrete LQR with a stability check.
 //! - [`pipeline_stage`]: the `control` stage of `cargo xtask train`.
 //! - [`report`]: model files, gains, tables and plots for the pipeline's report.
@@ -21,6 +22,7 @@ pub mod design;
 pub mod experiment;
 pub mod identified;
 pub mod inverse;
+pub mod linear_check;
 pub mod lqr;
 pub mod metrics;
 pub mod pipeline_stage;

@@ -33,6 +33,7 @@ use serde::Deserialize;
 use super::deploy::{own_binary_crc, PlantEntry, Producer};
 use super::experiment::ExperimentSettings;
 use super::identified::{region_error, IdentifiedModel};
+use super::linear_check::{bode_plot, linearisation_table, step_plot, STEP_ARM_RAD};
 use super::report::{write_control_outputs, OutputContext};
 use super::stage::{run_stage, StageSettings};
 use super::upright::{identify_upright, UprightSettings};
@@ -80,125 +81,6 @@ impl Default for ControlConfig {
             predictor: true,
         }
     }
-}
-
-/// The identified linearisation about upright beside the true plant's (both by central
-/// differences at x = 0, u = 0), with the continuous-time poles of each: what a control
-/// engineer checks before trusting a design made from the identified model.
-fn linearisation_table(
-    identified: &super::lqr::LinearModel<4>,
-    truth: &impl super::design::AccelerationModel,
-    unit: &str,
-) -> String {
-    let (true_linear, _) = super::design::linearise(truth, 1e-5);
-    let row = |name: &str, m: &super::lqr::LinearModel<4>| {
-        let mut poles: Vec<_> = m.a.complex_eigenvalues().iter().copied().collect();
-        poles.sort_by(|p, q| p.re.total_cmp(&q.re).then(p.im.total_cmp(&q.im)));
-        let poles = poles
-            .iter()
-            .map(|p| {
-                if p.im.abs() < 1e-9 {
-                    num(p.re)
-                } else {
-                    format!(
-                        "{} {} {}i",
-                        num(p.re),
-                        if p.im < 0.0 { "−" } else { "+" },
-                        num(p.im.abs())
-                    )
-                }
-            })
-            .collect::<Vec<_>>()
-            .join(", ");
-        let mut cells = vec![name.to_owned()];
-        for r in [2, 3] {
-            cells.extend((1..4).map(|c| num(m.a[(r, c)])));
-            cells.push(num(m.b[r]));
-        }
-        cells.push(poles);
-        cells
-    };
-    let u = format!("∂/∂u (per {unit})");
-    let header = [
-        "model",
-        "α̈: ∂/∂β",
-        "α̈: ∂/∂α̇",
-        "α̈: ∂/∂β̇",
-        &format!("α̈: {u}"),
-        "β̈: ∂/∂β",
-        "β̈: ∂/∂α̇",
-        "β̈: ∂/∂β̇",
-        &format!("β̈: {u}"),
-        "poles (1/s)",
-    ];
-    let mut s = crate::report::Section::new("");
-    s.paragraph(
-        "Linearisation about upright, identified against true (the true plant's by the same \
-         central differences; α̈ and β̈ do not depend on α). A design made from the identified \
-         model is as good as this agreement, and the unstable pole sets how fast the loop must be:",
-    );
-    s.table(
-        &header,
-        &[
-            row("identified (`identifier_upright.ncan`)", identified),
-            row("true plant", &true_linear),
-        ],
-    );
-    s.body
-}
-
-/// `|G(jω)|` in dB from the input to state `output` of `ẋ = A·x + B·u`, at each `ω`.
-pub fn gain_db(m: &super::lqr::LinearModel<4>, output: usize, omegas: &[f64]) -> Vec<f64> {
-    use nalgebra::{Complex, SMatrix};
-    omegas
-        .iter()
-        .map(|&w| {
-            let jw = SMatrix::<Complex<f64>, 4, 4>::identity() * Complex::new(0.0, w);
-            let a = m.a.map(|v| Complex::new(v, 0.0));
-            let b = m.b.map(|v| Complex::new(v, 0.0));
-            match (jw - a).try_inverse() {
-                Some(inv) => 20.0 * (inv * b)[output].norm().log10(),
-                None => f64::NAN,
-            }
-        })
-        .collect()
-}
-
-fn bode_plot(
-    path: &std::path::Path,
-    identified: &super::lqr::LinearModel<4>,
-    truth: &super::lqr::LinearModel<4>,
-    unit: &str,
-) -> Result<(), crate::report::plot::PlotError> {
-    use crate::report::plot::{draw, Panel, Series};
-    // 0.1 to 1000 rad/s, 40 points a decade, on a log10 axis.
-    let log_w: Vec<f64> = (0..=160).map(|k| -1.0 + k as f64 / 40.0).collect();
-    let omegas: Vec<f64> = log_w.iter().map(|l| 10f64.powf(*l)).collect();
-    let curves: Vec<[Vec<f64>; 2]> = [1usize, 0]
-        .iter()
-        .map(|&c| [gain_db(identified, c, &omegas), gain_db(truth, c, &omegas)])
-        .collect();
-    fn panel<'a>(title: &str, unit: &str, log_w: &'a [f64], c: &'a [Vec<f64>; 2]) -> Panel<'a> {
-        Panel {
-            title: title.into(),
-            x_label: "log10 ω (ω in rad/s)".into(),
-            y_label: format!("gain (dB re 1 rad per {unit})"),
-            log_y: false,
-            series: vec![
-                Series::solid("identified", log_w, &c[0]),
-                Series::dashed("true plant", log_w, &c[1]),
-            ],
-        }
-    }
-    draw(
-        path,
-        &[
-            panel("u → β (pendulum)", unit, &log_w, &curves[0]),
-            panel("u → α (arm)", unit, &log_w, &curves[1]),
-        ],
-        900,
-        330,
-    )
 }
 
 fn stage_error(message: impl std::fmt::Display) -> PipelineError {
@@ -372,6 +254,7 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         ctx.summary
             .push(super::report::best_law_line(&stage.rows, experiment));
     }
+    ctx.control_rows = stage.rows.clone();
     let path = ctx.out_dir.join(super::deploy::MODEL_FILE);
     let bytes = upright_file.to_bytes().map_err(stage_error)?;
     crate::fs::write_atomic(&path, &bytes).map_err(|source| PipelineError::Io {
@@ -389,6 +272,7 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
             params,
             actuation: plant.actuation(),
         },
+        figures: ctx.config.report.figures,
     };
     let mut section = write_control_outputs(
         &stage,
@@ -447,17 +331,34 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         section.body
     );
     let (true_linear, _) = super::design::linearise(&truth, 1e-5);
-    bode_plot(
-        &ctx.out_dir.join("bode.png"),
+    let unit = plant.actuation().unit();
+    let bode = ctx.config.report.figure("bode");
+    bode_plot(&ctx.out_dir.join(&bode), &stage.linear, &true_linear, unit).map_err(stage_error)?;
+    section.figure(
+        bode,
+        "Frequency response of the linearisation about upright, identified (solid) against the \
+         true plant (dashed): gain and phase from the input to the pendulum angle β and to the \
+         arm angle α.",
+    );
+    let step = ctx.config.report.figure("step");
+    step_plot(
+        &ctx.out_dir.join(&step),
         &stage.linear,
         &true_linear,
-        plant.actuation().unit(),
+        (&stage.lqr.gains, f64::from(stage.set.lqr.period)),
+        8.0,
+        unit,
     )
     .map_err(stage_error)?;
     section.figure(
-        "bode.png",
-        "Frequency response of the linearisation about upright, identified (solid) against the \
-         true plant (dashed): gain from the input to the pendulum angle β and to the arm angle α.",
+        step,
+        format!(
+            "Step response of the LQR loop (gains designed on the identified model, sampled at \
+             its period) closed around the identified linearisation (solid) and the true one \
+             (dashed): a {:.1}° step of the arm angle. Where the two differ, the identified \
+             model misleads the design.",
+            STEP_ARM_RAD.to_degrees()
+        ),
     );
     ctx.report.push(section);
     bar.inc(1);
@@ -484,27 +385,5 @@ mod tests {
             ControlConfig::from_table(&toml::Table::new()).unwrap(),
             ControlConfig::default()
         );
-    }
-}
-
-#[cfg(test)]
-mod bode_tests {
-    use super::*;
-    use nalgebra::{SMatrix, SVector};
-
-    #[test]
-    fn a_double_integrator_falls_40_db_a_decade() {
-        // α̈ = β̈ = u: G(jω) = 1/(jω)², so |G| = 1/ω², −40 dB per decade through 0 dB at 1 rad/s.
-        let mut a = SMatrix::<f64, 4, 4>::zeros();
-        a[(0, 2)] = 1.0;
-        a[(1, 3)] = 1.0;
-        let m = super::super::lqr::LinearModel {
-            a,
-            b: SVector::<f64, 4>::new(0.0, 0.0, 1.0, 1.0),
-        };
-        let g = gain_db(&m, 1, &[1.0, 10.0, 100.0]);
-        for (got, want) in g.iter().zip([0.0, -40.0, -80.0]) {
-            assert!((got - want).abs() < 1e-9, "{g:?}");
-        }
     }
 }

@@ -19,7 +19,7 @@ use super::deploy::{
 };
 use super::experiment::{markdown_table, ControllerId, Experiment, ResultRow};
 use super::stage::ControlStage;
-use crate::report::plot::{draw, Panel, PlotError, Series};
+use crate::report::plot::{draw, FigureFormat, Panel, PlotError, Series, Stroke};
 use crate::report::{num, Section};
 
 /// Why the control outputs could not be written.
@@ -128,12 +128,22 @@ fn plot_experiment(
         .iter()
         .map(|r| r.beta.to_degrees())
         .collect();
-    type Column<'a> = (String, &'a [f64], Vec<f64>, Vec<f64>, Vec<f64>);
+    // A run that did not stay up is drawn until it leaves the successful runs' range.
+    let fell = |id: ControllerId| {
+        stage.rows.iter().any(|r| {
+            r.case == "nominal"
+                && r.controller == id
+                && r.experiment == experiment
+                && !r.metrics.stayed_up
+        })
+    };
+    type Column<'a> = (String, bool, &'a [f64], Vec<f64>, Vec<f64>, Vec<f64>);
     let columns: Vec<Column<'_>> = runs
         .iter()
         .map(|(_, id, t)| {
             (
                 id.label().to_owned(),
+                fell(*id),
                 t.time.as_slice(),
                 t.state.iter().map(|x| x[1].to_degrees()).collect(),
                 t.state.iter().map(|x| x[2]).collect(),
@@ -145,12 +155,19 @@ fn plot_experiment(
     let mut beta = Vec::new();
     let mut rate = Vec::new();
     let mut torque = Vec::new();
-    for (name, time, b, r, u) in &columns {
-        beta.push(Series::solid(name.clone(), time, b));
-        rate.push(Series::solid(name.clone(), time, r));
-        torque.push(Series::solid(name.clone(), time, u));
+    // Every law its own colour and pattern, the same in all three panels, so NCTC is not
+    // hidden under NCTC+I.
+    for (i, (name, fell, time, b, r, u)) in columns.iter().enumerate() {
+        let line = |y| {
+            Series::solid(name.clone(), time, y)
+                .stroke(Stroke::nth(i))
+                .off_scale(*fell)
+        };
+        beta.push(line(b));
+        rate.push(line(r));
+        torque.push(line(u));
     }
-    beta.push(Series::dashed("reference", &first.time, &reference));
+    beta.push(Series::solid("reference", &first.time, &reference).stroke(Stroke::Dotted));
     let title = match experiment {
         Experiment::Setpoint => "Setpoint: pendulum from 30° to 0°",
         Experiment::Servo => "Servo: pendulum angle tracks a sine",
@@ -164,9 +181,9 @@ fn plot_experiment(
             series: beta,
         },
         Panel {
-            title: "arm rate α̇ (drift)".into(),
+            title: "arm rate dα/dt (drift)".into(),
             x_label: "t (s)".into(),
-            y_label: "α̇ (rad/s)".into(),
+            y_label: "dα/dt (rad/s)".into(),
             log_y: false,
             series: rate,
         },
@@ -366,6 +383,8 @@ pub struct OutputContext {
     pub producer: Producer,
     /// The plant the experiments ran on.
     pub plant: PlantEntry,
+    /// The image format of the plots.
+    pub figures: FigureFormat,
 }
 
 /// Write the model files, the controller files, `deployment.json` and the plots into `dir`,
@@ -434,13 +453,13 @@ pub fn write_control_outputs(
         stage,
         Experiment::Setpoint,
         unit,
-        &dir.join("control_setpoint.png"),
+        &dir.join(context.figures.file("control_setpoint")),
     )?;
     plot_experiment(
         stage,
         Experiment::Servo,
         unit,
-        &dir.join("control_servo.png"),
+        &dir.join(context.figures.file("control_servo")),
     )?;
 
     let mut s = Section::new("Control: NCTC against PD and LQR");
@@ -650,11 +669,11 @@ pub fn write_control_outputs(
          Stage time {elapsed_s:.1} s."
     ));
     s.figure(
-        "control_setpoint.png",
+        context.figures.file("control_setpoint"),
         "Setpoint from 30°: pendulum angle, arm rate and torque of every controller (nominal plant).",
     );
     s.figure(
-        "control_servo.png",
+        context.figures.file("control_servo"),
         "Servo: pendulum angle against the sine reference, arm rate and torque (nominal plant).",
     );
     Ok(s)

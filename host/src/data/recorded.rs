@@ -16,7 +16,7 @@
 
 use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use super::candump::{read_log, CandumpError};
@@ -25,7 +25,7 @@ use super::{DerivativeFilter, InputUnit, Trajectory};
 use crate::can::dbc::DbcError;
 
 /// The log format.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum RecordedFormat {
     /// The documented CSV format (`crate::data::csv_file`).
@@ -35,7 +35,7 @@ pub enum RecordedFormat {
 }
 
 /// When to derive rates and accelerations from a CSV's angles.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum DeriveConfig {
     /// Only for missing columns.
@@ -46,7 +46,7 @@ pub enum DeriveConfig {
 }
 
 /// The `[data.recorded]` table.
-#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RecordedConfig {
     /// The log format.
