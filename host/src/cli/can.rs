@@ -232,8 +232,8 @@ pub enum CanCommand {
         #[command(flatten)]
         target: Target,
         /// Stop after this many seconds (default: until interrupted).
-        #[arg(long, value_parser = seconds_parser)]
-        seconds: Option<f64>,
+        #[arg(long, alias = "seconds", value_parser = seconds_parser)]
+        duration: Option<f64>,
     },
     /// Write every frame on the bus in candump -L format, line by line.
     ///
@@ -246,8 +246,8 @@ pub enum CanCommand {
         #[arg(long, short)]
         out: PathBuf,
         /// Stop after this many seconds (default: until interrupted).
-        #[arg(long, value_parser = seconds_parser)]
-        seconds: Option<f64>,
+        #[arg(long, alias = "seconds", value_parser = seconds_parser)]
+        duration: Option<f64>,
     },
     /// Run the plant model as a bus node: publish the sensor state, apply the torque.
     Plant {
@@ -365,7 +365,14 @@ fn role_of(path: &Path, file: &[u8], asked: Option<ModelRole>) -> Result<ModelRo
             .and_then(|view| match view.header.name {
                 // The identified model a predictor runs, as `neurocan train` names it.
                 "identifier_upright" | "identifier" => Some(ModelRole::PlantModel),
-                name => ModelRole::NETS.into_iter().find(|r| r.name() == name),
+                // `n_u`, `n_cr` as `neurocan train` names them, `n_u-linear`, `n_cr-linear`
+                // as `neurocan nets` does.
+                name => ModelRole::NETS.into_iter().find(|r| {
+                    name == r.name()
+                        || name
+                            .strip_prefix(r.name())
+                            .is_some_and(|rest| rest.starts_with('-'))
+                }),
             }),
         // A damaged file: the node says why; the role must be given.
         Err(_) => None,
@@ -460,12 +467,12 @@ fn print_latency(run: &PlantRun) {
 
 fn listen(
     link: &mut impl CanLink,
-    seconds: Option<f64>,
+    duration: Option<f64>,
     mut each: impl FnMut(Duration, &neurocan_shared::can::RawFrame) -> Result<()>,
 ) -> Result<()> {
     let start = Instant::now();
     loop {
-        if seconds.is_some_and(|s| start.elapsed().as_secs_f64() >= s) {
+        if duration.is_some_and(|s| start.elapsed().as_secs_f64() >= s) {
             return Ok(());
         }
         if let Some(frame) = link.recv(Duration::from_millis(100))? {
@@ -576,9 +583,9 @@ pub fn run(command: CanCommand) -> Result<()> {
                 }
             }
         }
-        CanCommand::Monitor { target, seconds } => {
+        CanCommand::Monitor { target, duration } => {
             let mut link = SocketLink::open(&target.interface)?;
-            listen(&mut link, seconds, |t, frame| {
+            listen(&mut link, duration, |t, frame| {
                 println!("{:10.6} {}", t.as_secs_f64(), tools::describe(frame));
                 Ok(())
             })?;
@@ -586,7 +593,7 @@ pub fn run(command: CanCommand) -> Result<()> {
         CanCommand::Record {
             target,
             out,
-            seconds,
+            duration,
         } => {
             let mut link = SocketLink::open(&target.interface)?;
             // Written as it arrives, not through temp-file-and-rename: a recording runs until
@@ -596,7 +603,7 @@ pub fn run(command: CanCommand) -> Result<()> {
             let epoch = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .unwrap_or_default();
-            listen(&mut link, seconds, |t, frame| {
+            listen(&mut link, duration, |t, frame| {
                 writeln!(
                     file,
                     "{}",
@@ -907,4 +914,44 @@ fn rust_module(dir: &Path, deployment: &Deployment, plant: &Plant) -> Result<Str
     }
     let _ = writeln!(out, "];");
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use neurocan_shared::plant::furuta::THESIS_LAB;
+    use neurocan_shared::plant::FurutaPendulum;
+
+    #[test]
+    fn an_uploaded_net_must_be_the_role_it_is_sent_as() {
+        let plant = FurutaPendulum::new(THESIS_LAB).unwrap();
+        let (n_u, n_cr) = crate::can::nets::linear_inverse_nets(&plant, "thesis-lab");
+        let (n_u, n_cr) = (n_u.to_bytes().unwrap(), n_cr.to_bytes().unwrap());
+        let path = Path::new("n_u.ncan");
+        // The role follows from the file.
+        assert_eq!(
+            role_of(path, &n_u, None).unwrap(),
+            ModelRole::InverseDynamics
+        );
+        assert_eq!(
+            role_of(Path::new("n_cr.ncan"), &n_cr, None).unwrap(),
+            ModelRole::ComputedReference
+        );
+        // The two nets swapped: refused, naming what the file is.
+        let err = role_of(path, &n_u, Some(ModelRole::ComputedReference))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("n_u.ncan") && err.contains(ModelRole::InverseDynamics.name()),
+            "{err}"
+        );
+        // A damaged file: the role must be given.
+        let mut bad = n_u.clone();
+        bad[0] ^= 0xff;
+        assert!(role_of(path, &bad, None).is_err());
+        assert_eq!(
+            role_of(path, &bad, Some(ModelRole::InverseDynamics)).unwrap(),
+            ModelRole::InverseDynamics
+        );
+    }
 }

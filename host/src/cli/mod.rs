@@ -69,3 +69,39 @@ pub fn run() -> anyhow::Result<()> {
         }
     }
 }
+
+/// The one line `neurocan` prints for an error: the message, then each cause the message
+/// does not already say (`path: cannot read: No such file or directory`). Many of the
+/// product's errors name their source in their own message (`{path}: {source}`), so joining
+/// the whole chain would print the OS error twice.
+pub fn error_line(error: &anyhow::Error) -> String {
+    let mut line = error.to_string();
+    for cause in error.chain().skip(1) {
+        let cause = cause.to_string();
+        if !line.contains(&cause) {
+            line.push_str(": ");
+            line.push_str(&cause);
+        }
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_os_error_is_printed_once() {
+        let missing = std::fs::read("/nonexistent/neurocan").unwrap_err();
+        let os = missing.to_string();
+        let error = anyhow::Error::new(crate::pipeline::PipelineError::Io {
+            path: "/nonexistent/neurocan".into(),
+            source: missing,
+        });
+        let line = error_line(&error);
+        assert_eq!(line.matches(&os).count(), 1, "{line}");
+        // A context that does not repeat its cause keeps it.
+        let error = anyhow::Error::new(std::io::Error::other("disk full")).context("out/a.ncan");
+        assert_eq!(error_line(&error), "out/a.ncan: disk full");
+    }
+}

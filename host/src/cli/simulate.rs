@@ -38,7 +38,7 @@ pub struct SimulateArgs {
     #[arg(long, default_value_t = 10)]
     pub substeps: u32,
     /// Output CSV.
-    #[arg(long)]
+    #[arg(short, long)]
     pub out: PathBuf,
     /// Round the angles to an encoder of this many counts per revolution.
     #[arg(long)]

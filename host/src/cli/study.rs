@@ -14,7 +14,7 @@ pub struct StudyArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Output folder; `study.md` and the variants' folders go there.
-    #[arg(long, default_value = "out")]
+    #[arg(short, long, default_value = "out")]
     pub out: PathBuf,
     /// Seeds per optimiser/initialisation pair (first-order study).
     #[arg(long, default_value_t = 5)]

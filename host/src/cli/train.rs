@@ -14,7 +14,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Output folder (default: the config's `output_dir`, normally `out`).
-    #[arg(long)]
+    #[arg(short, long)]
     pub out: Option<PathBuf>,
     /// Override the config's seed.
     #[arg(long)]
