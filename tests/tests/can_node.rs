@@ -462,13 +462,13 @@ fn watchdog_zeroes_the_torque_within_its_bound() {
         })
         .unwrap()
         .0;
+    // Over threads and the wall clock only "not before its bound" can be asserted: how late
+    // the trip comes depends on the scheduler. The exact bound (within one poll of
+    // `watchdog_us`) is checked on a simulated clock:
+    // `host::can::lockstep::tests::the_node_watchdog_trips_exactly_after_its_bound`.
     let gap = zero - last_sensor;
     let bound = Duration::from_micros(cfg.watchdog_us());
     assert!(gap > bound, "tripped early: {gap:?}");
-    assert!(
-        gap < bound + Duration::from_millis(50),
-        "tripped late: {gap:?}"
-    );
     // Re-arming clears the fault.
     let node = spawn_node(bus.endpoint(), cfg).unwrap();
     let status = tools::mode(&mut host, node_id(), ModeCommand::Arm).unwrap();
@@ -522,8 +522,9 @@ fn bus_off_faults_the_loop_until_re_armed() {
     let mut host = bus.endpoint();
     tools::mode(&mut host, node_id(), ModeCommand::Arm).unwrap();
     tools::mode(&mut host, node_id(), ModeCommand::Run(ControllerId::Pd)).unwrap();
-    bus.bus_off(index, Duration::from_millis(30));
-    std::thread::sleep(Duration::from_millis(60));
+    // Long enough that the node thread polls during it even on a loaded machine.
+    bus.bus_off(index, Duration::from_millis(200));
+    std::thread::sleep(Duration::from_millis(260));
     // Telemetry from before the bus-off may still be queued: read past it.
     while host.recv(Duration::ZERO).unwrap().is_some() {}
     let report = tools::status(&mut host, node_id(), Duration::from_secs(1)).unwrap();
