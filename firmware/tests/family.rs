@@ -46,6 +46,8 @@ fn file(kind: NetworkKind, layers: Vec<Layer>, params: &[f32], weights: Vec<f32>
             inputs
         ],
         params: params.to_vec(),
+        input_signals: String::new(),
+        output_signals: String::new(),
         weights,
     }
 }

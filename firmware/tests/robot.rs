@@ -156,6 +156,8 @@ fn discrete_file(w: f32) -> ModelFile {
         ],
         envelope: vec![Interval { min: 0.0, max: 1.0 }],
         params: vec![0.0, 1.0, 25.0, 6.25, 6.9],
+        input_signals: String::new(),
+        output_signals: String::new(),
         weights,
     }
 }

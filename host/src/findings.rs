@@ -50,10 +50,7 @@ fn nominal(rows: &[ResultRow], experiment: Experiment) -> Vec<&ResultRow> {
 }
 
 /// The best of the thesis' laws: of those that stayed up, the lowest `score`.
-fn best_by(
-    rows: &[&ResultRow],
-    score: impl Fn(&ResultRow) -> f64,
-) -> Option<(ControllerId, f64)> {
+fn best_by(rows: &[&ResultRow], score: impl Fn(&ResultRow) -> f64) -> Option<(ControllerId, f64)> {
     rows.iter()
         .filter(|r| r.metrics.stayed_up)
         .map(|r| (r.controller, score(r)))
@@ -153,7 +150,11 @@ fn identification_findings(ctx: &Context) -> Vec<Finding> {
         thesis: "The minimum of the objective function increases after each training cycle \
                  (each cycle excites the pendulum further).",
         criterion: "the kept training loss never falls from one cycle to the next".into(),
-        this_run: losses.iter().map(|l| num(*l)).collect::<Vec<_>>().join(" → "),
+        this_run: losses
+            .iter()
+            .map(|l| num(*l))
+            .collect::<Vec<_>>()
+            .join(" → "),
         agrees: (losses.len() > 1).then_some(rising),
     }];
     if let Some(last) = id.cycles.last() {

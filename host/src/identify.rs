@@ -15,7 +15,7 @@
 use nalgebra::{DMatrix, SVector};
 use neurocan_firmware::nn::activation::Exact;
 use neurocan_firmware::nn::Mlp;
-use neurocan_shared::model::{decode, Activation};
+use neurocan_shared::model::{decode, Activation, ModelFile};
 use neurocan_shared::plant::{Dynamics, Integrator};
 use thiserror::Error;
 
@@ -102,18 +102,31 @@ impl FirmwareIdentifier {
         Ok(Self { net, crc: view.crc })
     }
 
-    /// Export `net` to a model file and build the firmware net from those bytes.
+    /// Export `net` to a model file (its signals named: `u` in `input_unit`, the state, the
+    /// accelerations) and build the firmware net from those bytes.
     pub fn from_reference(
         net: &ReferenceMlp,
-        name: &str,
-        provenance: &str,
+        (name, provenance): (&str, &str),
+        input_unit: &str,
     ) -> Result<(Self, Vec<u8>), FirmwareError> {
-        let bytes = net
-            .to_model_file(name, provenance)
+        let bytes = identifier_file(net, name, provenance, input_unit)
             .to_bytes()
             .map_err(|e| FirmwareError::Encode(e.to_string()))?;
         Ok((Self::from_bytes(&bytes)?, bytes))
     }
+}
+
+/// An identifier's model file: `q̈ = n(u, α, β, α̇, β̇)` with its signals named, `u` in
+/// `input_unit` (N·m or V).
+pub fn identifier_file(
+    net: &ReferenceMlp,
+    name: &str,
+    provenance: &str,
+    input_unit: &str,
+) -> ModelFile {
+    use neurocan_shared::plant::furuta::{with_state, ACCELERATION_SIGNALS};
+    net.to_model_file(name, provenance)
+        .with_signals(&with_state(("u", input_unit)), &ACCELERATION_SIGNALS)
 }
 
 impl AccelerationModel for FirmwareIdentifier {
@@ -373,7 +386,7 @@ mod tests {
         let t = data::simulate_plant(&plant, &Integrator::DEFAULT, [0.0, 3.0, 0.0, 0.0], &inputs);
         let mut net = new_identifier(40, false);
         initialise(&mut net, &t.identifier_samples(), Init::NguyenWidrow, 2);
-        let (fw, bytes) = FirmwareIdentifier::from_reference(&net, "id", "test").unwrap();
+        let (fw, bytes) = FirmwareIdentifier::from_reference(&net, ("id", "test"), "N·m").unwrap();
         assert_eq!(fw.crc, decode(&bytes).unwrap().crc);
         for k in (0..t.len()).step_by(7) {
             let a = net.accelerations(t.input[k], &t.state(k));

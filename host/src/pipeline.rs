@@ -431,7 +431,9 @@ impl ExperimentConfig {
                 s.paragraph(format!("```toml\n{}```", text));
             }
             Err(e) => {
-                s.paragraph(format!("The configuration could not be written as TOML: {e}."));
+                s.paragraph(format!(
+                    "The configuration could not be written as TOML: {e}."
+                ));
             }
         }
         s
@@ -1048,8 +1050,11 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         let model_file = ctx.out_dir.join(format!("identifier-cycle-{cycle}.ncan"));
         let (firmware, bytes) = FirmwareIdentifier::from_reference(
             &net,
-            &format!("furuta-identifier-cycle-{cycle}"),
-            &provenance(ctx, cycle, &source, &report),
+            (
+                &format!("furuta-identifier-cycle-{cycle}"),
+                &provenance(ctx, cycle, &source, &report),
+            ),
+            ctx.plant.actuation().unit(),
         )?;
         write_file(&model_file, &bytes)?;
         if let Some(reason) = report.diverged() {
@@ -1095,7 +1100,14 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
     // `identifier.ncan` is the last cycle's file, byte for byte: the same CRC as its row.
     let model_bytes = match cycles.last() {
         Some(c) => std::fs::read(&c.model_file).map_err(io(&c.model_file))?,
-        None => FirmwareIdentifier::from_reference(&last, "furuta-identifier", "no cycle ran")?.1,
+        None => {
+            FirmwareIdentifier::from_reference(
+                &last,
+                ("furuta-identifier", "no cycle ran"),
+                ctx.plant.actuation().unit(),
+            )?
+            .1
+        }
     };
     let model_path = ctx.out_dir.join("identifier.ncan");
     write_file(&model_path, &model_bytes)?;
@@ -1570,7 +1582,14 @@ mod tests {
                 .and_then(|t| t.split("```").next())
                 .unwrap_or_else(|| panic!("{name}: no TOML block in {body}"));
             let again = ExperimentConfig::parse(text, name, &config.base_dir).unwrap();
-            assert_eq!(again, ExperimentConfig { origin: name.into(), ..config }, "{name}");
+            assert_eq!(
+                again,
+                ExperimentConfig {
+                    origin: name.into(),
+                    ..config
+                },
+                "{name}"
+            );
         }
     }
 

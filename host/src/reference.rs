@@ -259,6 +259,8 @@ impl ReferenceMlp {
             output_denorm: self.output_denorm.iter().map(Scaling::to_affine).collect(),
             envelope: self.envelope.iter().copied().map(interval).collect(),
             params: Vec::new(),
+            input_signals: String::new(),
+            output_signals: String::new(),
             weights: self.parameters().iter().map(|&w| w as f32).collect(),
         }
     }

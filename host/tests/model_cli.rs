@@ -44,7 +44,8 @@ fn model() -> ModelFile {
         },
         Interval { min: 0.0, max: 1.0 },
     ];
-    m
+    // The first input and the output named; the second input dimensionless.
+    m.with_signals(&[("x", "m"), ("gain", "")], &[("force", "N")])
 }
 
 fn write_model(dir: &Path) -> (PathBuf, Vec<u8>) {
@@ -85,15 +86,22 @@ fn inspect_prints_header_sizes_envelope_provenance_and_crc() {
     for line in [
         "name:        cli-test".to_owned(),
         "kind:        mlp".to_owned(),
-        "format:      version 1".to_owned(),
+        format!(
+            "format:      version {}",
+            neurocan_shared::model::FORMAT_VERSION
+        ),
         format!("size:        {} bytes, 16 weights", bytes.len()),
         format!("crc:         {crc:#010x} (ok)"),
         "weights:     min -1.000000e0 max +8.750000e-1".to_owned(),
         "layer 0:     2 -> 4 tanh +bias".to_owned(),
         "layer 1:     4 -> 1 linear (no bias)".to_owned(),
-        "input 1:     offset +5.000000e-1 scale 2.000000e0  envelope [+0.000000e0, +1.000000e0]"
+        "input 0:     offset +0.000000e0 scale 1.000000e0  envelope [-1.500000e0, +1.500000e0] \
+         x (m)"
             .to_owned(),
-        "output 0:    offset +0.000000e0 scale 1.000000e0".to_owned(),
+        "input 1:     offset +5.000000e-1 scale 2.000000e0  envelope [+0.000000e0, +1.000000e0] \
+         gain"
+            .to_owned(),
+        "output 0:    offset +0.000000e0 scale 1.000000e0 force (N)".to_owned(),
         "provenance:  plant: furuta".to_owned(),
         "             data: cli test".to_owned(),
     ] {

@@ -46,6 +46,8 @@ fn file(kind: NetworkKind, layers: Vec<Layer>, params: Vec<f32>, weights: Vec<f3
             inputs
         ],
         params,
+        input_signals: String::new(),
+        output_signals: String::new(),
         weights,
     }
 }

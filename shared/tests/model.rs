@@ -3,7 +3,8 @@
 
 use neurocan_shared::model::{
     decode, encode, Activation, Affine, DecodeError, EncodeError, Field, Interval, Layer,
-    ModelFile, ModelFileError, NetworkKind, FILE_CRC, FORMAT_VERSION, MAX_FILE_LEN, PREFIX_LEN,
+    ModelFile, ModelFileError, NetworkKind, Signal, SignalList, FILE_CRC, FORMAT_VERSION,
+    MAX_FILE_LEN, MAX_SIGNAL_TEXT, PREFIX_LEN,
 };
 
 /// The fixture: a 2-3-1 tanh MLP with output bias, non-trivial normalisation and envelope,
@@ -53,6 +54,9 @@ fn small_model() -> ModelFile {
             },
         ],
         params: vec![],
+        // Input `a` in metres, `b` dimensionless; output `y` in volts.
+        input_signals: "a:m,b".to_owned(),
+        output_signals: "y:V".to_owned(),
         weights: vec![
             0.5, -0.25, 1.0, 0.75, -1.5, 0.125, // W1, 3 x 2 row-major
             0.0, 0.25, -0.5, // b1
@@ -65,10 +69,10 @@ fn small_model() -> ModelFile {
 /// `small_model()` as a file, field by field. Written out by hand from the layout in the
 /// module doc of `neurocan_shared::model`; the CRC was checked with Python's `zlib.crc32`.
 #[rustfmt::skip]
-const GOLDEN: [u8; 142] = [
+const GOLDEN: [u8; 152] = [
     b'N', b'C', b'A', b'N',             // magic
-    0x01, 0x00,                         // format version 1, u16 LE
-    142, 0, 0, 0,                       // total length, u32 LE
+    0x02, 0x00,                         // format version 2, u16 LE
+    152, 0, 0, 0,                       // total length, u32 LE
     // postcard(ModelHeader)
     0x00,                               // kind: Mlp (tag 0)
     12, b'g', b'o', b'l', b'd', b'e', b'n', b'-', b'2', b'-', b'3', b'-', b'1', // name
@@ -85,6 +89,8 @@ const GOLDEN: [u8; 142] = [
     0x00, 0x00, 0x80, 0xbf,  0x00, 0x00, 0x40, 0x40, //   [-1, 3]
     0x00, 0x00, 0xc0, 0xc0,  0x00, 0x00, 0x00, 0x40, //   [-6, 2]
     0,                                  // no params
+    5, b'a', b':', b'm', b',', b'b',    // input signals "a:m,b"
+    3, b'y', b':', b'V',                // output signals "y:V"
     // postcard(seq<f32>) of the weights
     13,
     0x00, 0x00, 0x00, 0x3f,  0x00, 0x00, 0x80, 0xbe,  0x00, 0x00, 0x80, 0x3f, // W1
@@ -92,7 +98,7 @@ const GOLDEN: [u8; 142] = [
     0x00, 0x00, 0x00, 0x00,  0x00, 0x00, 0x80, 0x3e,  0x00, 0x00, 0x00, 0xbf, // b1
     0x00, 0x00, 0x80, 0x3f,  0x00, 0x00, 0x00, 0xc0,  0x00, 0x00, 0x00, 0x3f, // W2
     0x00, 0x00, 0x80, 0x3d,                                                 // b2
-    0x7f, 0x86, 0x68, 0x4d,             // CRC-32/ISO-HDLC 0x4d68867f, LE
+    0x53, 0xbd, 0xde, 0x78,             // CRC-32/ISO-HDLC 0x78debd53, LE
 ];
 
 /// Bit patterns, so that `-0.0 != 0.0` and a changed NaN payload would show.
@@ -143,7 +149,22 @@ fn emit_matches_golden_bytes() {
 fn parse_of_golden_bytes_is_the_fixture() {
     assert_eq!(ModelFile::from_bytes(&GOLDEN).unwrap(), small_model());
     let view = decode(&GOLDEN).unwrap();
-    assert_eq!(view.crc, 0x4d68_867f);
+    assert_eq!(view.crc, 0x78de_bd53);
+    let inputs: Vec<_> = view.header.input_signals.iter().collect();
+    assert_eq!(
+        inputs,
+        [
+            Signal {
+                name: "a",
+                unit: "m"
+            },
+            Signal {
+                name: "b",
+                unit: ""
+            }
+        ]
+    );
+    assert_eq!(view.header.output_signals.len(), 1);
     assert_eq!(view.header.inputs(), 2);
     assert_eq!(view.header.outputs(), 1);
     assert_eq!(view.header.parameter_count(), 13);
@@ -163,10 +184,10 @@ fn version_is_written_from_the_one_constant() {
 fn encode_reports_a_small_buffer_and_a_too_large_model() {
     let model = small_model();
     let header = model.header().unwrap();
-    let mut out = [0u8; 141];
+    let mut out = [0u8; 151];
     assert_eq!(
         encode(&header, &model.weights, &mut out),
-        Err(EncodeError::BufferTooSmall { needed: 142 })
+        Err(EncodeError::BufferTooSmall { needed: 152 })
     );
     // 16 inputs x 600 hidden units (with biases) and 1 output: 10,800 weights, over 32 KiB.
     let big = ModelFile::mlp(
@@ -371,7 +392,7 @@ fn every_single_bit_flip_is_rejected_with_the_right_error() {
             }
         }
     }
-    assert_eq!(counts, [32, 16, 32, (142 - 10) * 8]);
+    assert_eq!(counts, [32, 16, 32, (152 - 10) * 8]);
 }
 
 #[test]
@@ -400,18 +421,25 @@ fn trailing_bytes_and_foreign_files_are_rejected() {
     assert_eq!(
         decode(&long),
         Err(DecodeError::BadLength {
-            declared: 142,
-            available: 143
+            declared: 152,
+            available: 153
         })
     );
     assert_eq!(decode(b"hello\n"), Err(DecodeError::BadMagic));
     assert_eq!(decode(b"{\"kind\": \"mlp\"}"), Err(DecodeError::BadMagic));
-    let mut future = GOLDEN;
-    future[4] = 2;
-    assert_eq!(
-        decode(&future),
-        Err(DecodeError::UnsupportedVersion { found: 2 })
-    );
+    // A later version, and the earlier one: a version-1 file has no signal lists, so this
+    // build refuses it by its version (re-export it: `model export --json` of an old build,
+    // `model import` here).
+    for version in [3, 1] {
+        let mut other = GOLDEN;
+        other[4] = version;
+        assert_eq!(
+            decode(&other),
+            Err(DecodeError::UnsupportedVersion {
+                found: u16::from(version)
+            })
+        );
+    }
 }
 
 #[test]
@@ -694,7 +722,7 @@ fn json_that_makes_an_invalid_model_is_refused_with_the_decoder_error() {
         model.to_bytes().unwrap_err().to_string(),
         "invalid model: input normalisation entry 1 is not finite or has zero scale"
     );
-    let json = json_with("\"format_version\": 1", "\"format_version\": 7");
+    let json = json_with("\"format_version\": 2", "\"format_version\": 7");
     let model = ModelFile::from_json(&json).unwrap();
     assert_eq!(model.to_bytes(), Err(ModelFileError::UnsupportedVersion(7)));
 }
@@ -777,4 +805,83 @@ fn unknown_fields_inside_nested_objects_are_refused() {
             "{error}"
         );
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// Signal names and units
+
+#[test]
+fn signal_lists_name_every_signal_or_none_and_keep_their_rules() {
+    let model = |inputs: &str, outputs: &str| ModelFile {
+        input_signals: inputs.to_owned(),
+        output_signals: outputs.to_owned(),
+        ..small_model()
+    };
+    // None named is valid, and so is every one.
+    assert!(model("", "").to_bytes().is_ok());
+    assert!(model("a:m,b", "").to_bytes().is_ok());
+    // Three names for two inputs: refused by the encoder, and by the decoder too.
+    let three = model("a,b,c", "y");
+    let refused = |m: &ModelFile| match m.to_bytes() {
+        Err(ModelFileError::Encode(EncodeError::Invalid(e))) => e,
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(
+        refused(&three),
+        DecodeError::ShapeMismatch {
+            field: Field::InputSignals,
+            expected: 2,
+            found: 3
+        }
+    );
+    assert_eq!(
+        decode(&unchecked_file(&three)).unwrap_err(),
+        refused(&three)
+    );
+    // An empty name, a unit with a colon, a control character, an overlong name.
+    let long = "x".repeat(MAX_SIGNAL_TEXT + 1);
+    for (inputs, index) in [
+        (",b".to_owned(), 0),
+        ("a,b:m:s".to_owned(), 1),
+        ("a,b\n".to_owned(), 1),
+        (format!("a,{long}"), 1),
+    ] {
+        let bad = model(&inputs, "");
+        assert_eq!(
+            decode(&unchecked_file(&bad)).unwrap_err(),
+            DecodeError::BadSignal {
+                field: Field::InputSignals,
+                index
+            },
+            "{inputs:?}"
+        );
+    }
+    assert!(SignalList("").is_empty() && SignalList("").iter().next().is_none());
+}
+
+#[test]
+fn a_version_1_json_export_imports_as_version_2() {
+    // Version 1's JSON is version 2's without signals.
+    let mut json: serde_json::Value = serde_json::from_str(&small_model().to_json()).unwrap();
+    let object = json.as_object_mut().unwrap();
+    object.remove("input_signals");
+    object.remove("output_signals");
+    object.insert("format_version".into(), 1.into());
+    let imported = ModelFile::from_json(&json.to_string()).unwrap();
+    let bytes = imported.to_bytes().unwrap();
+    assert_eq!(u16::from_le_bytes([bytes[4], bytes[5]]), FORMAT_VERSION);
+    assert!(decode(&bytes).unwrap().header.input_signals.is_empty());
+    // A version this build does not know is refused, naming it.
+    object_version(&mut json, 7);
+    let err = ModelFile::from_json(&json.to_string())
+        .unwrap()
+        .to_bytes()
+        .unwrap_err();
+    assert_eq!(err, ModelFileError::UnsupportedVersion(7));
+}
+
+fn object_version(json: &mut serde_json::Value, version: u16) {
+    json.as_object_mut()
+        .unwrap()
+        .insert("format_version".into(), version.into());
 }

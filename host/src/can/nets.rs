@@ -10,7 +10,7 @@
 //! They are not the trained nets of the experiment.
 
 use neurocan_shared::model::{Activation, Interval, ModelFile};
-use neurocan_shared::plant::Dynamics;
+use neurocan_shared::plant::{Dynamics, FurutaPendulum};
 
 /// Hidden units of the NCTC nets.
 pub const HIDDEN: usize = 20;
@@ -66,7 +66,7 @@ fn linear_net(
 
 /// `(n_u, n_cr)` for `plant`: `n_u(α̈_w, x) = (α̈_w − a_α·x) / b_α` and
 /// `n_cr(a, x) = (b_α / b_β)(a − a_β·x) + a_α·x`.
-pub fn linear_inverse_nets<D: Dynamics<4>>(plant: &D, plant_name: &str) -> (ModelFile, ModelFile) {
+pub fn linear_inverse_nets(plant: &FurutaPendulum, plant_name: &str) -> (ModelFile, ModelFile) {
     let (a, b) = linearise(plant);
     let (ba, bb) = (a[4], b[4]);
     let n_u = [1.0 / ba, -a[0] / ba, -a[1] / ba, -a[2] / ba, -a[3] / ba];
@@ -82,13 +82,17 @@ pub fn linear_inverse_nets<D: Dynamics<4>>(plant: &D, plant_name: &str) -> (Mode
     let provenance = |what: &str| {
         format!("{what} of the {plant_name} plant linearised about upright (not trained); neurocan can nets")
     };
+    let (n_u_signals, n_cr_signals) =
+        crate::control::stage::inverse_net_signals(plant.actuation().unit());
     (
-        linear_net("n_u-linear", provenance("inverse dynamics"), n_u, envelope),
+        linear_net("n_u-linear", provenance("inverse dynamics"), n_u, envelope)
+            .with_signals(&n_u_signals.0, &n_u_signals.1),
         linear_net(
             "n_cr-linear",
             provenance("computed reference"),
             n_cr,
             envelope,
-        ),
+        )
+        .with_signals(&n_cr_signals.0, &n_cr_signals.1),
     )
 }

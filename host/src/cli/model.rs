@@ -209,18 +209,34 @@ pub fn describe(view: &neurocan_shared::model::ModelView<'_>, len: usize) -> Str
             if l.bias { " +bias" } else { " (no bias)" }
         );
     }
+    // `beta (rad)` after the index when the file names its signals.
+    let named = |list: neurocan_shared::model::SignalList<'_>, i: usize| {
+        list.iter().nth(i).map_or(String::new(), |sig| {
+            if sig.unit.is_empty() {
+                format!(" {}", sig.name)
+            } else {
+                format!(" {} ({})", sig.name, sig.unit)
+            }
+        })
+    };
     for (i, (n, r)) in h.input_norm.iter().zip(&h.envelope).enumerate() {
         let _ = writeln!(
             s,
-            "input {i}:     offset {:+.6e} scale {:.6e}  envelope [{:+.6e}, {:+.6e}]",
-            n.offset, n.scale, r.min, r.max
+            "input {i}:     offset {:+.6e} scale {:.6e}  envelope [{:+.6e}, {:+.6e}]{}",
+            n.offset,
+            n.scale,
+            r.min,
+            r.max,
+            named(h.input_signals, i)
         );
     }
     for (i, n) in h.output_denorm.iter().enumerate() {
         let _ = writeln!(
             s,
-            "output {i}:    offset {:+.6e} scale {:.6e}",
-            n.offset, n.scale
+            "output {i}:    offset {:+.6e} scale {:.6e}{}",
+            n.offset,
+            n.scale,
+            named(h.output_signals, i)
         );
     }
     let specs = neurocan_shared::model::param_specs(h.kind);

@@ -139,9 +139,19 @@ pub fn bode_plot(
         path,
         &[
             pair("u → β (pendulum): gain", (w, gain()), &log_w, &gain_beta),
-            pair("u → β: phase", (w, "phase (deg)".into()), &log_w, &phase_beta),
+            pair(
+                "u → β: phase",
+                (w, "phase (deg)".into()),
+                &log_w,
+                &phase_beta,
+            ),
             pair("u → α (arm): gain", (w, gain()), &log_w, &gain_alpha),
-            pair("u → α: phase", (w, "phase (deg)".into()), &log_w, &phase_alpha),
+            pair(
+                "u → α: phase",
+                (w, "phase (deg)".into()),
+                &log_w,
+                &phase_alpha,
+            ),
         ],
         900,
         300,
@@ -216,7 +226,8 @@ pub fn step_plot(
     let time = "t (s)";
     let reference = vec![STEP_ARM_RAD.to_degrees(); steps];
     let mut arm = pair("arm angle α", (time, "α (deg)".into()), &t, &alpha);
-    arm.series.push(Series::solid("step", &t, &reference).stroke(crate::report::plot::Stroke::Dotted));
+    arm.series
+        .push(Series::solid("step", &t, &reference).stroke(crate::report::plot::Stroke::Dotted));
     draw(
         Path::new(path),
         &[

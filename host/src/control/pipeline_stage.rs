@@ -203,9 +203,11 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         .map(|m| region_error(&m, &truth, &region, 2000, 1));
     bar.inc(1);
     bar.set_message("inverse nets, design, experiments");
-    let upright_file = upright.net.to_model_file(
+    let upright_file = crate::identify::identifier_file(
+        &upright.net,
         "identifier_upright",
         "identifier around upright: short open-loop records from near-upright states, LM",
+        plant.actuation().unit(),
     );
     let stage = run_stage(
         &upright_model,

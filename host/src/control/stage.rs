@@ -293,6 +293,20 @@ fn diag(w: [f64; 4]) -> SMatrix<f64, 4, 4> {
     SMatrix::from_diagonal(&SVector::from(w))
 }
 
+/// The inputs and output of `n_u` (`(α̈_w, state) → u`, `u` in `input_unit`) and of `n_CR`
+/// (`(β̈_w, state) → α̈_w`), as their model files name them.
+pub type NetSignals<'a> = ([(&'a str, &'a str); 5], [(&'a str, &'a str); 1]);
+
+/// See [`NetSignals`].
+pub fn inverse_net_signals(input_unit: &str) -> (NetSignals<'_>, NetSignals<'_>) {
+    use neurocan_shared::plant::furuta::{with_state, ACCELERATION_SIGNALS};
+    let [alpha_acc, beta_acc] = ACCELERATION_SIGNALS;
+    (
+        (with_state(alpha_acc), [("u", input_unit)]),
+        (with_state(beta_acc), [alpha_acc]),
+    )
+}
+
 /// Run the stage. `identified` is the identification model, `envelope` its training
 /// envelope on `[u, α, β, α̇, β̇]` if known; `plant` is the plant the experiments run on
 /// (its parameters and actuation).
@@ -362,16 +376,23 @@ pub fn run_stage(
             settings.samples
         )
     };
-    let n_u_file = n_u_training.net.to_model_file(
-        "n_u",
-        &provenance("inverse dynamics u = n_u(alpha_acc, alpha, beta, alpha_rate, beta_rate)"),
-    );
-    let n_cr_file = n_cr_training.net.to_model_file(
-        "n_cr",
-        &provenance(
-            "computed reference alpha_acc = n_cr(beta_acc, alpha, beta, alpha_rate, beta_rate)",
-        ),
-    );
+    let (n_u_signals, n_cr_signals) = inverse_net_signals(plant.actuation().unit());
+    let n_u_file = n_u_training
+        .net
+        .to_model_file(
+            "n_u",
+            &provenance("inverse dynamics u = n_u(alpha_acc, alpha, beta, alpha_rate, beta_rate)"),
+        )
+        .with_signals(&n_u_signals.0, &n_u_signals.1);
+    let n_cr_file = n_cr_training
+        .net
+        .to_model_file(
+            "n_cr",
+            &provenance(
+                "computed reference alpha_acc = n_cr(beta_acc, alpha, beta, alpha_rate, beta_rate)",
+            ),
+        )
+        .with_signals(&n_cr_signals.0, &n_cr_signals.1);
     let n_u = to_firmware("n_u", &n_u_file)?;
     let n_cr = to_firmware("n_CR", &n_cr_file)?;
     let limits = NctcLimits {

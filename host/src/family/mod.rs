@@ -134,6 +134,8 @@ pub(crate) fn identity_file(
             inputs
         ],
         params: params.to_vec(),
+        input_signals: String::new(),
+        output_signals: String::new(),
         weights,
     }
 }

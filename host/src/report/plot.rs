@@ -124,7 +124,15 @@ pub const COLOURS: [RGBColor; 6] = [
 
 /// The image format of a line chart, from its file name: `.svg` is SVG, anything else PNG.
 #[derive(
-    Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum, serde::Deserialize, serde::Serialize,
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    clap::ValueEnum,
+    serde::Deserialize,
+    serde::Serialize,
 )]
 #[serde(rename_all = "lowercase")]
 pub enum FigureFormat {
@@ -334,7 +342,9 @@ fn draw_panel<DB: DrawingBackend>(
                 let (points, gone) = visible_points(s, panel.log_y, (y0, y1));
                 left.push(gone);
                 match s.stroke {
-                    Stroke::Solid => chart.draw_series(LineSeries::new(points, style)).map(|_| ()),
+                    Stroke::Solid => chart
+                        .draw_series(LineSeries::new(points, style))
+                        .map(|_| ()),
                     Stroke::Dashed => chart
                         .draw_series(DashedLineSeries::new(points, 8, 5, style))
                         .map(|_| ()),
@@ -633,7 +643,10 @@ mod tests {
         };
         let (_, (y0, y1)) = range(&panel);
         // The sine's range, padded by 5 % of its span: nothing of x² beyond it.
-        assert!(y0 < -0.99 && y0 > -1.2 && y1 > 0.99 && y1 < 1.2, "{y0}..{y1}");
+        assert!(
+            y0 < -0.99 && y0 > -1.2 && y1 > 0.99 && y1 < 1.2,
+            "{y0}..{y1}"
+        );
         let (points, gone) = visible_points(&panel.series[1], false, (y0, y1));
         assert!(gone);
         // 0², 1² are inside ±1.1, 2² = 4 is not.

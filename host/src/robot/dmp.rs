@@ -251,6 +251,8 @@ impl LearnedPrimitive {
                 .collect(),
             envelope,
             params,
+            input_signals: String::new(),
+            output_signals: String::new(),
             weights,
         }
     }

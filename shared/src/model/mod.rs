@@ -26,6 +26,13 @@
 //! echo state network is input, reservoir and read-out layers; a SOM is one layer of
 //! prototypes. Kind-specific scalars (leak rate, grid size, …) go in [`ModelHeader::params`].
 //!
+//! # Signals
+//!
+//! Version 2 added the last two header fields: the name and unit of every input and output
+//! ([`SignalList`], `u:N·m,alpha:rad,…`), or none. `neurocan train` names the identifiers'
+//! and the NCTC nets' signals; a version-1 file is refused by its version, and its JSON
+//! export imports unchanged as version 2 (`neurocan model import`).
+//!
 //! # Contract
 //!
 //! [`decode`] never panics and never allocates, whatever the bytes. If it returns `Ok`, the
@@ -62,7 +69,7 @@ pub use kinds::{param_specs, KindError, ParamRange, ParamSpec};
 /// The first four bytes of every model file.
 pub const MAGIC: [u8; 4] = *b"NCAN";
 /// The model file format version this build reads and writes. The one place it is defined.
-pub const FORMAT_VERSION: u16 = 1;
+pub const FORMAT_VERSION: u16 = 2;
 /// Bytes before the postcard body: magic, version and total length.
 pub const PREFIX_LEN: usize = 10;
 /// Bytes of the trailing CRC.
@@ -74,6 +81,8 @@ pub const MAX_IO: usize = 64;
 pub const MAX_LAYERS: usize = 4;
 /// Largest number of kind-specific scalar parameters.
 pub const MAX_PARAMS: usize = 8;
+/// Longest signal name or unit, in bytes of UTF-8.
+pub const MAX_SIGNAL_TEXT: usize = 24;
 /// Largest model file accepted, in bytes. Bounds the firmware's transfer buffers.
 pub const MAX_FILE_LEN: usize = 32 * 1024;
 
@@ -236,6 +245,69 @@ impl Interval {
     }
 }
 
+/// The name and unit of one signal a net reads or writes: `beta` in `rad`, `u` in `N·m`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Signal<'a> {
+    /// What the signal is.
+    pub name: &'a str,
+    /// Its unit (empty: dimensionless).
+    pub unit: &'a str,
+}
+
+/// The names and units of a net's inputs or outputs, as the file stores them: one text of
+/// `name:unit` entries joined by `,`, in signal order (`u:N·m,alpha:rad,beta:rad`); a
+/// dimensionless signal is its bare name. The empty text names no signal.
+///
+/// A valid list ([`SignalList::is_valid`]) names every signal or none: a name is 1 to
+/// [`MAX_SIGNAL_TEXT`] bytes, a unit at most [`MAX_SIGNAL_TEXT`], and neither holds `,`, `:`
+/// or a control character. Read in place, without allocation.
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[serde(transparent)]
+pub struct SignalList<'a>(pub &'a str);
+
+impl<'a> SignalList<'a> {
+    /// The signals in order (none for the empty text).
+    pub fn iter(&self) -> impl Iterator<Item = Signal<'a>> + 'a {
+        let text = self.0;
+        text.split(',')
+            .filter(move |_| !text.is_empty())
+            .map(|entry| match entry.split_once(':') {
+                Some((name, unit)) => Signal { name, unit },
+                None => Signal {
+                    name: entry,
+                    unit: "",
+                },
+            })
+    }
+
+    /// How many signals it names.
+    pub fn len(&self) -> usize {
+        self.iter().count()
+    }
+
+    /// Whether it names none.
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// The index of the first entry that breaks the rules of the type doc, if any.
+    pub fn first_invalid(&self) -> Option<usize> {
+        let clean = |t: &str| !t.chars().any(|c| c.is_control() || c == ':' || c == ',');
+        self.iter().position(|s| {
+            s.name.is_empty()
+                || s.name.len() > MAX_SIGNAL_TEXT
+                || s.unit.len() > MAX_SIGNAL_TEXT
+                || !clean(s.name)
+                || !clean(s.unit)
+        })
+    }
+
+    /// Whether every entry keeps the rules of the type doc.
+    pub fn is_valid(&self) -> bool {
+        self.first_invalid().is_none()
+    }
+}
+
 /// Everything in a model file but the weights. Strings borrow from the file's bytes.
 #[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -256,6 +328,13 @@ pub struct ModelHeader<'a> {
     pub envelope: Vec<Interval, MAX_IO>,
     /// Kind-specific scalars (empty for an MLP).
     pub params: Vec<f32, MAX_PARAMS>,
+    /// Name and unit of each input, in input order; empty when the file names none (a
+    /// file names every input or none).
+    #[serde(borrow)]
+    pub input_signals: SignalList<'a>,
+    /// Name and unit of each output, in output order; empty when the file names none.
+    #[serde(borrow)]
+    pub output_signals: SignalList<'a>,
 }
 
 impl ModelHeader<'_> {
@@ -341,6 +420,24 @@ impl ModelHeader<'_> {
         }
         if let Some(index) = self.params.iter().position(|p| !p.is_finite()) {
             return Err(DecodeError::NonFiniteParam { index: index as u8 });
+        }
+        for (field, signals, count) in [
+            (Field::InputSignals, &self.input_signals, self.inputs()),
+            (Field::OutputSignals, &self.output_signals, self.outputs()),
+        ] {
+            if !signals.is_empty() && signals.len() != count {
+                return Err(DecodeError::ShapeMismatch {
+                    field,
+                    expected: count as u32,
+                    found: signals.len() as u32,
+                });
+            }
+            if let Some(index) = signals.first_invalid() {
+                return Err(DecodeError::BadSignal {
+                    field,
+                    index: index as u8,
+                });
+            }
         }
         Ok(())
     }
@@ -449,6 +546,10 @@ pub enum Field {
     Activation,
     /// The kind-specific parameter list.
     Params,
+    /// The names and units of the inputs.
+    InputSignals,
+    /// The names and units of the outputs.
+    OutputSignals,
 }
 
 impl Field {
@@ -465,6 +566,8 @@ impl Field {
             Self::Envelope => "envelope",
             Self::Activation => "activation",
             Self::Params => "params",
+            Self::InputSignals => "input signals",
+            Self::OutputSignals => "output signals",
         }
     }
 }
@@ -566,6 +669,14 @@ pub enum DecodeError {
         /// Index in the parameter list.
         index: u8,
     },
+    /// A signal's name is empty, a name or unit is longer than [`MAX_SIGNAL_TEXT`] bytes, or
+    /// either holds `:`, `,` or a control character (see [`SignalList`]).
+    BadSignal {
+        /// The input or output list.
+        field: Field,
+        /// Index within that list.
+        index: u8,
+    },
     /// A controller file was given where a network model file is expected.
     NotANetwork,
     /// A network model file was given where a controller file is expected.
@@ -640,6 +751,12 @@ impl fmt::Display for DecodeError {
                 write!(f, "envelope entry {index} is not finite or has min > max")
             }
             Self::NonFiniteParam { index } => write!(f, "param {index} is not finite"),
+            Self::BadSignal { field, index } => write!(
+                f,
+                "{} {index}: a name of 1 to {MAX_SIGNAL_TEXT} bytes and a unit of at most \
+                 {MAX_SIGNAL_TEXT}, without `:`, `,` or control characters",
+                field.name()
+            ),
             Self::NotANetwork => write!(f, "a controller file, not a network model"),
             Self::NotAController { found } => {
                 write!(f, "a {found} model, not a controller file")
@@ -901,4 +1018,4 @@ pub mod movement_primitive;
 #[cfg(feature = "std")]
 mod owned;
 #[cfg(feature = "std")]
-pub use owned::{ModelFile, ModelFileError};
+pub use owned::{signal_text, ModelFile, ModelFileError, IMPORTED_VERSIONS};

@@ -374,6 +374,8 @@ mod tests {
             ],
             envelope: vec![Interval { min: 0.0, max: 1.0 }],
             params: vec![0.0, 2.0, 25.0, 6.25, 6.9],
+            input_signals: String::new(),
+            output_signals: String::new(),
             weights,
         }
     }

@@ -16,7 +16,8 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use super::{
     decode, encode, encoded_len, param_specs, Activation, Affine, DecodeError, EncodeError,
-    Interval, Layer, ModelHeader, NetworkKind, FORMAT_VERSION, MAX_IO, MAX_LAYERS, MAX_PARAMS,
+    Interval, Layer, ModelHeader, NetworkKind, SignalList, FORMAT_VERSION, MAX_IO, MAX_LAYERS,
+    MAX_PARAMS,
 };
 
 /// An owned model: header fields and weights.
@@ -44,12 +45,38 @@ pub struct ModelFile {
     /// Kind-specific scalars, in file order (JSON: a list, or an object of named values).
     #[serde(default, deserialize_with = "params_in_json_order")]
     pub params: Vec<f32>,
+    /// Names and units of the inputs, as a [`SignalList`] text (`u:N·m,alpha:rad`; empty:
+    /// unnamed); [`ModelFile::with_signals`] builds it.
+    #[serde(default)]
+    pub input_signals: String,
+    /// Names and units of the outputs (as `input_signals`).
+    #[serde(default)]
+    pub output_signals: String,
     /// Weights in file order (see the module doc of [`super`]).
     pub weights: Vec<f32>,
 }
 
 fn current_version() -> u16 {
     FORMAT_VERSION
+}
+
+/// The format versions whose JSON form this build imports: version 1's JSON is version 2's
+/// without signal names, so it imports unchanged (and is written as version 2).
+pub const IMPORTED_VERSIONS: [u16; 2] = [1, FORMAT_VERSION];
+
+/// The [`SignalList`] text of `(name, unit)` pairs.
+pub fn signal_text(signals: &[(&str, &str)]) -> String {
+    signals
+        .iter()
+        .map(|(name, unit)| {
+            if unit.is_empty() {
+                (*name).to_owned()
+            } else {
+                format!("{name}:{unit}")
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(",")
 }
 
 /// Why an owned model cannot become a file, or a file an owned model.
@@ -88,7 +115,8 @@ impl core::fmt::Display for ModelFileError {
             }
             Self::UnsupportedVersion(v) => write!(
                 f,
-                "format_version {v} is not supported (this build writes {FORMAT_VERSION})"
+                "format_version {v} is not supported (this build imports {IMPORTED_VERSIONS:?} \
+                 and writes {FORMAT_VERSION})"
             ),
             Self::Encode(e) => e.fmt(f),
             Self::Decode(e) => e.fmt(f),
@@ -123,12 +151,14 @@ impl ModelFile {
             output_denorm: bounded::<_, MAX_IO>("output_denorm", &self.output_denorm)?,
             envelope: bounded::<_, MAX_IO>("envelope", &self.envelope)?,
             params: bounded::<_, MAX_PARAMS>("params", &self.params)?,
+            input_signals: SignalList(&self.input_signals),
+            output_signals: SignalList(&self.output_signals),
         })
     }
 
     /// Encode to the binary model file.
     pub fn to_bytes(&self) -> Result<Vec<u8>, ModelFileError> {
-        if self.format_version != FORMAT_VERSION {
+        if !IMPORTED_VERSIONS.contains(&self.format_version) {
             return Err(ModelFileError::UnsupportedVersion(self.format_version));
         }
         let header = self.header()?;
@@ -153,6 +183,8 @@ impl ModelFile {
             output_denorm: h.output_denorm.to_vec(),
             envelope: h.envelope.to_vec(),
             params: h.params.to_vec(),
+            input_signals: h.input_signals.0.to_owned(),
+            output_signals: h.output_signals.0.to_owned(),
             weights: view.weights.iter().collect(),
         })
     }
@@ -178,6 +210,15 @@ impl ModelFile {
             message: e.to_string(),
         })?;
         named_params_in_file_order(text, model)
+    }
+
+    /// The same model with its inputs and outputs named, `(name, unit)` each, in order.
+    pub fn with_signals(self, inputs: &[(&str, &str)], outputs: &[(&str, &str)]) -> Self {
+        Self {
+            input_signals: signal_text(inputs),
+            output_signals: signal_text(outputs),
+            ..self
+        }
     }
 
     /// A two-layer MLP description with identity normalisation and an unbounded envelope,
@@ -220,6 +261,8 @@ impl ModelFile {
                 inputs as usize
             ],
             params: Vec::new(),
+            input_signals: String::new(),
+            output_signals: String::new(),
             weights,
         }
     }
@@ -232,7 +275,7 @@ struct JsonForm<'a>(&'a ModelFile);
 impl Serialize for JsonForm<'_> {
     fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
         let m = self.0;
-        let mut out = serializer.serialize_struct("ModelFile", 10)?;
+        let mut out = serializer.serialize_struct("ModelFile", 12)?;
         out.serialize_field("format_version", &m.format_version)?;
         out.serialize_field("kind", &m.kind)?;
         out.serialize_field("name", &m.name)?;
@@ -242,6 +285,8 @@ impl Serialize for JsonForm<'_> {
         out.serialize_field("output_denorm", &m.output_denorm)?;
         out.serialize_field("envelope", &m.envelope)?;
         out.serialize_field("params", &NamedParams(m.kind, &m.params))?;
+        out.serialize_field("input_signals", &m.input_signals)?;
+        out.serialize_field("output_signals", &m.output_signals)?;
         out.serialize_field("weights", &m.weights)?;
         out.end()
     }

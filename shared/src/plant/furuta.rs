@@ -51,6 +51,29 @@ use super::rk4::Dynamics;
 /// Standard gravity (m/s²).
 pub const STANDARD_GRAVITY: f64 = 9.81;
 
+/// The state `[α, β, α̇, β̇]` as model files name it: `(name, unit)` per entry.
+pub const STATE_SIGNALS: [(&str, &str); 4] = [
+    ("alpha", "rad"),
+    ("beta", "rad"),
+    ("alpha_dot", "rad/s"),
+    ("beta_dot", "rad/s"),
+];
+/// The accelerations `[α̈, β̈]` an identifier predicts, as model files name them.
+pub const ACCELERATION_SIGNALS: [(&str, &str); 2] =
+    [("alpha_ddot", "rad/s^2"), ("beta_ddot", "rad/s^2")];
+
+/// The inputs of every net of the NCTC chain and of the identifier: one signal, then the
+/// state (`(lead, STATE_SIGNALS…)`).
+pub const fn with_state<'a>(lead: (&'a str, &'a str)) -> [(&'a str, &'a str); 5] {
+    [
+        lead,
+        STATE_SIGNALS[0],
+        STATE_SIGNALS[1],
+        STATE_SIGNALS[2],
+        STATE_SIGNALS[3],
+    ]
+}
+
 /// A permanent-magnet DC motor driving the arm.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
