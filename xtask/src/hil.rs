@@ -4,8 +4,9 @@
 //! This machine's kernel has no CAN, so the tier boots Debian's own kernel (downloaded with
 //! `apt-get download`, unpacked with `dpkg -x`, never installed; cached in `target/hil/`)
 //! under `qemu-system-x86_64 -accel tcg` with an initramfs holding busybox, the CAN modules
-//! (`can`, `can-dev`, `can-raw`, `vcan`, in that order), `fw-sim`, `neurocan`, `candump`, their
-//! shared libraries, and the trained folder ([`crate::trained::artefacts`]: `out/` when it is
+//! (`can`, `can-dev`, `can-raw`, `vcan`, in that order, then `can-isotp`), `fw-sim`, `neurocan`,
+//! can-utils' `candump`, `cangen`, `isotpsend` and `isotpsniffer`, their shared libraries, and
+//! the trained folder ([`crate::trained::artefacts`]: `out/` when it is
 //! current, else a fresh `neurocan train --config host/configs/ci.toml`). `xtask/guest/init`
 //! runs the scenarios on `vcan0` and reports on the serial console; this module judges them:
 //!
@@ -23,7 +24,12 @@
 //! - **watchdog**: the plant (real time) stops; fw-sim must send zero torque with the
 //!   watchdog flag after its bound ([`WATCHDOG_PERIODS`] periods) and within
 //!   [`WATCHDOG_SLACK_MS`] of it.
-//!
+//! - **bus-load**, **isotp**, **four-nodes** ([`stack`]): the real-time loop while `cangen`
+//!   loads the bus at 50 % and 80 % of 500 kbit/s (the loop keeps running, no watchdog
+//!   period, the node reads every load frame; latency and deadline misses printed); a model
+//!   upload through the kernel's `can-isotp` (`isotpsend`) that the node stages and commits,
+//!   and neurocan's own upload decoded by the kernel's ISO-TP receiver; fw-sim nodes 1-4 with
+//!   four plants in lockstep at once, each node's torques the in-process run's, bit for bit.
 //!
 //! A second boot ([`m4`]) puts the Cortex-M4 image itself on the guest's CAN bus: the node
 //! binary of `firmware/qemu` in `qemu-system-arm`, its UART connected to the guest's second
@@ -33,7 +39,8 @@
 //!
 //! The tier fails if a guest does not boot, does not finish within the timeout, or any
 //! check fails. It prints the figures: upload frames and bus time at 500 kbit/s against the
-//! ISO-TP lower bound, lockstep steps per second in the guest, latency, frames lost, and
+//! ISO-TP lower bound, lockstep steps per second in the guest, latency, frames lost, the
+//! bus loads achieved with their latency and deadline misses, the ISO-TP interop result, and
 //! for the Cortex-M4 the serial link's frames per second, its lockstep rate, its
 //! instructions per poll and its clock's drift. `--boot vcan` or `--boot m4` runs one boot
 //! (with `m4` alone, the comparison with fw-sim is reported as skipped).
@@ -51,6 +58,7 @@ use crate::util::{display, exec, root};
 
 mod link;
 mod m4;
+mod stack;
 
 /// How late after its bound the watchdog frame may come: fw-sim polls every 1 ms, but the
 /// TCG guest shares two host cores with builds (measured 2-13 ms late).
@@ -257,6 +265,7 @@ fn initramfs(
         ("can-raw", "kernel/net/can/can-raw.ko"),
         ("vcan", "kernel/drivers/net/can/vcan.ko"),
         ("slcan", "kernel/drivers/net/can/slcan/slcan.ko"),
+        ("can-isotp", "kernel/net/can/can-isotp.ko"),
     ] {
         copy_into(&stage, &modules.join(path), &format!("/modules/{name}.ko"))?;
     }
@@ -284,6 +293,9 @@ fn initramfs(
         copy_into(&stage, &trained.dir.join(file), &format!("/trained/{file}"))?;
     }
     std::fs::write(stage.join("trained/laws"), trained.laws.join("\n") + "\n")?;
+    std::fs::create_dir_all(stage.join("hil"))?;
+    std::fs::write(stage.join("hil/load"), stack::load_file())?;
+    std::fs::write(stage.join("hil/nodes"), stack::nodes_file(trained))?;
     #[cfg(unix)]
     {
         use std::os::unix::fs::PermissionsExt;
@@ -701,7 +713,13 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
     check_steps(console, &["corrupt", "commit-nothing"], &mut r);
     let logs = check_logs(
         console,
-        &["closed-loop", "record", "corrupt-upload", "watchdog"],
+        &[
+            "closed-loop",
+            "record",
+            "corrupt-upload",
+            "watchdog",
+            "isotp",
+        ],
         hil,
         neurocan,
         &mut r,
@@ -725,6 +743,7 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
     let dumps = torque_dumps(console);
     let mut guest_rates = Vec::new();
     let mut local_rates = Vec::new();
+    let mut local_dumps = HashMap::new();
     for law in &trained.laws {
         for experiment in ["setpoint", "servo"] {
             let name = format!("{law}-{experiment}");
@@ -746,6 +765,7 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
                 &guest_torques,
                 &local_torques,
             );
+            local_dumps.insert(name.clone(), local_torques);
             if let Some(g) = guest {
                 guest_rates.push(number(&g, "steps_per_s").unwrap_or(0.0));
             }
@@ -886,6 +906,15 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
             number(&p2, "lost")?
         );
     }
+    stack::judge(
+        console,
+        trained,
+        &logs["isotp"],
+        &dumps,
+        &local_dumps,
+        &mut r,
+        &mut f,
+    );
     r.lines.push(f);
     Ok(VcanResult {
         report: r,
@@ -922,6 +951,8 @@ pub fn run(args: HilArgs) -> Result<()> {
         PathBuf::from("/usr/bin/candump"),
         PathBuf::from("/usr/bin/cangen"),
         PathBuf::from("/usr/bin/slcand"),
+        PathBuf::from("/usr/bin/isotpsend"),
+        PathBuf::from("/usr/bin/isotpsniffer"),
     ];
     for b in &binaries {
         ensure!(

@@ -82,6 +82,24 @@ impl SocketLink {
         })
     }
 
+    /// Let the kernel deliver only data frames with these standard ids to this socket
+    /// (a CAN_RAW_FILTER, as a board's acceptance filter): the plant node asks for its
+    /// node's actuator frames, so the other traffic on a busy bus never wakes it.
+    pub fn accept_only(&mut self, ids: &[embedded_can::StandardId]) -> Result<(), LinkError> {
+        use socketcan::id::{CAN_EFF_FLAG, CAN_RTR_FLAG, CAN_SFF_MASK};
+        use socketcan::SocketOptions;
+        let filters: Vec<socketcan::CanFilter> = ids
+            .iter()
+            .map(|id| {
+                socketcan::CanFilter::new(
+                    u32::from(id.as_raw()),
+                    CAN_SFF_MASK | CAN_EFF_FLAG | CAN_RTR_FLAG,
+                )
+            })
+            .collect();
+        self.socket.set_filters(&filters).map_err(|e| self.io(e))
+    }
+
     fn io(&self, source: std::io::Error) -> LinkError {
         LinkError::Io {
             interface: self.interface.clone(),

@@ -163,16 +163,16 @@ pub struct UploadReport {
     pub file_crc: u32,
 }
 
-/// Upload `file` as the net of `role` into the node's inactive slot. `progress` gets
-/// (bytes sent, total) after every frame. Returns when the node has checked the file.
-pub fn upload(
+/// Announce `file` as the net of `role` (the begin command: role, length, the file's CRC)
+/// and wait for the node to accept it. Returns the file's CRC. The ISO-TP message that must
+/// follow is the file itself, byte for byte: [`upload`] sends it, or another ISO-TP stack
+/// does (`neurocan upload --payload-hex` and the kernel's `isotpsend`).
+pub fn begin(
     link: &mut impl CanLink,
     node: NodeId,
     role: ModelRole,
     file: &[u8],
-    mut progress: impl FnMut(usize, usize),
-) -> Result<UploadReport, ToolError> {
-    let start = Instant::now();
+) -> Result<u32, ToolError> {
     let limit = usize::from(u16::MAX);
     if file.len() > limit {
         return Err(ToolError::TooLong {
@@ -195,6 +195,37 @@ pub fn upload(
         }),
     )?;
     transfer_reply(link, node, TransferOp::Begin, "transfer begin")?;
+    Ok(file_crc)
+}
+
+/// The ISO-TP payload of an upload of `file` (the file's bytes; the begin command carries
+/// the rest) as can-utils' `isotpsend` reads it on stdin: two hex digits per byte,
+/// separated by spaces, 16 bytes a line.
+pub fn payload_hex(file: &[u8]) -> String {
+    let mut text = String::with_capacity(file.len() * 3 + file.len() / 16 + 1);
+    for (k, byte) in file.iter().enumerate() {
+        use std::fmt::Write as _;
+        let sep = if k % 16 == 15 || k + 1 == file.len() {
+            '\n'
+        } else {
+            ' '
+        };
+        let _ = write!(text, "{byte:02X}{sep}");
+    }
+    text
+}
+
+/// Upload `file` as the net of `role` into the node's inactive slot. `progress` gets
+/// (bytes sent, total) after every frame. Returns when the node has checked the file.
+pub fn upload(
+    link: &mut impl CanLink,
+    node: NodeId,
+    role: ModelRole,
+    file: &[u8],
+    mut progress: impl FnMut(usize, usize),
+) -> Result<UploadReport, ToolError> {
+    let start = Instant::now();
+    let file_crc = begin(link, node, role, file)?;
     let config = isotp::Config {
         timeout_us: REPLY_TIMEOUT.as_micros() as u64,
         ..isotp::Config::default()
@@ -619,5 +650,27 @@ pub fn describe(frame: &RawFrame) -> String {
     match Message::decode_frame(frame) {
         Ok((node, message)) => format!("{id} [{}] {data:<24} {node}: {message:?}", frame.dlc()),
         Err(e) => format!("{id} [{}] {data:<24} not NeuroCAN: {e}", frame.dlc()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::payload_hex;
+
+    #[test]
+    fn the_payload_hex_is_isotpsends_input_format() {
+        let file: Vec<u8> = (0u8..18).map(|k| k.wrapping_mul(17)).collect();
+        let text = payload_hex(&file);
+        assert_eq!(
+            text,
+            "00 11 22 33 44 55 66 77 88 99 AA BB CC DD EE FF\n00 11\n"
+        );
+        let back: Vec<u8> = text
+            .split_whitespace()
+            .map(|h| u8::from_str_radix(h, 16).unwrap())
+            .collect();
+        assert_eq!(back, file);
+        assert_eq!(payload_hex(&[]), "");
+        assert_eq!(payload_hex(&[0xAB]), "AB\n");
     }
 }

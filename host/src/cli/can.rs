@@ -15,7 +15,7 @@ use clap::{Args, Subcommand};
 use neurocan_firmware::control::AnyController;
 use neurocan_firmware::node::NodeConfig;
 use neurocan_firmware::twin::{self, Header};
-use neurocan_shared::can::{ControllerId, ModeCommand, ModelRole, NodeId};
+use neurocan_shared::can::{ControllerId, MessageKind, ModeCommand, ModelRole, NodeId};
 use neurocan_shared::model::{self, controller::decode_controller, NetworkKind};
 use neurocan_shared::plant::{furuta_set, FurutaPendulum};
 
@@ -187,6 +187,12 @@ pub enum CanCommand {
         /// Flip the bits of this byte before sending (fault test: the node must refuse).
         #[arg(long)]
         corrupt_byte: Option<usize>,
+        /// Send only the begin command, and write the ISO-TP payload that must follow (the
+        /// file's bytes) to this file as hex for another ISO-TP sender, e.g. the kernel's:
+        /// `isotpsend -s B1 -d C1 -p CC -b vcan0 < PAYLOAD` for node 1 (ids
+        /// 0x0B0 + node and 0x0C0 + node). `neurocan status` then shows the file staged.
+        #[arg(long, value_name = "PAYLOAD")]
+        payload_hex: Option<PathBuf>,
     },
     /// Make every staged file active (refused if the set would be inconsistent).
     Commit {
@@ -448,8 +454,11 @@ fn print_latency(run: &PlantRun) {
             .copied()
             .unwrap_or(0)
     };
+    // Periods whose torque came from a watchdog frame: the node missed sensor frames for
+    // its whole bound.
+    let watchdog = run.commands.iter().filter(|c| c.flags.watchdog).count();
     println!(
-        "LATENCY answered={} p50_us={} p99_us={} max_us={} deadline_misses={}",
+        "LATENCY answered={} p50_us={} p99_us={} max_us={} deadline_misses={} watchdog_periods={watchdog}",
         us.len(),
         at(0.5),
         at(0.99),
@@ -482,6 +491,7 @@ pub fn run(command: CanCommand) -> Result<()> {
             role,
             file,
             corrupt_byte,
+            payload_hex,
         } => {
             let mut bytes = read(&file)?;
             let role = role_of(&file, &bytes, role)?;
@@ -493,6 +503,20 @@ pub fn run(command: CanCommand) -> Result<()> {
                 *byte ^= 0xFF;
             }
             let (mut link, node) = target.open()?;
+            if let Some(out) = payload_hex {
+                let crc = tools::begin(&mut link, node, role, &bytes)
+                    .with_context(|| format!("begin of {} on {node}", file.display()))?;
+                crate::fs::write_atomic(&out, tools::payload_hex(&bytes).as_bytes())
+                    .with_context(|| format!("{}: cannot write", out.display()))?;
+                println!(
+                    "BEGIN file={} role={} bytes={} crc={crc:#010x} payload={}",
+                    file.display(),
+                    role.name(),
+                    bytes.len(),
+                    out.display()
+                );
+                return Ok(());
+            }
             let bar = indicatif::ProgressBar::new(bytes.len() as u64);
             let report = tools::upload(&mut link, node, role, &bytes, |sent, _| {
                 bar.set_position(sent as u64)
@@ -612,6 +636,7 @@ pub fn run(command: CanCommand) -> Result<()> {
         } => {
             let setup = plant.setup()?;
             let (mut link, node) = target.open()?;
+            link.accept_only(&[MessageKind::ActuatorCommand.id(node)])?;
             let run = tools::run_plant(
                 &mut link,
                 node,
