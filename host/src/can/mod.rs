@@ -62,6 +62,9 @@ pub trait CanLink {
     fn recv(&mut self, timeout: Duration) -> Result<Option<RawFrame>, LinkError>;
 }
 
+/// The receive buffer a capture asks for ([`SocketLink::open_capture`]), in bytes.
+pub const CAPTURE_BUFFER: libc::c_int = 8 << 20;
+
 /// A SocketCAN interface.
 pub struct SocketLink {
     socket: socketcan::CanSocket,
@@ -80,6 +83,27 @@ impl SocketLink {
             socket,
             interface: interface.to_owned(),
         })
+    }
+
+    /// Open `interface` for a capture (`neurocan record`, `monitor`): with a receive buffer of
+    /// [`CAPTURE_BUFFER`] bytes, so a capture that is starved of the CPU for a while (a
+    /// loaded emulated guest: a lockstep loop sends 4,500 frames/s) catches up instead of
+    /// losing frames; the default buffer holds a few hundred. Needs root for more than the
+    /// system's `net.core.rmem_max`; otherwise the buffer is as large as that allows.
+    pub fn open_capture(interface: &str) -> Result<Self, LinkError> {
+        use socketcan::SocketOptions;
+        let link = Self::open(interface)?;
+        let size = CAPTURE_BUFFER;
+        if link
+            .socket
+            .set_socket_option(libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, &size)
+            .is_err()
+        {
+            link.socket
+                .set_socket_option(libc::SOL_SOCKET, libc::SO_RCVBUF, &size)
+                .map_err(|e| link.io(e))?;
+        }
+        Ok(link)
     }
 
     /// Let the kernel deliver only data frames with these standard ids to this socket

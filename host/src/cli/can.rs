@@ -601,7 +601,7 @@ pub fn run(command: CanCommand) -> Result<()> {
             }
         }
         CanCommand::Monitor { target, seconds } => {
-            let mut link = SocketLink::open(&target.interface)?;
+            let mut link = SocketLink::open_capture(&target.interface)?;
             listen(&mut link, seconds, |t, frame| {
                 println!("{:10.6} {}", t.as_secs_f64(), tools::describe(frame));
                 Ok(())
@@ -612,7 +612,7 @@ pub fn run(command: CanCommand) -> Result<()> {
             out,
             seconds,
         } => {
-            let mut link = SocketLink::open(&target.interface)?;
+            let mut link = SocketLink::open_capture(&target.interface)?;
             // Written as it arrives, not through temp-file-and-rename: a recording runs until
             // it is interrupted, and an interrupted capture must keep what it caught.
             let mut file = std::fs::File::create(&out)
