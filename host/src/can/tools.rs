@@ -663,7 +663,7 @@ mod tests {
         let text = payload_hex(&file);
         assert_eq!(
             text,
-            "00 11 22 33 44 55 66 77 88 99 AA BB CC DD EE FF\n00 11\n"
+            "00 11 22 33 44 55 66 77 88 99 AA BB CC DD EE FF\n10 21\n"
         );
         let back: Vec<u8> = text
             .split_whitespace()
