@@ -22,8 +22,9 @@
 //!   loop ran on a watchdog frame; every torque finite; and the pendulum stays up if it
 //!   did in the unloaded real-time run. Printed: latency p50/p99/max, deadline misses.
 //! - **four-nodes**: fw-sim nodes 1-4 ([`four_nodes`]), each with its own controller and
-//!   plant, all four in lockstep at once: every node's torques must equal the in-process
-//!   run of the same files, bit for bit (the closed-loop scenario's comparison).
+//!   plant, all four in lockstep at once (checked: the plants' own run times add up to more
+//!   than the wall time of the four): every node's torques must equal the in-process run of
+//!   the same files, bit for bit (the closed-loop scenario's comparison).
 use std::collections::HashMap;
 use std::fmt::Write as _;
 
@@ -343,6 +344,7 @@ fn judge_load(console: &str, trained: &Trained, r: &mut Report, f: &mut String) 
 
 /// The four-node scenario: `local` holds the in-process torques by `LAW-EXPERIMENT`.
 fn judge_nodes(
+    console: &str,
     trained: &Trained,
     dumps: &HashMap<String, Vec<String>>,
     local: &HashMap<String, Vec<String>>,
@@ -363,12 +365,33 @@ fn judge_nodes(
             &want,
         );
     }
+    // Each plant's own run time (steps / steps per second) against the wall time of all
+    // four: more in sum than the wall time means they ran at the same time.
+    let rates: Vec<(f64, f64)> = nodes
+        .iter()
+        .filter_map(|(n, _)| {
+            let m = fields_of(console, &format!("[node{n}-plant] METRICS"))?;
+            Some((number(&m, "steps").ok()?, number(&m, "steps_per_s").ok()?))
+        })
+        .collect();
+    let own: Vec<f64> = rates.iter().map(|(steps, rate)| steps / rate).collect();
+    let summed: f64 = own.iter().sum();
+    let wall = fields_of(console, "HIL-NODES ")
+        .and_then(|m| number(&m, "seconds").ok())
+        .unwrap_or(f64::INFINITY);
+    r.check(
+        own.len() == nodes.len() && summed > wall,
+        format!(
+            "four-nodes: the plants ran at the same time ({summed:.2} s of runs in {wall} s of wall time)"
+        ),
+    );
     let _ = writeln!(
         f,
-        "  four nodes on vcan0, four plants in lockstep at once: {}",
+        "  four nodes on vcan0, four plants in lockstep at once ({summed:.2} s of runs in {wall} s): {}",
         nodes
             .iter()
-            .map(|(n, law)| format!("node {n} {law}"))
+            .zip(&rates)
+            .map(|((n, law), (_, rate))| format!("node {n} {law} {rate:.0} steps/s"))
             .collect::<Vec<_>>()
             .join(", ")
     );
@@ -386,7 +409,7 @@ pub fn judge(
 ) {
     judge_load(console, trained, r, f);
     judge_isotp(console, trained, isotp_log, r, f);
-    judge_nodes(trained, dumps, local, r, f);
+    judge_nodes(console, trained, dumps, local, r, f);
 }
 
 #[cfg(test)]
