@@ -12,25 +12,15 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use nalgebra::SVector;
 use neurocan_firmware::nn::{Exact, Fast, Kernel, Minimax, Mlp, Rational};
 use neurocan_shared::model::decode;
 
+#[path = "emlearn/inputs.rs"]
+mod inputs;
+use inputs::inputs;
+
 static IDENTIFIER: &[u8] = include_bytes!("../../tests/golden/mlp_5_40_2.ncan");
 static CONTROLLER: &[u8] = include_bytes!("../../tests/golden/mlp_5_20_1.ncan");
-
-/// 64 deterministic inputs inside the golden models' envelope.
-fn inputs() -> Vec<SVector<f32, 5>> {
-    let half_widths = [2.4f32, 0.5, 12.0, 19.0, 6.0];
-    (0..64)
-        .map(|k| {
-            SVector::from_fn(|i, _| {
-                let phase = (k * 7 + i * 13) % 64;
-                half_widths[i] * (phase as f32 / 32.0 - 1.0)
-            })
-        })
-        .collect()
-}
 
 fn bench_net<const H: usize, const O: usize, K: Kernel>(
     c: &mut Criterion,

@@ -2,8 +2,11 @@
 //! output bias (320 weights, a 1002 × 320 Jacobian), target at most 2 ms per epoch (issue
 //! 13); and a larger case for scale, 1001 samples of a 5-100-2 net (800 weights).
 //!
-//! An epoch is what `train` does per epoch: forward pass, `JᵀJ` and `Jᵀe`, Cholesky of
-//! `JᵀJ + μI`, the trial step and its loss (one trial, since `μ₀` is accepted here).
+//! An epoch is what `train` does for one epoch from a fresh start: the forward pass, `JᵀJ`
+//! and `Jᵀe`, then trial steps (Cholesky of `JᵀJ + μI`, forward pass, loss) until one
+//! lowers the loss. Here that takes two trials: `μ₀ = 0.001` is rejected and `0.01`
+//! accepted (so `μ` reads `0.001` again after the epoch, as printed). `cholesky_320` is the
+//! trainer's solve (faer); `cholesky_320_nalgebra` is nalgebra's Cholesky for reference.
 use criterion::{criterion_group, criterion_main, Criterion};
 use nalgebra::DMatrix;
 use neurocan_host::reference::ReferenceMlp;
@@ -57,11 +60,6 @@ fn lm_epoch(c: &mut Criterion) {
     let ne = normal_equations(&net, &samples);
     c.bench_function("cholesky_320", |b| {
         b.iter(|| neurocan_host::train::solve::damped_cholesky_solve(&ne.jtj, 1e-3, &ne.jte))
-    });
-    c.bench_function("cholesky_320_blocked", |b| {
-        b.iter(|| {
-            neurocan_host::train::solve::blocked_damped_cholesky_solve(&ne.jtj, 1e-3, &ne.jte)
-        })
     });
     c.bench_function("cholesky_320_nalgebra", |b| {
         b.iter(|| {

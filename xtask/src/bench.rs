@@ -5,6 +5,12 @@
 //!   `tanh`, and one Levenberg–Marquardt epoch for 501 samples of a 5-40-2 net (the thesis'
 //!   case) and for 1001 samples of a 5-100-2 net. The figures are criterion's mean estimates,
 //!   read from `target/criterion/*/new/estimates.json`.
+//! - **emlearn** (the C MLP of the `emlearn` Python package, compiled with `gcc -O3`): the
+//!   same golden `Mlp<5,40,2>` and the same 64 inputs as the Rust forward bench, exported by
+//!   `cargo run -p neurocan-host --example emlearn_net` into a C header; the harness is
+//!   `host/benches/emlearn/bench.c`, which checks emlearn's outputs against Rust's before it
+//!   times them. emlearn is installed with pip if missing (`cargo xtask setup` does the same);
+//!   if that fails the rows say why and the command fails at the end, loudly.
 //! - **Cortex-M4** (QEMU, `cargo xtask qemu --skip-board`, which also checks every golden
 //!   file): the instruction counts of `target/qemu/report.txt` (linear part per multiply-add,
 //!   `tanh`, the NCTC step, the node's poll with NCTC).
@@ -227,7 +233,7 @@ fn host_rows() -> Vec<Row> {
             ms("normal_equations_501x5-40-2"),
         ),
         Row::new(
-            "  of which damped Cholesky solve, 320 weights",
+            "  of which damped Cholesky solve, 320 weights (faer, one trial)",
             "ms",
             Bound::None,
             ms("cholesky_320"),
@@ -237,6 +243,80 @@ fn host_rows() -> Vec<Row> {
             "ms",
             Bound::None,
             ms("large/lm_epoch_1001x5-100-2"),
+        ),
+    ]
+}
+
+/// Export the golden net, build the emlearn harness with `gcc -O3`, run it; the ns per
+/// forward it prints.
+fn run_emlearn() -> Result<f64> {
+    let include = crate::setup::emlearn_include_dir()?;
+    let dir = root().join("target/emlearn");
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let header = dir.join("net.h");
+    exec(
+        crate::util::cargo()
+            .args([
+                "run",
+                "--quiet",
+                "--release",
+                "--package",
+                "neurocan-host",
+                "--example",
+                "emlearn_net",
+                "--",
+            ])
+            .arg(&header),
+    )?;
+    let binary = dir.join("bench");
+    exec(
+        std::process::Command::new("gcc")
+            .args(["-O3", "-Wall", "-o"])
+            .arg(&binary)
+            .arg("-I")
+            .arg(&include)
+            .arg("-I")
+            .arg(&dir)
+            .arg(root().join("host/benches/emlearn/bench.c"))
+            .arg("-lm"),
+    )?;
+    eprintln!("$ {} 1000000", binary.display());
+    let out = std::process::Command::new(&binary)
+        .arg("1000000")
+        .output()
+        .with_context(|| format!("cannot run {}", binary.display()))?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    eprint!("{text}{}", String::from_utf8_lossy(&out.stderr));
+    if !out.status.success() {
+        bail!("{} failed ({})", binary.display(), out.status);
+    }
+    report_number(&text, "emlearn ns per forward", "forward:")
+}
+
+fn emlearn_rows(emlearn_ns: &Result<f64>) -> Vec<Row> {
+    let emlearn = || match emlearn_ns {
+        Ok(v) => Ok(*v),
+        Err(e) => Err(anyhow::anyhow!("emlearn comparison SKIPPED: {e:#}")),
+    };
+    let speedup = |id: &str| emlearn().and_then(|e| Ok(e / criterion_mean_ns(id)?));
+    vec![
+        Row::new(
+            "emlearn C MLP 5-40-2 forward (gcc -O3, libm `tanhf`)",
+            "ns",
+            Bound::None,
+            emlearn(),
+        ),
+        Row::new(
+            "host `Mlp<5,40,2>` speed-up over emlearn, minimax (default) kernel",
+            "×",
+            Bound::AtLeast(3.0),
+            speedup("mlp_5_40_2/minimax"),
+        ),
+        Row::new(
+            "host `Mlp<5,40,2>` speed-up over emlearn, exact kernel (libm-crate `tanhf`)",
+            "×",
+            Bound::None,
+            speedup("mlp_5_40_2/exact"),
         ),
     ]
 }
@@ -356,11 +436,18 @@ pub fn run(args: BenchArgs) -> Result<()> {
             r.missing = "--skip-host".into();
             r
         }));
+        rows.extend(emlearn_rows(&Err(anyhow::anyhow!("--skip-host"))));
     } else {
         if let Err(e) = run_host(args.measurement_time) {
             errors.push(format!("host benches: {e:#}"));
         }
         rows.extend(host_rows());
+        let emlearn = run_emlearn();
+        if let Err(e) = &emlearn {
+            eprintln!("\n*** emlearn comparison SKIPPED: {e:#}\n");
+            errors.push(format!("emlearn comparison skipped: {e:#}"));
+        }
+        rows.extend(emlearn_rows(&emlearn));
     }
     if args.skip_qemu {
         rows.extend(qemu_rows(&Err(anyhow::anyhow!("--skip-qemu"))));

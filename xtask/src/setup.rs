@@ -4,11 +4,12 @@
 //! root). The QEMU packages come from bookworm-backports, whose sources file this writes,
 //! because bookworm's own QEMU conflicts with the image's `qemu-utils`. The fuzz tier's
 //! tools come last: rustup's nightly toolchain (if rustup lacks it) and cargo-fuzz from
-//! crates.io, at the version measured to work.
-use std::path::Path;
+//! crates.io, at the version measured to work; then emlearn from PyPI for the C-MLP
+//! comparison of `cargo xtask bench` ([`emlearn_include_dir`]).
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::Args;
 
 use crate::util::exec;
@@ -25,6 +26,8 @@ const MAIN_PACKAGES: &[(&str, &str)] = &[
     ("busybox-static", "/bin/busybox"),
     ("can-utils", "/usr/bin/candump"),
     ("cpio", "/usr/bin/cpio"),
+    // The emlearn C benchmark of `cargo xtask bench` (gcc -O3).
+    ("gcc", "/usr/bin/gcc"),
     ("gcc-arm-none-eabi", "/usr/bin/arm-none-eabi-objdump"),
     // Report plots: plotters' `ttf` feature links fontconfig/freetype and needs a font.
     ("libfontconfig1-dev", "/usr/include/fontconfig/fontconfig.h"),
@@ -111,12 +114,49 @@ fn fuzz_tools() -> Result<()> {
     Ok(())
 }
 
+/// The emlearn release the C-MLP comparison was measured with (its headers ship in the
+/// Python package).
+const EMLEARN_VERSION: &str = "0.23.2";
+
+/// emlearn's C include directory (`emlearn.includedir`), or `None` if Python cannot import it.
+fn emlearn_dir() -> Option<PathBuf> {
+    let out = Command::new("python3")
+        .args(["-c", "import emlearn; print(emlearn.includedir)"])
+        .current_dir(std::env::temp_dir())
+        .stderr(std::process::Stdio::null())
+        .output()
+        .ok()?;
+    let dir = PathBuf::from(String::from_utf8_lossy(&out.stdout).trim());
+    (out.status.success() && dir.join("eml_net.h").is_file()).then_some(dir)
+}
+
+/// emlearn's C include directory, installing emlearn with pip first if Python lacks it.
+pub fn emlearn_include_dir() -> Result<PathBuf> {
+    if let Some(dir) = emlearn_dir() {
+        return Ok(dir);
+    }
+    let package = format!("emlearn=={EMLEARN_VERSION}");
+    exec(Command::new("python3").args(["-m", "pip", "install", "--quiet", &package]))
+        .with_context(|| format!("cannot install {package} with pip"))?;
+    emlearn_dir().with_context(|| {
+        format!("pip installed {package}, but `import emlearn` still fails or has no eml_net.h")
+    })
+}
+
 pub fn run(_args: SetupArgs) -> Result<()> {
+    packages()?;
+    fuzz_tools()?;
+    let dir = emlearn_include_dir()?;
+    eprintln!("setup: emlearn's C headers in {}", dir.display());
+    Ok(())
+}
+
+fn packages() -> Result<()> {
     let main = missing(MAIN_PACKAGES);
     let backports = missing(BACKPORTS_PACKAGES);
     if main.is_empty() && backports.is_empty() {
         eprintln!("setup: every package is installed");
-        return fuzz_tools();
+        return Ok(());
     }
     let is_root = Command::new("id")
         .arg("-u")
@@ -140,5 +180,5 @@ pub fn run(_args: SetupArgs) -> Result<()> {
     if !backports.is_empty() {
         apt_install(&backports, true)?;
     }
-    fuzz_tools()
+    Ok(())
 }

@@ -12,8 +12,8 @@
 //! `Σ_k (φ'_kj φ'_kj') (x̃_kc x̃_kc')` for `j' ≤ j`, `c' ≤ c` only: one GEMM of
 //! `H(H+1)/2 × N` by `N × (I+1)(I+2)/2` (8.6 M multiply-adds for the thesis' 501 samples of
 //! a 5-40-2 net, against 17 M for the lower half of the `N × H(I+1)` Gram matrix it
-//! replaced). A test checks it against the explicit [`jacobian`], and that against finite
-//! differences.
+//! replaced). The products run on faer's GEMM, single-threaded. A test checks it against the
+//! explicit [`jacobian`], and that against finite differences.
 
 use nalgebra::{DMatrix, DVector};
 
@@ -154,36 +154,47 @@ fn pair(a: usize, b: usize) -> usize {
     hi * (hi + 1) / 2 + lo
 }
 
+/// `AᵀB` by faer's GEMM, single-threaded (`Par::Seq`), reading nalgebra's column-major
+/// storage in place. Measured against nalgebra's product (`matrixmultiply`) in the same
+/// `cargo bench --bench lm` runs: the normal equations about 10 % faster (issue 13's report).
+fn at_b(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    use faer::{Accum, MatMut, MatRef, Par};
+    let mut out = DMatrix::zeros(a.ncols(), b.ncols());
+    let (m, n) = (out.nrows(), out.ncols());
+    faer::linalg::matmul::matmul(
+        MatMut::from_column_major_slice_mut(out.as_mut_slice(), m, n),
+        Accum::Replace,
+        MatRef::from_column_major_slice(a.as_slice(), a.nrows(), a.ncols()).transpose(),
+        MatRef::from_column_major_slice(b.as_slice(), b.nrows(), b.ncols()),
+        1.0,
+        Par::Seq,
+    );
+    out
+}
+
+/// The columns `a_j ∘ a_j'` for `j' ≤ j` in [`pair`] order, of the column-major `n × m`
+/// matrix `a`, column-major.
+fn pair_products(a: &[f64], n: usize, m: usize) -> Vec<f64> {
+    let mut out = Vec::with_capacity(n * m * (m + 1) / 2);
+    for j in 0..m {
+        let aj = &a[j * n..(j + 1) * n];
+        for j2 in 0..=j {
+            let aj2 = &a[j2 * n..(j2 + 1) * n];
+            out.extend(aj.iter().zip(aj2).map(|(x, y)| x * y));
+        }
+    }
+    out
+}
+
 /// `G[pair(j, j'), pair(c, c')] = Σ_k φ'_kj φ'_kj' x̃_kc x̃_kc'` (see the module doc).
 fn hidden_gram(slope: &DMatrix<f64>, x1: &DMatrix<f64>) -> DMatrix<f64> {
     let (n, h, w) = (slope.nrows(), slope.ncols(), x1.ncols());
     let (hp, wp) = (h * (h + 1) / 2, w * (w + 1) / 2);
-    let st = slope.transpose();
-    // S2ᵀ (`hp × N`, column k the products of sample k's slopes).
-    let mut s2t = DMatrix::<f64>::zeros(hp, n);
-    for (col, s) in s2t
-        .as_mut_slice()
-        .chunks_exact_mut(hp)
-        .zip(st.as_slice().chunks_exact(h))
-    {
-        let mut products = col.iter_mut();
-        for (j, &sj) in s.iter().enumerate() {
-            // The slice first: `zip` stops on it without taking from `products`.
-            for (&sj2, out) in s[..=j].iter().zip(products.by_ref()) {
-                *out = sj * sj2;
-            }
-        }
-    }
-    let mut x2 = DMatrix::<f64>::zeros(n, wp);
-    for c in 0..w {
-        for c2 in 0..=c {
-            let mut col = x2.column_mut(pair(c, c2));
-            for k in 0..n {
-                col[k] = x1[(k, c)] * x1[(k, c2)];
-            }
-        }
-    }
-    s2t * x2
+    // S2 (`N × hp`, column pair(j, j') the products of the two units' slopes) and X2
+    // (`N × wp`, likewise for the inputs), built column by column from contiguous slices.
+    let s2 = DMatrix::from_vec(n, hp, pair_products(slope.as_slice(), n, h));
+    let x2 = DMatrix::from_vec(n, wp, pair_products(x1.as_slice(), n, w));
+    at_b(&s2, &x2)
 }
 
 /// Build the normal equations from a forward pass (see the module doc for the factoring).
@@ -191,20 +202,19 @@ pub(crate) fn normal_equations_of(net: &ReferenceMlp, b: &Batch) -> NormalEquati
     let (n, i, h, o) = (b.x1.nrows(), net.inputs(), net.hidden(), net.outputs());
     let width = i + 1;
     // B[k, j·(I+1) + c] = φ'_kj x̃_kc.
-    let mut bm = DMatrix::zeros(n, h * width);
+    let (slope, x1) = (b.slope.as_slice(), b.x1.as_slice());
+    let mut bm = Vec::with_capacity(n * h * width);
     for j in 0..h {
+        let sj = &slope[j * n..(j + 1) * n];
         for c in 0..width {
-            let col = j * width + c;
-            for k in 0..n {
-                bm[(k, col)] = b.slope[(k, j)] * b.x1[(k, c)];
-            }
+            let xc = &x1[c * n..(c + 1) * n];
+            bm.extend(sj.iter().zip(xc).map(|(s, x)| s * x));
         }
     }
-    let bt = bm.transpose();
+    let bm = DMatrix::from_vec(n, h * width, bm);
     let gram_bb = hidden_gram(&b.slope, &b.x1);
-    let gram_bh = &bt * &b.hidden;
-    let ht = b.hidden.transpose();
-    let gram_hh = &ht * &b.hidden;
+    let gram_bh = at_b(&bm, &b.hidden);
+    let gram_hh = at_b(&b.hidden, &b.hidden);
     let g = net.w2.transpose() * &net.w2;
     let p = net.parameter_count();
     let mut jtj = DMatrix::zeros(p, p);

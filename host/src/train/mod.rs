@@ -612,7 +612,7 @@ fn single_run(
             }
             let mut accepted = false;
             while *m <= settings.mu_max {
-                if let Some(step) = solve::blocked_damped_cholesky_solve(&ne.jtj, *m, &ne.jte) {
+                if let Some(step) = solve::damped_cholesky_solve(&ne.jtj, *m, &ne.jte) {
                     let trial = &weights + &step;
                     net.set_parameters(trial.as_slice());
                     let trial_batch = train_eval.batch(net);
