@@ -9,7 +9,8 @@
 //!   same golden `Mlp<5,40,2>` and the same 64 inputs as the Rust forward bench, exported by
 //!   `cargo run -p neurocan-host --example emlearn_net` into a C header; the harness is
 //!   `host/benches/emlearn/bench.c`, which checks emlearn's outputs against Rust's before it
-//!   times them. emlearn is installed with pip if missing (`cargo xtask setup` does the same);
+//!   times them. The ratio uses the Rust pass timed with the harness's own loop (the example's
+//!   `--time`), before and after the C run, so both sides see the same load. emlearn is installed with pip if missing (`cargo xtask setup` does the same);
 //!   if that fails the rows say why and the command fails at the end, loudly.
 //! - **Cortex-M4** (QEMU, `cargo xtask qemu --skip-board`, which also checks every golden
 //!   file): the instruction counts of `target/qemu/report.txt` (linear part per multiply-add,
@@ -153,7 +154,9 @@ fn loadavg() -> String {
         .unwrap_or_else(|e| format!("unreadable ({e})"))
 }
 
-/// Criterion's mean estimate (ns) of bench `id` (`group/name` or `name`).
+/// Criterion's mean estimate (ns) of bench `id`: its directory under `target/criterion`,
+/// `group/name` for a benchmark group, else the bench's name with every `/` written as `_`
+/// (criterion's own spelling: `mlp_5_40_2/minimax` is stored as `mlp_5_40_2_minimax`).
 fn criterion_mean_ns(id: &str) -> Result<f64> {
     let path = root()
         .join("target/criterion")
@@ -194,31 +197,31 @@ fn host_rows() -> Vec<Row> {
             "host `Mlp<5,40,2>` forward, minimax (default) kernel",
             "ns",
             Bound::None,
-            ns("mlp_5_40_2/minimax"),
+            ns("mlp_5_40_2_minimax"),
         ),
         Row::new(
             "host `Mlp<5,40,2>` forward, exact kernel",
             "ns",
             Bound::None,
-            ns("mlp_5_40_2/exact"),
+            ns("mlp_5_40_2_exact"),
         ),
         Row::new(
             "host `Mlp<5,20,1>` forward, minimax kernel",
             "ns",
             Bound::None,
-            ns("mlp_5_20_1/minimax"),
+            ns("mlp_5_20_1_minimax"),
         ),
         Row::new(
             "host tanh, minimax kernel",
             "ns",
             Bound::None,
-            ns("tanh/minimax"),
+            ns("tanh_minimax"),
         ),
         Row::new(
             "host tanh, exact kernel",
             "ns",
             Bound::None,
-            ns("tanh/exact"),
+            ns("tanh_exact"),
         ),
         Row::new(
             "host LM epoch, 501 samples, 5-40-2",
@@ -247,31 +250,56 @@ fn host_rows() -> Vec<Row> {
     ]
 }
 
-/// Export the golden net, build the emlearn harness with `gcc -O3`, run it; the ns per
-/// forward it prints.
-fn run_emlearn() -> Result<f64> {
+/// What the emlearn comparison measured: ns per forward, all with the same loop (64 inputs
+/// in turn, median of 9 rounds of [`EMLEARN_PASSES`]), Rust timed before and after the C
+/// harness so that the three runs share the machine's load.
+struct EmlearnFigures {
+    emlearn: f64,
+    minimax: f64,
+    exact: f64,
+}
+
+/// Passes per round of the emlearn comparison.
+const EMLEARN_PASSES: &str = "1000000";
+
+/// Run `cmd`, echo its output, fail on a failure; its stdout.
+fn output(cmd: &mut std::process::Command) -> Result<String> {
+    eprintln!("$ {}", crate::util::display(cmd));
+    let out = cmd
+        .output()
+        .with_context(|| format!("cannot run {}", crate::util::display(cmd)))?;
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    eprint!("{text}{}", String::from_utf8_lossy(&out.stderr));
+    if !out.status.success() {
+        bail!("{} failed ({})", crate::util::display(cmd), out.status);
+    }
+    Ok(text)
+}
+
+/// Export the golden net, build the emlearn harness with `gcc -O3`, time Rust, emlearn, Rust.
+fn run_emlearn() -> Result<EmlearnFigures> {
     let include = crate::setup::emlearn_include_dir()?;
     let dir = root().join("target/emlearn");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let header = dir.join("net.h");
-    exec(
-        crate::util::cargo()
-            .args([
-                "run",
-                "--quiet",
-                "--release",
-                "--package",
-                "neurocan-host",
-                "--example",
-                "emlearn_net",
-                "--",
-            ])
-            .arg(&header),
-    )?;
+    let example = || {
+        let mut cmd = crate::util::cargo();
+        cmd.args([
+            "run",
+            "--quiet",
+            "--release",
+            "--package",
+            "neurocan-host",
+            "--example",
+            "emlearn_net",
+            "--",
+        ]);
+        cmd
+    };
+    exec(example().arg(dir.join("net.h")))?;
     let binary = dir.join("bench");
     exec(
         std::process::Command::new("gcc")
-            .args(["-O3", "-Wall", "-o"])
+            .args(["-O3", "-o"])
             .arg(&binary)
             .arg("-I")
             .arg(&include)
@@ -280,43 +308,53 @@ fn run_emlearn() -> Result<f64> {
             .arg(root().join("host/benches/emlearn/bench.c"))
             .arg("-lm"),
     )?;
-    eprintln!("$ {} 1000000", binary.display());
-    let out = std::process::Command::new(&binary)
-        .arg("1000000")
-        .output()
-        .with_context(|| format!("cannot run {}", binary.display()))?;
-    let text = String::from_utf8_lossy(&out.stdout);
-    eprint!("{text}{}", String::from_utf8_lossy(&out.stderr));
-    if !out.status.success() {
-        bail!("{} failed ({})", binary.display(), out.status);
-    }
-    report_number(&text, "emlearn ns per forward", "forward:")
+    let rust = || -> Result<(f64, f64)> {
+        let text = output(example().args(["--time", EMLEARN_PASSES]))?;
+        Ok((
+            report_number(&text, "rust minimax ns per forward", "forward:")?,
+            report_number(&text, "rust exact ns per forward", "forward:")?,
+        ))
+    };
+    let before = rust()?;
+    let text = output(std::process::Command::new(&binary).arg(EMLEARN_PASSES))?;
+    let emlearn = report_number(&text, "emlearn ns per forward", "forward:")?;
+    let after = rust()?;
+    Ok(EmlearnFigures {
+        emlearn,
+        minimax: (before.0 + after.0) / 2.0,
+        exact: (before.1 + after.1) / 2.0,
+    })
 }
 
-fn emlearn_rows(emlearn_ns: &Result<f64>) -> Vec<Row> {
-    let emlearn = || match emlearn_ns {
-        Ok(v) => Ok(*v),
+fn emlearn_rows(figures: &Result<EmlearnFigures>) -> Vec<Row> {
+    let get = |f: fn(&EmlearnFigures) -> f64| match figures {
+        Ok(v) => Ok(f(v)),
         Err(e) => Err(anyhow::anyhow!("emlearn comparison SKIPPED: {e:#}")),
     };
-    let speedup = |id: &str| emlearn().and_then(|e| Ok(e / criterion_mean_ns(id)?));
     vec![
         Row::new(
-            "emlearn C MLP 5-40-2 forward (gcc -O3, libm `tanhf`)",
+            "emlearn C MLP 5-40-2 forward (gcc -O3, glibc `tanhf`), harness loop",
             "ns",
             Bound::None,
-            emlearn(),
+            get(|f| f.emlearn),
+        ),
+        Row::new(
+            "host `Mlp<5,40,2>` forward, minimax kernel, same loop",
+            "ns",
+            Bound::None,
+            get(|f| f.minimax),
         ),
         Row::new(
             "host `Mlp<5,40,2>` speed-up over emlearn, minimax (default) kernel",
             "×",
             Bound::AtLeast(3.0),
-            speedup("mlp_5_40_2/minimax"),
+            get(|f| f.emlearn / f.minimax),
         ),
         Row::new(
             "host `Mlp<5,40,2>` speed-up over emlearn, exact kernel (libm-crate `tanhf`)",
             "×",
             Bound::None,
-            speedup("mlp_5_40_2/exact"),
+            get(|f| f.emlearn / f.exact),
         ),
     ]
 }
