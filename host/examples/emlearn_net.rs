@@ -111,26 +111,21 @@ fn main() -> Result<()> {
         };
         array(&mut out, &format!("layer{index}_biases"), b);
     }
-    array(
-        &mut out,
-        "input_offset",
-        header.input_norm.iter().map(|a| a.offset),
-    );
-    array(
-        &mut out,
-        "input_scale",
-        header.input_norm.iter().map(|a| a.scale),
-    );
-    array(
-        &mut out,
-        "output_offset",
-        header.output_denorm.iter().map(|a| a.offset),
-    );
-    array(
-        &mut out,
-        "output_scale",
-        header.output_denorm.iter().map(|a| a.scale),
-    );
+    for (side, maps) in [
+        ("input", &header.input_norm),
+        ("output", &header.output_denorm),
+    ] {
+        array(
+            &mut out,
+            &format!("{side}_offset"),
+            maps.iter().map(|a| a.offset),
+        );
+        array(
+            &mut out,
+            &format!("{side}_scale"),
+            maps.iter().map(|a| a.scale),
+        );
+    }
     let xs = inputs::inputs();
     array(
         &mut out,
