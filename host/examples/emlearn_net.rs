@@ -148,6 +148,6 @@ fn main() -> Result<()> {
         "#define N_INPUTS 5\n#define N_HIDDEN 40\n#define N_OUTPUTS 2"
     );
     let _ = writeln!(out, "#define N_POINTS {}", xs.len());
-    std::fs::write(&path, out).with_context(|| format!("cannot write {path:?}"))?;
+    std::fs::write(path, out).with_context(|| format!("cannot write {path:?}"))?;
     Ok(())
 }
