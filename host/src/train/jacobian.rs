@@ -155,8 +155,9 @@ fn pair(a: usize, b: usize) -> usize {
 }
 
 /// `AᵀB` by faer's GEMM, single-threaded (`Par::Seq`), reading nalgebra's column-major
-/// storage in place. Measured against nalgebra's product (`matrixmultiply`) in the same
-/// `cargo bench --bench lm` runs: the normal equations about 10 % faster (issue 13's report).
+/// storage in place. Against nalgebra's product (`matrixmultiply`) in alternating
+/// `cargo bench --bench lm` runs the normal equations were faster in two of three (by
+/// 2–19 %) and slower in one (issue 13's LM report): about even, the Cholesky is where faer wins.
 fn at_b(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
     use faer::{Accum, MatMut, MatRef, Par};
     let mut out = DMatrix::zeros(a.ncols(), b.ncols());
