@@ -4,9 +4,9 @@
 //! single-threaded (`Par::Seq`), on the matrix in nalgebra's column-major storage. Measured
 //! with `cargo bench --bench lm` for the 320 × 320 systems of the thesis' net, in the same run
 //! as the hand-written kernels it replaced (issue 13's report): about a third of the time of
-//! the blocked kernel (32-wide panels, GEMM trailing update) and a quarter to a sixth of nalgebra's
-//! Cholesky. faer's factorisation order is fixed for a given size, so results are
-//! deterministic. A test checks it against nalgebra's Cholesky.
+//! the blocked kernel (32-wide panels, GEMM trailing update) and a quarter to a sixth of
+//! nalgebra's Cholesky. faer's factorisation order is fixed for a given size, so results
+//! are deterministic. A test checks it against nalgebra's Cholesky.
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
