@@ -10,8 +10,9 @@
 //!   `cargo run -p neurocan-host --example emlearn_net` into a C header; the harness is
 //!   `host/benches/emlearn/bench.c`, which checks emlearn's outputs against Rust's before it
 //!   times them. The ratio uses the Rust pass timed with the harness's own loop (the example's
-//!   `--time`), before and after the C run, so both sides see the same load. emlearn is installed with pip if missing (`cargo xtask setup` does the same);
-//!   if that fails the rows say why and the command fails at the end, loudly.
+//!   `--time`), before and after the C run, so both sides see the same load. emlearn is
+//!   installed with pip if missing (`cargo xtask setup` does the same); if that fails the
+//!   rows say why and the command fails at the end, loudly.
 //! - **Cortex-M4** (QEMU, `cargo xtask qemu --skip-board`, which also checks every golden
 //!   file): the instruction counts of `target/qemu/report.txt` (linear part per multiply-add,
 //!   `tanh`, the NCTC step, the node's poll with NCTC).
