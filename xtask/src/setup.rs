@@ -146,8 +146,15 @@ pub fn emlearn_include_dir() -> Result<PathBuf> {
 pub fn run(_args: SetupArgs) -> Result<()> {
     packages()?;
     fuzz_tools()?;
-    let dir = emlearn_include_dir()?;
-    eprintln!("setup: emlearn's C headers in {}", dir.display());
+    // Only `cargo xtask bench` needs emlearn, no test tier: a failed install is said loudly
+    // and does not stop the setup (the bench then fails on it with the same message).
+    match emlearn_include_dir() {
+        Ok(dir) => eprintln!("setup: emlearn's C headers in {}", dir.display()),
+        Err(e) => eprintln!(
+            "setup: WARNING: {e:#}; `cargo xtask bench` cannot compare with emlearn until it \
+             installs (the test tiers do not need it)"
+        ),
+    }
     Ok(())
 }
 
