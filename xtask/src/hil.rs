@@ -873,10 +873,20 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
     let lockstep_rate = median(&mut guest_rates);
     let _ = writeln!(
         f,
-        "  lockstep closed loop over vcan in the guest: median {lockstep_rate:.0} steps/s over {} runs (in-process bus on the host: median {:.0} steps/s)",
+        "  lockstep closed loop over vcan in the guest: median {lockstep_rate:.0} steps/s over {} runs, candump and neurocan record reading every frame (in-process bus on the host: median {:.0} steps/s)",
         guest_rates.len(),
         median(&mut local_rates)
     );
+    match fields_of(console, "[plant-quiet] METRICS") {
+        Some(q) => {
+            let _ = writeln!(
+                f,
+                "  lockstep with nothing else reading the bus (plant-quiet, {last} servo): {:.0} steps/s",
+                number(&q, "steps_per_s")?
+            );
+        }
+        None => r.check(false, "plant-quiet: no METRICS line".into()),
+    }
     if let Some(l) = &latency {
         let _ = writeln!(
             f,
