@@ -13,10 +13,16 @@ use std::time::Instant;
 use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
 
-use crate::util::{cargo, exec, CrossToolchain};
+use crate::util::{cargo, exec, free_disk_bytes, gib, root, CrossToolchain};
 
 /// The Cortex-M target the no_std crates must build for.
 pub const THUMB_TARGET: &str = "thumbv7em-none-eabihf";
+/// Disk a whole `cargo xtask test` from a clean `target/` needs, with margin (measured: about
+/// the figure in the README under `target/` and `fuzz/target/` with `CARGO_INCREMENTAL=0`, as
+/// `.ci/run` sets).
+pub const DISK_NEEDED_BYTES: u64 = 8 << 30;
+/// Below this much free disk a failing tier's message says the disk may be the cause.
+const DISK_LOW_BYTES: u64 = 1 << 30;
 /// Seconds per fuzz target in the test tier (a smoke; `cargo xtask fuzz` runs longer).
 pub const FUZZ_SMOKE_SECONDS: u64 = 5;
 
@@ -115,11 +121,36 @@ pub fn run(args: TestArgs) -> Result<()> {
     } else {
         args.tier
     };
+    let workspace = root();
+    match free_disk_bytes(&workspace) {
+        Some(free) if free < DISK_NEEDED_BYTES => eprintln!(
+            "WARNING: only {} free on the disk of {}; a run from a clean target/ needs about {}: \
+             tiers may fail with \"No space left on device\"",
+            gib(free),
+            workspace.display(),
+            gib(DISK_NEEDED_BYTES)
+        ),
+        Some(_) => {}
+        None => eprintln!(
+            "WARNING: `df` cannot tell the free disk of {}",
+            workspace.display()
+        ),
+    }
     let mut results = Vec::new();
     for tier in tiers {
-        eprintln!("\n=== tier {tier:?} ===");
+        let free_before = free_disk_bytes(&workspace);
+        let disk = free_before.map_or("disk free unknown".to_owned(), |b| {
+            format!("{} free", gib(b))
+        });
+        eprintln!("\n=== tier {tier:?} ({disk}) ===");
         let start = Instant::now();
-        let result = run_tier(tier);
+        let result = run_tier(tier).map_err(|e| match free_disk_bytes(&workspace) {
+            Some(free) if free < DISK_LOW_BYTES => e.context(format!(
+                "only {} of disk left: the disk may be the cause",
+                gib(free)
+            )),
+            _ => e,
+        });
         let secs = start.elapsed().as_secs_f64();
         match &result {
             Ok(()) => eprintln!("=== tier {tier:?}: passed in {secs:.1} s ==="),

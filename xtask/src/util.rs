@@ -100,3 +100,27 @@ impl CrossToolchain {
         cmd
     }
 }
+
+/// Bytes free for an unprivileged writer on the file system holding `path`, from POSIX
+/// `df -Pk` (no `statvfs` binding needed for one figure); `None` if `df` cannot tell.
+pub fn free_disk_bytes(path: &Path) -> Option<u64> {
+    let out = Command::new("df").arg("-Pk").arg(path).output().ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    // Second line: filesystem, 1024-blocks, used, available, capacity, mount point.
+    let available_kib: u64 = text
+        .lines()
+        .nth(1)?
+        .split_whitespace()
+        .nth(3)?
+        .parse()
+        .ok()?;
+    Some(available_kib * 1024)
+}
+
+/// `bytes` as GiB with one decimal, for log lines.
+pub fn gib(bytes: u64) -> String {
+    format!("{:.1} GiB", bytes as f64 / (1u64 << 30) as f64)
+}
