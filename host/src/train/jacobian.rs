@@ -12,11 +12,14 @@
 //! `Σ_k (φ'_kj φ'_kj') (x̃_kc x̃_kc')` for `j' ≤ j`, `c' ≤ c` only: one GEMM of
 //! `H(H+1)/2 × N` by `N × (I+1)(I+2)/2` (8.6 M multiply-adds for the thesis' 501 samples of
 //! a 5-40-2 net, against 17 M for the lower half of the `N × H(I+1)` Gram matrix it
-//! replaced). The products run on faer's GEMM, single-threaded. A test checks it against the
+//! replaced). The products run on faer's GEMM, single-threaded, with the narrow factor on the
+//! left (faer packs the transposed left operand; packing the 820-column one was an eighth of
+//! the epoch under `perf`). A test checks it against the
 //! explicit [`jacobian`], and that against finite differences.
 
 use nalgebra::{DMatrix, DVector};
 
+use super::batch_activation::activate_in_place;
 use super::Samples;
 use crate::reference::ReferenceMlp;
 
@@ -63,8 +66,8 @@ pub(crate) fn forward(net: &ReferenceMlp, x1: &DMatrix<f64>, tn: &DMatrix<f64>) 
     let mut w1b = DMatrix::zeros(h, i + 1);
     w1b.view_mut((0, 0), (h, i)).copy_from(&net.w1);
     w1b.set_column(i, &net.b1);
-    let z = x1 * w1b.transpose();
-    let hidden = z.map(|v| net.phi(v));
+    let mut hidden = x1 * w1b.transpose();
+    activate_in_place(net.activation, hidden.as_mut_slice());
     let slope = hidden.map(|v| net.phi_slope(v));
     let mut y = &hidden * net.w2.transpose();
     if net.output_bias {
@@ -187,7 +190,7 @@ fn pair_products(a: &[f64], n: usize, m: usize) -> Vec<f64> {
     out
 }
 
-/// `G[pair(j, j'), pair(c, c')] = Σ_k φ'_kj φ'_kj' x̃_kc x̃_kc'` (see the module doc).
+/// `G[pair(c, c'), pair(j, j')] = Σ_k φ'_kj φ'_kj' x̃_kc x̃_kc'` (see the module doc).
 fn hidden_gram(slope: &DMatrix<f64>, x1: &DMatrix<f64>) -> DMatrix<f64> {
     let (n, h, w) = (slope.nrows(), slope.ncols(), x1.ncols());
     let (hp, wp) = (h * (h + 1) / 2, w * (w + 1) / 2);
@@ -195,7 +198,9 @@ fn hidden_gram(slope: &DMatrix<f64>, x1: &DMatrix<f64>) -> DMatrix<f64> {
     // (`N × wp`, likewise for the inputs), built column by column from contiguous slices.
     let s2 = DMatrix::from_vec(n, hp, pair_products(slope.as_slice(), n, h));
     let x2 = DMatrix::from_vec(n, wp, pair_products(x1.as_slice(), n, w));
-    at_b(&s2, &x2)
+    // The narrow factor on the left: faer packs the transposed left operand, and X2 has
+    // 21 columns where S2 has 820.
+    at_b(&x2, &s2)
 }
 
 /// Build the normal equations from a forward pass (see the module doc for the factoring).
@@ -214,19 +219,36 @@ pub(crate) fn normal_equations_of(net: &ReferenceMlp, b: &Batch) -> NormalEquati
     }
     let bm = DMatrix::from_vec(n, h * width, bm);
     let gram_bb = hidden_gram(&b.slope, &b.x1);
-    let gram_bh = at_b(&bm, &b.hidden);
+    // Transposed (`H × H(I+1)`) for the same reason as in `hidden_gram`.
+    let gram_hb = at_b(&b.hidden, &bm);
     let gram_hh = at_b(&b.hidden, &b.hidden);
     let g = net.w2.transpose() * &net.w2;
     let p = net.parameter_count();
     let mut jtj = DMatrix::zeros(p, p);
-    // Hidden × hidden.
-    for j in 0..h {
-        for c in 0..width {
-            let r = w1_index(net, j, c);
-            for j2 in 0..h {
-                let (gj, row) = (g[(j, j2)], pair(j, j2));
-                for c2 in 0..width {
-                    jtj[(r, w1_index(net, j2, c2))] = gj * gram_bb[(row, pair(c, c2))];
+    // Hidden × hidden, column by column of `jtj` (column-major, so each write of the inner
+    // loop lands in the same column), with the index maps computed once.
+    let w1_of: Vec<usize> = (0..h)
+        .flat_map(|j| (0..width).map(move |c| (j, c)))
+        .map(|(j, c)| w1_index(net, j, c))
+        .collect();
+    let input_pair: Vec<usize> = (0..width * width)
+        .map(|cc| pair(cc / width, cc % width))
+        .collect();
+    {
+        let gram_bb = gram_bb.as_slice();
+        let gram_rows = gram_bb.len() / (h * (h + 1) / 2).max(1);
+        let out = jtj.as_mut_slice();
+        for j2 in 0..h {
+            for c2 in 0..width {
+                let column = &mut out[w1_of[j2 * width + c2] * p..][..p];
+                for j in 0..h {
+                    let gj = g[(j, j2)];
+                    let gram = &gram_bb[pair(j, j2) * gram_rows..][..gram_rows];
+                    let rows = &w1_of[j * width..][..width];
+                    let pairs = &input_pair[c2 * width..][..width];
+                    for (&r, &cc) in rows.iter().zip(pairs) {
+                        column[r] = gj * gram[cc];
+                    }
                 }
             }
         }
@@ -239,7 +261,7 @@ pub(crate) fn normal_equations_of(net: &ReferenceMlp, b: &Batch) -> NormalEquati
             for out in 0..o {
                 let w = net.w2[(out, j)];
                 for j2 in 0..h {
-                    let v = w * gram_bh[(row, j2)];
+                    let v = w * gram_hb[(j2, row)];
                     let col = w2_index(net, out, j2);
                     jtj[(r, col)] = v;
                     jtj[(col, r)] = v;

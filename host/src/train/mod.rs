@@ -19,6 +19,7 @@
 //! Steepest descent: `Δw = −η ∇E`. Momentum (the lecture's rule):
 //! `Δw(t) = −η ∇E + α Δw(t−1)`. `E` is the mean squared normalised error.
 
+pub mod batch_activation;
 pub mod init;
 pub mod jacobian;
 pub mod simulation;
