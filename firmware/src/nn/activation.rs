@@ -36,8 +36,9 @@
 //!
 //! Cost: 30 instructions per tanh alone and 28–29 in a hidden layer on the Cortex-M4,
 //! against 79 and 74 for `libm` (`cargo xtask qemu`), and a few ns per unit on the host,
-//! where the 40 units of `Mlp<5, 40, 2>` run four or eight at a time (`cargo xtask bench`
-//! has the figures).
+//! where [`Mlp`](crate::nn::mlp::Mlp)'s forward pass evaluates four hidden units side by side so
+//! that the compiler vectorises this kernel across them (`cargo xtask bench` has the
+//! figures).
 //!
 //! # `Fast` and [`Rational`]
 //!

@@ -67,6 +67,14 @@ pub struct Forward<const H: usize, const O: usize> {
     pub output: SVector<f32, O>,
 }
 
+/// Hidden units evaluated side by side in [`Mlp`]'s forward pass: four (the f32 lanes of an
+/// SSE register) where the activation vectorises across them, one on 32-bit Arm, whose FPU
+/// is scalar: blocks of four made the Cortex-M4's NCTC step 2,347 instructions against
+/// 2,097 (register pressure; `cargo xtask qemu`) and the host's `Mlp<5,40,2>` 99 ns against
+/// 150 (`cargo bench --bench inference`). The sums, and so the bits, are the same for any
+/// block size (the goldens of both targets pin them).
+const LANES: usize = if cfg!(target_arch = "arm") { 1 } else { 4 };
+
 /// One hidden unit's parameters: its bias, its row of `W1`, its column of `W2`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Unit<const I: usize, const O: usize> {
@@ -279,13 +287,26 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
     ) -> SVector<f32, O> {
         let xn = self.normalise(x);
         let mut sums = *column(&self.b2);
-        for (j, unit) in self.units.iter().enumerate() {
-            let z = unit.w1.iter().zip(&xn).fold(unit.b1, |z, (w, x)| z + w * x);
-            let h = phi(z);
+        let pre_activation =
+            |unit: &Unit<I, O>| unit.w1.iter().zip(&xn).fold(unit.b1, |z, (w, x)| z + w * x);
+        let mut output = |j: usize, unit: &Unit<I, O>, h: f32| {
             hidden(j, h);
             for (sum, w) in sums.iter_mut().zip(&unit.w2) {
                 *sum += w * h;
             }
+        };
+        // `LANES` units at a time: their pre-activations and activations side by side (the
+        // host vectorises the activation across them), then their outputs in unit order, so
+        // every sum is the same sum whatever `LANES` is.
+        let (blocks, rest) = self.units.as_chunks::<LANES>();
+        for (b, block) in blocks.iter().enumerate() {
+            let h = block.each_ref().map(pre_activation).map(&phi);
+            for (l, (unit, h)) in block.iter().zip(h).enumerate() {
+                output(b * LANES + l, unit, h);
+            }
+        }
+        for (r, unit) in rest.iter().enumerate() {
+            output(blocks.len() * LANES + r, unit, phi(pre_activation(unit)));
         }
         let (out_scale, out_offset) = (column(&self.out_scale), column(&self.out_offset));
         SVector::from(core::array::from_fn::<f32, O, _>(|o| {
