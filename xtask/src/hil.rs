@@ -401,6 +401,9 @@ fn isotp_data_frames(len: usize) -> usize {
 struct Report {
     lines: Vec<String>,
     failures: Vec<String>,
+    /// What this machine could not do that the check needs (printed again at the end of
+    /// the run, never counted as a pass of the property it would have checked).
+    warnings: Vec<String>,
 }
 
 impl Report {
@@ -408,7 +411,15 @@ impl Report {
         Self {
             lines: Vec::new(),
             failures: Vec::new(),
+            warnings: Vec::new(),
         }
+    }
+
+    /// A limit of the machine, not of the product: printed as `WARN` here and again at the
+    /// end of the run.
+    fn warn(&mut self, what: String) {
+        self.lines.push(format!("  WARN {what}"));
+        self.warnings.push(what);
     }
 
     fn check(&mut self, ok: bool, what: String) {
@@ -692,6 +703,24 @@ fn latency_figures(l: &HashMap<String, String>) -> String {
     )
 }
 
+/// The node's periodic telemetry: the kinds `Status`, `Counters`, `ModelInfo` and
+/// `Heartbeat` of `neurocan_shared::can::MessageKind` (id = kind << 4 | node), the only
+/// frames on the bus once the last closed-loop run has stopped.
+const TELEMETRY_KINDS: std::ops::RangeInclusive<u16> = 0x07..=0x0A;
+
+/// Whether two captures of the same bus agree: one is the other frame for frame, apart
+/// from telemetry the longer one caught after the other recorder was stopped (the two
+/// are killed together, and a recorder a loaded guest has fallen behind loses what its
+/// socket still holds).
+fn same_capture(a: &[(u16, Vec<u8>)], b: &[(u16, Vec<u8>)]) -> bool {
+    let (short, long) = if a.len() <= b.len() { (a, b) } else { (b, a) };
+    !short.is_empty()
+        && long.starts_with(short)
+        && long[short.len()..]
+            .iter()
+            .all(|(id, _)| TELEMETRY_KINDS.contains(&(id >> 4)))
+}
+
 /// The median of `v` (NaN if empty).
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -724,17 +753,24 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
         neurocan,
         &mut r,
     )?;
-    // `neurocan record` logged exactly what candump logged.
+    // `neurocan record` logged exactly what candump logged while both ran.
     let frames = |name: &str| -> Vec<(u16, Vec<u8>)> {
         logs[name].iter().map(|f| (f.id, f.data.clone())).collect()
     };
     let (dumped, recorded) = (frames("closed-loop"), frames("record"));
+    let common = dumped.len().min(recorded.len());
+    let tail = if dumped.len() > recorded.len() {
+        &dumped[common..]
+    } else {
+        &recorded[common..]
+    };
     r.check(
-        dumped == recorded,
+        same_capture(&dumped, &recorded),
         format!(
-            "record: neurocan record logged the same {} frames as candump ({} recorded)",
+            "record: neurocan record logged the same {common} frames as candump ({} recorded, {} by candump; the longer log's last {} frames, all telemetry, came after the other was stopped)",
+            recorded.len(),
             dumped.len(),
-            recorded.len()
+            tail.len()
         ),
     );
     // The uploaded files are the deployment's.
@@ -974,6 +1010,7 @@ pub fn run(args: HilArgs) -> Result<()> {
     let (vmlinuz, modules) = kernel(&hil)?;
     let initrd = initramfs(&hil, &modules, &binaries, &trained)?;
     let mut failures = Vec::new();
+    let mut warnings: Vec<String> = Vec::new();
     let mut times = Vec::new();
     let mut vcan = None;
     let mut figure_lines: Vec<String> = Vec::new();
@@ -992,6 +1029,7 @@ pub fn run(args: HilArgs) -> Result<()> {
             println!("{line}");
         }
         failures.extend(result.report.failures.iter().cloned());
+        warnings.extend(result.report.warnings.iter().cloned());
         figure_lines.extend(result.report.lines.iter().cloned());
         vcan = Some(result);
     }
@@ -1008,6 +1046,7 @@ pub fn run(args: HilArgs) -> Result<()> {
             println!("{line}");
         }
         failures.extend(report.failures);
+        warnings.extend(report.warnings);
         figure_lines.extend(report.lines);
     }
     // `cargo xtask bench --vcan` reads the figures from here.
@@ -1019,6 +1058,9 @@ pub fn run(args: HilArgs) -> Result<()> {
         start.elapsed().as_secs_f64(),
         hil.display()
     );
+    for w in &warnings {
+        eprintln!("WARNING: hil: {w}");
+    }
     if !failures.is_empty() {
         bail!(
             "{} hil check(s) failed: {}",
@@ -1032,6 +1074,24 @@ pub fn run(args: HilArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn captures_agree_only_frame_for_frame_up_to_a_telemetry_tail() {
+        let frame = |id: u16, b: u8| (id, vec![b]);
+        let both = vec![frame(0x21, 1), frame(0x31, 2), frame(0x71, 3)];
+        let mut longer = both.clone();
+        longer.extend([frame(0x71, 4), frame(0x81, 5), frame(0xA1, 6)]);
+        assert!(same_capture(&both, &both));
+        assert!(same_capture(&both, &longer));
+        assert!(same_capture(&longer, &both));
+        // A control frame after the other stopped, a lost frame inside, or nothing at all.
+        let mut control_tail = both.clone();
+        control_tail.push(frame(0x31, 7));
+        assert!(!same_capture(&both, &control_tail));
+        let lost = vec![frame(0x21, 1), frame(0x71, 3), frame(0x71, 4)];
+        assert!(!same_capture(&lost, &longer));
+        assert!(!same_capture(&[], &[]));
+    }
 
     fn words(w: &[&str]) -> Vec<String> {
         w.iter().map(|s| (*s).to_owned()).collect()

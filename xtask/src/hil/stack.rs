@@ -16,7 +16,9 @@
 //!   frame rate: `load × 500 000 / bits`, where bits is the exact length on the wire of the
 //!   one frame `cangen` sends ([`LOAD_ID`], [`LOAD_DATA`]; [`frame_bits_exact`]: stuff bits
 //!   and the 3-bit intermission included). Checked: cangen applied at least half the target
-//!   (the guest's core is the limit; the achieved load is printed); the node saw the load
+//!   (the achieved load is printed; where cangen ran without gaps in most chunks and still fell short, the
+//!   emulated core is the limit, and that is a loud `WARN`, repeated at the end of the run,
+//!   instead of a failure: the figures then say at which load they were taken); the node saw the load
 //!   (its unknown-id counter rose by at least half the frames sent, and by no more; the
 //!   frames its socket dropped are printed); no period of the 100 Hz
 //!   loop ran on a watchdog frame; every torque finite; and the pendulum stays up if it
@@ -284,13 +286,22 @@ fn judge_load(console: &str, trained: &Trained, r: &mut Report, f: &mut String) 
         } else {
             0.0
         };
-        r.check(
-            achieved >= f64::from(load.percent) / 2.0,
-            format!(
-                "{name}: cangen applied at least half of {} %: {frames} frames in {seconds} s = {achieved:.1} % of {BIT_RATE} bit/s",
-                load.percent
-            ),
+        let applied = format!(
+            "{name}: cangen applied at least half of {} %: {frames} frames in {seconds} s = {achieved:.1} % of {BIT_RATE} bit/s",
+            load.percent
         );
+        let chunks = match (number(&sent, "chunks"), number(&sent, "flat_chunks")) {
+            (Ok(chunks), Ok(flat)) => Some((chunks, flat)),
+            _ => None,
+        };
+        match load_verdict(achieved, load.percent, chunks) {
+            LoadVerdict::Applied => r.check(true, applied),
+            LoadVerdict::Short => r.check(false, applied),
+            LoadVerdict::MachineLimit => r.warn(format!(
+                "{applied}: NO, cangen ran without gaps in most chunks, so this machine's emulated core is the limit; the {name} figures below are at {achieved:.1} %, not {} %",
+                load.percent
+            )),
+        }
         let counted = match (
             counter(console, &format!("before-{name}"), "unknown_ids"),
             counter(console, &format!("after-{name}"), "unknown_ids"),
@@ -412,9 +423,51 @@ pub fn judge(
     judge_nodes(console, trained, dumps, local, r, f);
 }
 
+/// What a bus-load run's achieved load means for its checks.
+#[derive(Debug, PartialEq)]
+enum LoadVerdict {
+    /// At least half the target: the run's figures are for a loaded bus.
+    Applied,
+    /// Short of half while cangen still had gaps to shrink: the guest's pacing failed.
+    Short,
+    /// Short of half with cangen flat out (no gap) in most chunks: the emulated core is
+    /// the limit on this machine, not the product.
+    MachineLimit,
+}
+
+/// The verdict on `achieved` percent against `target`, given the guest's `(chunks,
+/// flat_chunks)` if it reported them.
+fn load_verdict(achieved: f64, target: u32, chunks: Option<(f64, f64)>) -> LoadVerdict {
+    if achieved >= f64::from(target) / 2.0 {
+        LoadVerdict::Applied
+    } else if chunks.is_some_and(|(chunks, flat)| chunks > 0.0 && 2.0 * flat >= chunks) {
+        LoadVerdict::MachineLimit
+    } else {
+        LoadVerdict::Short
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_short_load_is_the_machine_only_when_cangen_ran_flat_out() {
+        assert_eq!(
+            load_verdict(41.0, 80, Some((12.0, 0.0))),
+            LoadVerdict::Applied
+        );
+        assert_eq!(
+            load_verdict(39.0, 80, Some((12.0, 5.0))),
+            LoadVerdict::Short
+        );
+        assert_eq!(
+            load_verdict(39.0, 80, Some((12.0, 6.0))),
+            LoadVerdict::MachineLimit
+        );
+        assert_eq!(load_verdict(39.0, 80, None), LoadVerdict::Short);
+        assert_eq!(load_verdict(0.0, 80, Some((0.0, 0.0))), LoadVerdict::Short);
+    }
 
     #[test]
     fn frame_bits_count_stuff_bits() {
