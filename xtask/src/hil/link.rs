@@ -2,13 +2,18 @@
 //! sockets xtask listens on (each QEMU connects to one as a client), and a thread per
 //! direction that copies bytes, counts them and, while the guest asks for it, damages lines.
 //!
-//! The damage is one dropped byte (the first data digit, position 5) of every
-//! [`FAULT_EVERY`]-th sensor line (`t021…`, towards the node) and actuator line (`t031…`,
-//! towards the guest) of node 1. A frame line missing a byte never parses
-//! (`neurocan_shared::can::slcan`'s contract), so each damaged line is one lost frame, never
-//! a changed one: the node must count exactly one refused line per damaged sensor line, and
-//! a lockstep run must still end with the very same torques (the plant resends, the node
-//! answers a resend without a second step).
+//! The damage hits the first data digit (position 5) of every [`FAULT_EVERY`]-th sensor
+//! line (`t021…`, towards the node) and actuator line (`t031…`, towards the guest) of node
+//! 1 ([`Damage`]): towards the node the byte is dropped, and a frame line missing a byte
+//! never parses (`neurocan_shared::can::slcan`'s contract); towards the guest it is replaced
+//! by a byte that is no hex digit, because the guest's parser, Linux 6.1's `slcan` line
+//! discipline, does not check a line's length: it reads the missing digit from what the
+//! previous line left in its buffer, so a line one byte short arrives as a *changed* frame
+//! (seen: an actuator frame shifted by one digit, whose shifted sequence byte still matched
+//! at sequence 0, gave the plant a torque of −9.9e19). Either way each damaged line is one
+//! lost frame, never a changed one: the node must count exactly one refused line per
+//! damaged sensor line, and a lockstep run must still end with the very same torques (the
+//! plant resends, the node answers a resend without a second step).
 //!
 //! Bytes are copied as they come (no line buffering), and a direction whose reader stops
 //! stops reading too: backpressure reaches the emulated UARTs, nothing is dropped by the link
@@ -25,8 +30,20 @@ use anyhow::{bail, Context, Result};
 
 /// Every this many sensor (or actuator) lines, one is damaged while faults are on.
 pub const FAULT_EVERY: u64 = 10;
-/// The position of the dropped byte: the first data digit of a standard frame line.
+/// The position of the damaged byte: the first data digit of a standard frame line.
 const DAMAGED_AT: usize = 5;
+/// What a damaged line's byte at [`DAMAGED_AT`] becomes: no hex digit, so every SLCAN
+/// parser refuses the line.
+const NOT_HEX: u8 = b'x';
+
+/// How one direction damages a line (see the module doc for why they differ).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Damage {
+    /// The byte is dropped: the line is one byte short.
+    Drop,
+    /// The byte is replaced by [`NOT_HEX`]: the line keeps its length.
+    Replace,
+}
 const CR: u8 = b'\r';
 const BEL: u8 = 0x07;
 
@@ -47,7 +64,7 @@ pub struct Traffic {
     pub last_marked: Option<Instant>,
     /// Lines of the damage target seen while faults were on.
     pub targeted: u64,
-    /// Lines damaged (one byte dropped).
+    /// Lines damaged (one byte dropped or replaced).
     pub damaged: u64,
     /// Every byte passed on, in order (kept for the direction towards the node only).
     pub recording: Vec<u8>,
@@ -59,13 +76,14 @@ pub struct Traffic {
 struct Pump {
     target: [u8; 4],
     marker: u8,
+    damage: Damage,
     position: usize,
     prefix: [u8; 4],
     drop_this_line: bool,
 }
 
 impl Pump {
-    /// Copy `input` to `output`, minus the bytes the damage rule drops.
+    /// Copy `input` to `output`, with the damage rule applied.
     fn process(&mut self, input: &[u8], faults: bool, traffic: &mut Traffic, output: &mut Vec<u8>) {
         for &byte in input {
             traffic.bytes += 1;
@@ -96,10 +114,12 @@ impl Pump {
                     traffic.damaged += 1;
                 }
             }
-            let dropped = self.position == DAMAGED_AT && self.drop_this_line;
+            let damaged = self.position == DAMAGED_AT && self.drop_this_line;
             self.position += 1;
-            if !dropped {
-                output.push(byte);
+            match (damaged, self.damage) {
+                (false, _) => output.push(byte),
+                (true, Damage::Drop) => {}
+                (true, Damage::Replace) => output.push(NOT_HEX),
             }
         }
     }
@@ -164,7 +184,7 @@ pub struct Link {
 fn spawn_pump(
     mut from: UnixStream,
     mut to: UnixStream,
-    (target, marker): ([u8; 4], u8),
+    (target, marker, damage): ([u8; 4], u8, Damage),
     record: bool,
     faults: Arc<AtomicBool>,
     traffic: Arc<Mutex<Traffic>>,
@@ -173,6 +193,7 @@ fn spawn_pump(
         let mut pump = Pump {
             target,
             marker,
+            damage,
             position: 0,
             prefix: [0; 4],
             drop_this_line: false,
@@ -223,7 +244,7 @@ impl Link {
             spawn_pump(
                 guest.try_clone()?,
                 node.try_clone()?,
-                (*b"t021", b'T'),
+                (*b"t021", b'T', Damage::Drop),
                 true,
                 faults.clone(),
                 to_node.clone(),
@@ -231,7 +252,7 @@ impl Link {
             spawn_pump(
                 node,
                 guest,
-                (*b"t031", b'Z'),
+                (*b"t031", b'Z', Damage::Replace),
                 false,
                 faults.clone(),
                 to_guest.clone(),
@@ -267,6 +288,7 @@ mod tests {
         Pump {
             target: *target,
             marker: b'T',
+            damage: Damage::Drop,
             position: 0,
             prefix: [0; 4],
             drop_this_line: false,
@@ -292,6 +314,23 @@ mod tests {
         assert_eq!(last, b"t0218803CE4F0618FC07\r".as_slice());
         assert_eq!(traffic.frame_lines, 2 * FAULT_EVERY);
         assert_eq!(traffic.bytes as usize, expected_len + 1);
+    }
+
+    #[test]
+    fn towards_the_guest_the_digit_is_replaced_not_dropped() {
+        let mut p = Pump {
+            damage: Damage::Replace,
+            ..pump(b"t031")
+        };
+        let mut traffic = Traffic::default();
+        let mut out = Vec::new();
+        let line = b"t0318AAF3ABE000000000\r";
+        for _ in 0..FAULT_EVERY {
+            out.clear();
+            p.process(line, true, &mut traffic, &mut out);
+        }
+        assert_eq!(traffic.damaged, 1);
+        assert_eq!(out, b"t0318xAF3ABE000000000\r".as_slice());
     }
 
     #[test]

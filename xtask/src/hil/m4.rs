@@ -23,7 +23,8 @@
 //! torques equal bit for bit to fw-sim's on vcan (the first boot) and to the in-process run;
 //! the `candump -L` captures agree with the DBC; a corrupted upload is refused with code 8 as
 //! fw-sim refuses it; a burst of 1200 frames arrives whole (the node counts every one); with
-//! one byte dropped from every tenth sensor and actuator line the torques are still the same
+//! the first data digit of every tenth sensor line dropped and of every tenth actuator line
+//! made a non-hex byte (`link`'s doc says why the two differ) the torques are still the same
 //! bits, the node counted exactly one refused line per damaged sensor line and the plant
 //! resent at least once per damaged line; the watchdog trips within its bound in the guest's
 //! time. Figures: the link's frames per second, lockstep steps per second with the M4, the
