@@ -69,10 +69,12 @@ pub struct Forward<const H: usize, const O: usize> {
 
 /// Hidden units evaluated side by side in [`Mlp`]'s forward pass: four (the f32 lanes of an
 /// SSE register) where the activation vectorises across them, one on 32-bit Arm, whose FPU
-/// is scalar: blocks of four made the Cortex-M4's NCTC step 2,347 instructions against
-/// 2,097 (register pressure; `cargo xtask qemu`) and the host's `Mlp<5,40,2>` 99 ns against
-/// 150 (`cargo bench --bench inference`). The sums, and so the bits, are the same for any
-/// block size (the goldens of both targets pin them).
+/// is scalar. Measured (`cargo xtask qemu`, `cargo bench --bench inference`): on the host
+/// four make `Mlp<5,40,2>` 99 ns against 150; on the Cortex-M4 one at a time gives the NCTC
+/// step 2,079 instructions and linear parts of 2.41 (5-40-2) and 2.56 (5-20-1) per
+/// multiply-add, two 2,079 with 2.48 and 2.59, four 2,347 (register pressure; measured in
+/// an earlier form of this loop). The sums, and so the bits, are the same for any block
+/// size (the goldens of both targets pin them).
 const LANES: usize = if cfg!(target_arch = "arm") { 1 } else { 4 };
 
 /// One hidden unit's parameters: its bias, its row of `W1`, its column of `W2`.
@@ -298,15 +300,22 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         // `LANES` units at a time: their pre-activations and activations side by side (the
         // host vectorises the activation across them), then their outputs in unit order, so
         // every sum is the same sum whatever `LANES` is.
-        let (blocks, rest) = self.units.as_chunks::<LANES>();
-        for (b, block) in blocks.iter().enumerate() {
+        let blocks = self.units.chunks_exact(LANES);
+        let rest = blocks.remainder();
+        let done = self.units.len() - rest.len();
+        for (b, chunk) in blocks.enumerate() {
+            // `chunks_exact` yields exactly `LANES` units, so the conversion always succeeds
+            // (`slice::as_chunks` would say so in the type, but is newer than the MSRV).
+            let Ok(block) = <&[Unit<I, O>; LANES]>::try_from(chunk) else {
+                continue;
+            };
             let h = block.each_ref().map(pre_activation).map(&phi);
             for (l, (unit, h)) in block.iter().zip(h).enumerate() {
                 output(b * LANES + l, unit, h);
             }
         }
         for (r, unit) in rest.iter().enumerate() {
-            output(blocks.len() * LANES + r, unit, phi(pre_activation(unit)));
+            output(done + r, unit, phi(pre_activation(unit)));
         }
         let (out_scale, out_offset) = (column(&self.out_scale), column(&self.out_offset));
         SVector::from(core::array::from_fn::<f32, O, _>(|o| {
