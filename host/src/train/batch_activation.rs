@@ -26,7 +26,7 @@ const CLAMP: f64 = 20.0;
 #[inline(always)]
 fn exp_bounded(x: f64) -> f64 {
     // fdlibm's split of ln 2: `LN2_HI · n` is exact for |n| < 2^20.
-    const LN2_HI: f64 = 6.931_471_803_691_238_2e-1;
+    const LN2_HI: f64 = 6.931_471_803_691_238e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
     // 1.5·2^52: adding it rounds to an integer held in the low mantissa bits.
     const SHIFT: f64 = 6_755_399_441_055_744.0;
