@@ -12,13 +12,16 @@
 //! Cortex-M4F (`tests/golden/` pins them). Each hidden pre-activation and each output is a
 //! sum that starts from its bias and adds the products in index order,
 //! `((b + w_0 x_0) + w_1 x_1) + …`, with a plain `*` and `+` (one chained `vmla` per
-//! product on the M4, no separate bias add); the inputs are normalised as
-//! `x · scale − (offset · scale)` with the product `offset · scale` rounded once at load.
+//! product on the M4, no separate bias add). The input normalisation is folded into the
+//! hidden layer when the net is built, so the pass reads the raw inputs: unit `j` keeps
+//! `w'_ji = w_ji · scale_i` (one `f32` rounding) and `b'_j = b_j − Σ_i w_ji · offset_i ·
+//! scale_i` (summed in `f64` in index order, rounded once to `f32`); `N(W1 x + b1)` and
+//! `W1' x + b1'` are the same function, rounded differently.
 //! Rust never contracts `a * b + c` into a fused multiply-add, so LLVM emits separate or
 //! chained (`vmla`, rounded in between) operations, never `vfma`; the kernels are plain
 //! Rust. The summation order is therefore fixed by this code, not by the target. (Until
-//! issue 13 the sums ran in nalgebra's `gemv` order, bias last; the golden vectors and
-//! traces were regenerated for this order.)
+//! issue 13 the sums ran in nalgebra's `gemv` order, bias last, and the inputs were
+//! normalised on every pass; the golden vectors and traces were regenerated for each change.)
 
 use core::fmt;
 
@@ -71,13 +74,15 @@ pub struct Forward<const H: usize, const O: usize> {
 /// SSE register) where the activation vectorises across them, one on 32-bit Arm, whose FPU
 /// is scalar. Measured (`cargo xtask qemu`, `cargo bench --bench inference`): on the host
 /// four make `Mlp<5,40,2>` 99 ns against 150; on the Cortex-M4 one at a time gives the NCTC
-/// step 2,079 instructions and linear parts of 2.41 (5-40-2) and 2.56 (5-20-1) per
-/// multiply-add, two 2,079 with 2.48 and 2.59, four 2,347 (register pressure; measured in
-/// an earlier form of this loop). The sums, and so the bits, are the same for any block
-/// size (the goldens of both targets pin them).
+/// step 2,051 instructions and linear parts of 2.36 (5-40-2) and 2.37 (5-20-1) per
+/// multiply-add (with the normalisation folded into `W1`; before that, one at a time 2.41
+/// and 2.56, two 2.48 and 2.59, four an NCTC step of 2,347 against 2,079: register
+/// pressure). The sums, and so the bits, are the same for any block size (the goldens of
+/// both targets pin them).
 const LANES: usize = if cfg!(target_arch = "arm") { 1 } else { 4 };
 
-/// One hidden unit's parameters: its bias, its row of `W1`, its column of `W2`.
+/// One hidden unit's parameters: its bias, its row of `W1`, its column of `W2`, the first
+/// two with the input normalisation folded in (`b'_j`, `w'_ji` of the module doc).
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Unit<const I: usize, const O: usize> {
     b1: f32,
@@ -88,14 +93,15 @@ struct Unit<const I: usize, const O: usize> {
 /// A two-layer perceptron with `I` inputs, `H` hidden units and `O` linear outputs.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Mlp<const I: usize, const H: usize, const O: usize> {
-    /// `W1`, `b1` and `W2` unit by unit: what the forward pass reads for hidden unit `j`
-    /// is one contiguous block, walked with one pointer.
+    /// `W1'`, `b1'` (normalisation folded in) and `W2` unit by unit: what the forward pass
+    /// reads for hidden unit `j` is one contiguous block, walked with one pointer.
     units: [Unit<I, O>; H],
     /// Zero when the model has no output bias.
     b2: SVector<f32, O>,
     activation: HiddenActivation,
-    /// `offset · scale` of the input normalisation, rounded once at load: `N(x) = x · scale −
-    /// offset · scale`, one `vnmls` per input on the Cortex-M4.
+    /// `offset · scale` of the input normalisation, rounded once at load: the normalised
+    /// inputs `x · scale − offset · scale` the learning step's gradient is taken in (the
+    /// forward pass does not need them).
     in_shift: SVector<f32, I>,
     in_scale: SVector<f32, I>,
     out_offset: SVector<f32, O>,
@@ -105,16 +111,21 @@ pub struct Mlp<const I: usize, const H: usize, const O: usize> {
     crc: u32,
 }
 
-/// The units of `W1`, `b1`, `W2` (column-major storage: `w1.data.0[i][j]` is `W1[j, i]`).
+/// The units of `W1`, `b1`, `W2` (column-major storage: `w1.data.0[i][j]` is `W1[j, i]`)
+/// with the input normalisation `x · scale − offset · scale` folded into `W1` and `b1` as
+/// the module doc says (`scale`, `offset` as the model file has them).
 fn units<const I: usize, const H: usize, const O: usize>(
     w1: &SMatrix<f32, H, I>,
     b1: &SVector<f32, H>,
     w2: &SMatrix<f32, O, H>,
+    (offset, scale): (&[f32; I], &[f32; I]),
 ) -> [Unit<I, O>; H] {
     let (w1, b1, w2) = (&w1.data.0, column(b1), &w2.data.0);
     core::array::from_fn(|j| Unit {
-        b1: b1[j],
-        w1: core::array::from_fn(|i| w1[i][j]),
+        b1: (0..I).fold(f64::from(b1[j]), |b, i| {
+            b - f64::from(w1[i][j]) * (f64::from(offset[i]) * f64::from(scale[i]))
+        }) as f32,
+        w1: core::array::from_fn(|i| w1[i][j] * scale[i]),
         w2: w2[j],
     })
 }
@@ -211,8 +222,10 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         let envelope = &header.envelope;
         let built = (|| {
             let (w1, b1, w2) = (rows_from::<H, I>(w1)?, b1?, rows_from::<O, H>(w2)?);
+            let offset = vector_from::<I>(norm.iter().map(|a| a.offset))?;
+            let scale = vector_from::<I>(norm.iter().map(|a| a.scale))?;
             Some(Self {
-                units: units(&w1, &b1, &w2),
+                units: units(&w1, &b1, &w2, (column(&offset), column(&scale))),
                 b2: b2?,
                 activation,
                 in_shift: vector_from(norm.iter().map(|a| a.offset * a.scale))?,
@@ -261,7 +274,8 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
     /// Forward pass with kernel `K`.
     ///
     /// One pass over the hidden units: unit `j`'s bias plus its row of `W1` against the
-    /// normalised inputs (held in registers), its activation, then its column of `W2` into
+    /// raw inputs (held in registers; the normalisation is folded into both), its
+    /// activation, then its column of `W2` into
     /// the `O` output sums, which start from `b2` (see the module doc for the order). The
     /// accumulators stay in registers; nalgebra's column-wise product reloaded `H` of them
     /// for every input.
@@ -287,10 +301,10 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         phi: impl Fn(f32) -> f32,
         mut hidden: impl FnMut(usize, f32),
     ) -> SVector<f32, O> {
-        let xn = self.normalise(x);
+        let x = column(x);
         let mut sums = *column(&self.b2);
         let pre_activation =
-            |unit: &Unit<I, O>| unit.w1.iter().zip(&xn).fold(unit.b1, |z, (w, x)| z + w * x);
+            |unit: &Unit<I, O>| unit.w1.iter().zip(x).fold(unit.b1, |z, (w, x)| z + w * x);
         let mut output = |j: usize, unit: &Unit<I, O>, h: f32| {
             hidden(j, h);
             for (sum, w) in sums.iter_mut().zip(&unit.w2) {
@@ -324,13 +338,20 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
     }
 
     /// The normalised inputs `x · scale − offset · scale` (see `in_shift`).
-    #[inline(always)]
-    pub(crate) fn normalise(&self, x: &SVector<f32, I>) -> [f32; I] {
+    pub(crate) fn normalise(&self, x: &SVector<f32, I>) -> SVector<f32, I> {
         let (x, scale, shift) = (column(x), column(&self.in_scale), column(&self.in_shift));
-        core::array::from_fn(|i| x[i] * scale[i] - shift[i])
+        SVector::from(core::array::from_fn::<f32, I, _>(|i| {
+            x[i] * scale[i] - shift[i]
+        }))
     }
 
-    /// `W1` (`H × I`).
+    /// `scale` and `offset · scale` of the input normalisation.
+    pub(crate) fn input_normalisation(&self) -> (&SVector<f32, I>, &SVector<f32, I>) {
+        (&self.in_scale, &self.in_shift)
+    }
+
+    /// `W1'` (`H × I`): `W1` with the input scales folded in, the matrix the pass applies
+    /// to raw inputs.
     pub(crate) fn w1(&self) -> SMatrix<f32, H, I> {
         SMatrix::from_fn(|j, i| self.unit(j).and_then(|u| u.w1.get(i)).map_or(0.0, |w| *w))
     }
@@ -344,8 +365,8 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         self.units.get(j)
     }
 
-    /// Subtract `w2_step` from `W2` and, if given, `(w1_step, b1_step)` from `W1` and `b1`,
-    /// unit by unit in place (no copy of the weights).
+    /// Subtract `w2_step` from `W2` and, if given, `(w1_step, b1_step)` from `W1'` and
+    /// `b1'` (steps of the folded weights), unit by unit in place (no copy of the weights).
     pub(crate) fn step_weights(
         &mut self,
         w2_step: &SMatrix<f32, O, H>,
@@ -376,7 +397,8 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         self.jacobian_with::<DefaultKernel>(x)
     }
 
-    /// The Jacobian with kernel `K`: `diag(s_out) · W2 · diag(φ'(z)) · W1 · diag(s_in)`.
+    /// The Jacobian with kernel `K`: `diag(s_out) · W2 · diag(φ'(z)) · W1'` (`W1'` is
+    /// `W1 · diag(s_in)`, folded at load).
     pub fn jacobian_with<K: Kernel>(&self, x: &SVector<f32, I>) -> SMatrix<f32, O, I> {
         let hidden = self.forward_with::<K>(x).hidden;
         let slope = match self.activation {
@@ -386,9 +408,6 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         let mut inner = self.w1();
         for (mut row, s) in inner.row_iter_mut().zip(slope.iter()) {
             row *= *s;
-        }
-        for (mut column, s) in inner.column_iter_mut().zip(self.in_scale.iter()) {
-            column *= *s;
         }
         let mut jac = self.w2() * inner;
         for (mut row, s) in jac.row_iter_mut().zip(self.out_scale.iter()) {

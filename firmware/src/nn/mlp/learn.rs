@@ -58,7 +58,7 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
         let Forward { hidden, output } = self.forward_with::<K>(x);
         // y_n − t_n = (y − t) / scale: the output's offset cancels.
         let error = (output - target).component_div(&self.out_scale);
-        let xn = SVector::from(self.normalise(x));
+        let xn = self.normalise(x);
         let loss = 0.5 * error.norm_squared();
         let w2 = self.w2();
         let w2_step = (error * hidden.transpose()) * rate;
@@ -70,7 +70,12 @@ impl<const I: usize, const H: usize, const O: usize> Mlp<I, H, O> {
                     HiddenActivation::Sigmoid => hidden.map(|h| h * (1.0 - h)),
                 };
                 let delta = (w2.transpose() * error).component_mul(&slope) * rate;
-                Some((delta * xn.transpose(), delta))
+                // The step of `W1`, `b1` in normalised inputs, `δ xnᵀ` and `δ`, carried
+                // over to the folded weights the net keeps (`W1' = W1 diag(s)`, `b1' = b1 −
+                // W1 (o∘s)`): `δ (xn∘s)ᵀ` and `δ (1 − xn·(o∘s))`.
+                let (scale, shift) = self.input_normalisation();
+                let xs = xn.component_mul(scale);
+                Some((delta * xs.transpose(), delta * (1.0 - xn.dot(shift))))
             }
         };
         if !loss.is_finite() || !finite(w2_step.as_slice()) {
