@@ -711,14 +711,16 @@ const TELEMETRY_KINDS: std::ops::RangeInclusive<u16> = 0x07..=0x0A;
 /// Whether two captures of the same bus agree: one is the other frame for frame, apart
 /// from telemetry the longer one caught after the other recorder was stopped (the two
 /// are killed together, and a recorder a loaded guest has fallen behind loses what its
-/// socket still holds).
-fn same_capture(a: &[(u16, Vec<u8>)], b: &[(u16, Vec<u8>)]) -> bool {
+/// socket still holds). `Some(n)`: they agree, and the longer has `n` frames of telemetry
+/// more; `None` if they do not, or are both empty.
+fn same_capture(a: &[(u16, Vec<u8>)], b: &[(u16, Vec<u8>)]) -> Option<usize> {
     let (short, long) = if a.len() <= b.len() { (a, b) } else { (b, a) };
-    !short.is_empty()
-        && long.starts_with(short)
-        && long[short.len()..]
+    let tail = long.strip_prefix(short)?;
+    let agree = !short.is_empty()
+        && tail
             .iter()
-            .all(|(id, _)| TELEMETRY_KINDS.contains(&(id >> 4)))
+            .all(|(id, _)| TELEMETRY_KINDS.contains(&(id >> 4)));
+    agree.then_some(tail.len())
 }
 
 /// The median of `v` (NaN if empty).
@@ -758,19 +760,15 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
         logs[name].iter().map(|f| (f.id, f.data.clone())).collect()
     };
     let (dumped, recorded) = (frames("closed-loop"), frames("record"));
-    let common = dumped.len().min(recorded.len());
-    let tail = if dumped.len() > recorded.len() {
-        &dumped[common..]
-    } else {
-        &recorded[common..]
-    };
+    let tail = same_capture(&dumped, &recorded);
     r.check(
-        same_capture(&dumped, &recorded),
+        tail.is_some(),
         format!(
-            "record: neurocan record logged the same {common} frames as candump ({} recorded, {} by candump; the longer log's last {} frames, all telemetry, came after the other was stopped)",
+            "record: neurocan record logged the same {} frames as candump ({} recorded, {} by candump; the longer log's last {} frames, all telemetry, came after the other was stopped)",
+            dumped.len().min(recorded.len()),
             recorded.len(),
             dumped.len(),
-            tail.len()
+            tail.map_or_else(|| "?".to_owned(), |n| n.to_string())
         ),
     );
     // The uploaded files are the deployment's.
@@ -1081,16 +1079,16 @@ mod tests {
         let both = vec![frame(0x21, 1), frame(0x31, 2), frame(0x71, 3)];
         let mut longer = both.clone();
         longer.extend([frame(0x71, 4), frame(0x81, 5), frame(0xA1, 6)]);
-        assert!(same_capture(&both, &both));
-        assert!(same_capture(&both, &longer));
-        assert!(same_capture(&longer, &both));
+        assert_eq!(same_capture(&both, &both), Some(0));
+        assert_eq!(same_capture(&both, &longer), Some(3));
+        assert_eq!(same_capture(&longer, &both), Some(3));
         // A control frame after the other stopped, a lost frame inside, or nothing at all.
         let mut control_tail = both.clone();
         control_tail.push(frame(0x31, 7));
-        assert!(!same_capture(&both, &control_tail));
+        assert_eq!(same_capture(&both, &control_tail), None);
         let lost = vec![frame(0x21, 1), frame(0x71, 3), frame(0x71, 4)];
-        assert!(!same_capture(&lost, &longer));
-        assert!(!same_capture(&[], &[]));
+        assert_eq!(same_capture(&lost, &longer), None);
+        assert_eq!(same_capture(&[], &[]), None);
     }
 
     fn words(w: &[&str]) -> Vec<String> {

@@ -20,6 +20,8 @@ use crate::outln;
 mod files {
     use neurocan_firmware::twin::ReferenceSignal::{Hold, Sine};
     use neurocan_firmware::twin::Scenario;
+    // The generated module names `DcMotor` only when the trained plant is motor-driven.
+    #[allow(unused_imports)]
     use neurocan_shared::plant::furuta::{Actuation, DcMotor, FurutaParams};
     include!(env!("NEUROCAN_TRAINED_RS"));
 }
