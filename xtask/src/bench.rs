@@ -453,6 +453,21 @@ fn hil_rows(figures: &Result<String>) -> Vec<Row> {
             get("lockstep closed loop over vcan", "median"),
         ),
         Row::new(
+            "vcan lockstep in the guest, nothing else reading",
+            "steps/s",
+            Bound::None,
+            get("lockstep with nothing else reading", "preemption off):"),
+        ),
+        Row::new(
+            "the same with the guest's wakeup preemption on",
+            "steps/s",
+            Bound::None,
+            get(
+                "lockstep with nothing else reading",
+                "(plant-quiet-preempt):",
+            ),
+        ),
+        Row::new(
             "in-process bus lockstep on the host",
             "steps/s",
             Bound::None,

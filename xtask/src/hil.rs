@@ -17,6 +17,9 @@
 //!   --check-report`, which also checks that the in-process metrics are the report's row);
 //!   the uploaded CRCs must be `deployment.json`'s; the `candump -L` capture must agree with
 //!   the DBC; `neurocan record` must have logged the very same frames as `candump -L`.
+//!   The lockstep scenarios (this, the quiet run, four-nodes) run with the guest scheduler's
+//!   wakeup preemption off and the real-time ones with it on (`check_preemption`); the quiet
+//!   run is repeated with it on for the comparison.
 //! - **real-time**: the last controller at 100 Hz, one sensor frame per period: the
 //!   sensor-to-actuator latency over vcan (p50, p99, max) and the deadline misses (printed).
 //! - **corrupt-upload**: a corrupted net is refused with the CRC error code, commit finds
@@ -723,6 +726,51 @@ fn same_capture(a: &[(u16, Vec<u8>)], b: &[(u16, Vec<u8>)]) -> Option<usize> {
     agree.then_some(tail.len())
 }
 
+/// The scheduler's wakeup preemption the guest reported from scenario `name` on
+/// (`HIL-SCHED name FEATURE`): `Some(true)` on, `Some(false)` off, `None` if it did not say
+/// or could not read the kernel's scheduler features.
+fn wakeup_preemption(console: &str, name: &str) -> Option<bool> {
+    let prefix = format!("HIL-SCHED {name} ");
+    match console
+        .lines()
+        .find_map(|l| l.strip_prefix(&prefix))?
+        .trim()
+    {
+        "WAKEUP_PREEMPTION" => Some(true),
+        "NO_WAKEUP_PREEMPTION" => Some(false),
+        _ => None,
+    }
+}
+
+/// The lockstep scenarios ran without wakeup preemption and the real-time ones with it
+/// (the guest's `preemption`); a kernel that does not let the guest set it is a `WARN`,
+/// since the lockstep figures are then taken with it on.
+fn check_preemption(console: &str, r: &mut Report) {
+    let expected = [
+        ("closed-loop", false),
+        ("quiet-preempt", true),
+        ("four-nodes", false),
+        ("end", true),
+    ];
+    let mut unknown = Vec::new();
+    for (name, on) in expected {
+        match wakeup_preemption(console, name) {
+            Some(state) => r.check(
+                state == on,
+                format!("scheduler: wakeup preemption from {name} on: {state}, expected {on}"),
+            ),
+            None => unknown.push(name),
+        }
+    }
+    if !unknown.is_empty() {
+        r.warn(format!(
+            "scheduler: the guest could not read or set wakeup preemption for {} (no \
+             /sys/kernel/debug/sched/features); the lockstep figures were taken with it on",
+            unknown.join(", ")
+        ));
+    }
+}
+
 /// The median of `v` (NaN if empty).
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -907,20 +955,28 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
     let lockstep_rate = median(&mut guest_rates);
     let _ = writeln!(
         f,
-        "  lockstep closed loop over vcan in the guest: median {lockstep_rate:.0} steps/s over {} runs, candump and neurocan record reading every frame (in-process bus on the host: median {:.0} steps/s)",
+        "  lockstep closed loop over vcan in the guest: median {lockstep_rate:.0} steps/s over {} runs, candump and neurocan record reading every frame, wakeup preemption off (in-process bus on the host: median {:.0} steps/s)",
         guest_rates.len(),
         median(&mut local_rates)
     );
-    match fields_of(console, "[plant-quiet] METRICS") {
-        Some(q) => {
+    match (
+        fields_of(console, "[plant-quiet] METRICS"),
+        fields_of(console, "[plant-quiet-preempt] METRICS"),
+    ) {
+        (Some(quiet), Some(preempt)) => {
             let _ = writeln!(
                 f,
-                "  lockstep with nothing else reading the bus (plant-quiet, {last} servo): {:.0} steps/s",
-                number(&q, "steps_per_s")?
+                "  lockstep with nothing else reading the bus (plant-quiet, {last} servo, wakeup preemption off): {:.0} steps/s; the same with wakeup preemption on (plant-quiet-preempt): {:.0} steps/s",
+                number(&quiet, "steps_per_s")?,
+                number(&preempt, "steps_per_s")?
             );
         }
-        None => r.check(false, "plant-quiet: no METRICS line".into()),
+        _ => r.check(
+            false,
+            "plant-quiet, plant-quiet-preempt: no METRICS line".into(),
+        ),
     }
+    check_preemption(console, &mut r);
     if let Some(l) = &latency {
         let _ = writeln!(
             f,
@@ -1072,6 +1128,24 @@ pub fn run(args: HilArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wakeup_preemption_is_read_per_scenario() {
+        let console = "HIL-SCHED closed-loop NO_WAKEUP_PREEMPTION\n\
+                       HIL-SCHED quiet-preempt WAKEUP_PREEMPTION\n\
+                       HIL-SCHED end unknown\n";
+        assert_eq!(wakeup_preemption(console, "closed-loop"), Some(false));
+        assert_eq!(wakeup_preemption(console, "quiet-preempt"), Some(true));
+        assert_eq!(wakeup_preemption(console, "end"), None);
+        assert_eq!(wakeup_preemption(console, "four-nodes"), None);
+        let mut r = Report::new();
+        check_preemption(console, &mut r);
+        assert!(r.failures.is_empty(), "{:?}", r.failures);
+        assert_eq!(r.warnings.len(), 1, "four-nodes and end unknown: one WARN");
+        let mut r = Report::new();
+        check_preemption("HIL-SCHED closed-loop WAKEUP_PREEMPTION\n", &mut r);
+        assert_eq!(r.failures.len(), 1, "on where it must be off fails");
+    }
 
     #[test]
     fn captures_agree_only_frame_for_frame_up_to_a_telemetry_tail() {

@@ -65,10 +65,18 @@ pub trait CanLink {
 /// The receive buffer a capture asks for ([`SocketLink::open_capture`]), in bytes.
 pub const CAPTURE_BUFFER: libc::c_int = 8 << 20;
 
+/// How far a receive's wait may be from the read timeout the socket has before
+/// [`SocketLink::recv`] sets a new one: setting it is a system call per frame otherwise (a
+/// lockstep plant waits once per step), and the kernel keeps the timeout in jiffies (1 to
+/// 10 ms) in any case. A wait may so end up to this much after its deadline.
+pub const READ_TIMEOUT_SLACK: Duration = Duration::from_millis(1);
+
 /// A SocketCAN interface.
 pub struct SocketLink {
     socket: socketcan::CanSocket,
     interface: String,
+    /// The read timeout last set on the socket (`None`: never set, blocking).
+    read_timeout: Option<Duration>,
 }
 
 impl SocketLink {
@@ -82,6 +90,7 @@ impl SocketLink {
         Ok(Self {
             socket,
             interface: interface.to_owned(),
+            read_timeout: None,
         })
     }
 
@@ -149,19 +158,26 @@ impl CanLink for SocketLink {
             if left.is_zero() {
                 return Ok(None);
             }
-            self.socket
-                .set_read_timeout(left.max(Duration::from_micros(10)))
-                .map_err(|e| self.io(e))?;
+            let wait = left.max(Duration::from_micros(10));
+            if self
+                .read_timeout
+                .is_none_or(|t| t.abs_diff(wait) > READ_TIMEOUT_SLACK)
+            {
+                self.socket.set_read_timeout(wait).map_err(|e| self.io(e))?;
+                self.read_timeout = Some(wait);
+            }
             match self.socket.read_frame() {
                 Ok(socketcan::CanFrame::Data(f)) => return Ok(Some(RawFrame::from_frame(&f))),
                 Ok(_) => continue,
+                // The read timed out, perhaps on a timeout a little shorter than this
+                // wait's: the deadline decides.
                 Err(e)
                     if matches!(
                         e.kind(),
                         std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
                     ) =>
                 {
-                    return Ok(None)
+                    continue
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
                 Err(e) => return Err(self.io(e)),
