@@ -468,6 +468,24 @@ fn hil_rows(figures: &Result<String>) -> Vec<Row> {
             ),
         ),
         Row::new(
+            "vcan round trip in the guest, nothing computed, two processes (the lockstep's floor)",
+            "round trips/s",
+            Bound::None,
+            get("vcan round trip in the guest", "two-processes"),
+        ),
+        Row::new(
+            "the same round trip, two threads of one process",
+            "round trips/s",
+            Bound::None,
+            get("vcan round trip in the guest", "two-threads"),
+        ),
+        Row::new(
+            "the same round trip, one thread writing and reading both sockets",
+            "round trips/s",
+            Bound::None,
+            get("vcan round trip in the guest", "one-thread"),
+        ),
+        Row::new(
             "in-process bus lockstep on the host",
             "steps/s",
             Bound::None,

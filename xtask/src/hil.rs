@@ -17,7 +17,10 @@
 //!   --check-report`, which also checks that the in-process metrics are the report's row);
 //!   the uploaded CRCs must be `deployment.json`'s; the `candump -L` capture must agree with
 //!   the DBC; `neurocan record` must have logged the very same frames as `candump -L`.
-//!   The lockstep scenarios (this, the quiet run, four-nodes) run with the guest scheduler's
+//!   Before it, with no node on the bus, **round-trip** times what the bus alone costs a step
+//!   (`neurocan round-trip`: one frame each way, nothing computed, between two processes as
+//!   the plant and fw-sim are, two threads, one thread; figures, each layout must run).
+//!   The lockstep scenarios (these, the quiet run, four-nodes) run with the guest scheduler's
 //!   wakeup preemption off and the real-time ones with it on (`check_preemption`); the quiet
 //!   run is repeated with it on for the comparison.
 //! - **real-time**: the last controller at 100 Hz, one sensor frame per period: the
@@ -742,12 +745,59 @@ fn wakeup_preemption(console: &str, name: &str) -> Option<bool> {
     }
 }
 
+/// The bus's own cost (`neurocan round-trip` in the guest, before any node starts): round
+/// trips per second in each layout, and what the quiet lockstep step spends beyond the
+/// two-process round trip (the plant's and the node's computation, and the step's second
+/// frame). Each layout must have run and printed its figures.
+fn report_round_trips(
+    console: &str,
+    quiet_rate: Option<f64>,
+    f: &mut String,
+    r: &mut Report,
+) -> Result<()> {
+    let mut parts = Vec::new();
+    let mut two_processes = None;
+    for layout in ROUND_TRIP_LAYOUTS {
+        let Some(m) = fields_of(console, &format!("[round-trip-{layout}] ROUNDTRIP")) else {
+            r.check(false, format!("round-trip-{layout}: no ROUNDTRIP line"));
+            continue;
+        };
+        let per_s = number(&m, "per_s")?;
+        let each = number(&m, "us_each")?;
+        if layout == "two-processes" {
+            two_processes = Some(each);
+        }
+        parts.push(format!("{layout} {per_s:.0}/s ({each:.0} µs)"));
+    }
+    if parts.is_empty() {
+        return Ok(());
+    }
+    let _ = write!(
+        f,
+        "  vcan round trip in the guest, one frame each way and nothing computed (wakeup preemption off): {}",
+        parts.join(", ")
+    );
+    if let (Some(floor), Some(rate)) = (two_processes, quiet_rate.filter(|r| *r > 0.0)) {
+        let step = 1e6 / rate;
+        let _ = write!(
+            f,
+            "; a quiet lockstep step takes {step:.0} µs, {:.0} µs more than the two-process round trip (the computation and the step's reference frame)",
+            step - floor
+        );
+    }
+    let _ = writeln!(f);
+    Ok(())
+}
+
+/// The layouts the guest's round-trip scenario runs (`neurocan round-trip --layout`).
+const ROUND_TRIP_LAYOUTS: [&str; 3] = ["one-thread", "two-threads", "two-processes"];
+
 /// The lockstep scenarios ran without wakeup preemption and the real-time ones with it
 /// (the guest's `preemption`); a kernel that does not let the guest set it is a `WARN`,
 /// since the lockstep figures are then taken with it on.
 fn check_preemption(console: &str, r: &mut Report) {
     let expected = [
-        ("closed-loop", false),
+        ("round-trip", false),
         ("quiet-preempt", true),
         ("four-nodes", false),
         ("end", true),
@@ -959,15 +1009,17 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
         guest_rates.len(),
         median(&mut local_rates)
     );
+    let mut quiet_rate = None;
     match (
         fields_of(console, "[plant-quiet] METRICS"),
         fields_of(console, "[plant-quiet-preempt] METRICS"),
     ) {
         (Some(quiet), Some(preempt)) => {
+            let rate = number(&quiet, "steps_per_s")?;
+            quiet_rate = Some(rate);
             let _ = writeln!(
                 f,
-                "  lockstep with nothing else reading the bus (plant-quiet, {last} servo, wakeup preemption off): {:.0} steps/s; the same with wakeup preemption on (plant-quiet-preempt): {:.0} steps/s",
-                number(&quiet, "steps_per_s")?,
+                "  lockstep with nothing else reading the bus (plant-quiet, {last} servo, wakeup preemption off): {rate:.0} steps/s; the same with wakeup preemption on (plant-quiet-preempt): {:.0} steps/s",
                 number(&preempt, "steps_per_s")?
             );
         }
@@ -976,6 +1028,7 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
             "plant-quiet, plant-quiet-preempt: no METRICS line".into(),
         ),
     }
+    report_round_trips(console, quiet_rate, &mut f, &mut r)?;
     check_preemption(console, &mut r);
     if let Some(l) = &latency {
         let _ = writeln!(
@@ -1131,10 +1184,10 @@ mod tests {
 
     #[test]
     fn wakeup_preemption_is_read_per_scenario() {
-        let console = "HIL-SCHED closed-loop NO_WAKEUP_PREEMPTION\n\
+        let console = "HIL-SCHED round-trip NO_WAKEUP_PREEMPTION\n\
                        HIL-SCHED quiet-preempt WAKEUP_PREEMPTION\n\
                        HIL-SCHED end unknown\n";
-        assert_eq!(wakeup_preemption(console, "closed-loop"), Some(false));
+        assert_eq!(wakeup_preemption(console, "round-trip"), Some(false));
         assert_eq!(wakeup_preemption(console, "quiet-preempt"), Some(true));
         assert_eq!(wakeup_preemption(console, "end"), None);
         assert_eq!(wakeup_preemption(console, "four-nodes"), None);
@@ -1143,8 +1196,26 @@ mod tests {
         assert!(r.failures.is_empty(), "{:?}", r.failures);
         assert_eq!(r.warnings.len(), 1, "four-nodes and end unknown: one WARN");
         let mut r = Report::new();
-        check_preemption("HIL-SCHED closed-loop WAKEUP_PREEMPTION\n", &mut r);
+        check_preemption("HIL-SCHED round-trip WAKEUP_PREEMPTION\n", &mut r);
         assert_eq!(r.failures.len(), 1, "on where it must be off fails");
+    }
+
+    #[test]
+    fn round_trips_are_reported_per_layout_and_against_the_quiet_step() {
+        let console = "[round-trip-one-thread] ROUNDTRIP layout=one-thread round_trips=3000 seconds=0.3 per_s=10000.0 us_each=100.0\n\
+                       [round-trip-two-threads] ROUNDTRIP layout=two-threads round_trips=3000 seconds=0.6 per_s=5000.0 us_each=200.0\n\
+                       [round-trip-two-processes] ROUNDTRIP layout=two-processes round_trips=3000 seconds=2.4 per_s=1250.0 us_each=800.0\n";
+        let (mut f, mut r) = (String::new(), Report::new());
+        report_round_trips(console, Some(1000.0), &mut f, &mut r).unwrap();
+        assert!(r.failures.is_empty(), "{:?}", r.failures);
+        assert!(f.contains("two-processes 1250/s (800 µs)"), "{f}");
+        // 1000 steps/s is 1000 µs a step, 200 µs above the two-process round trip.
+        assert!(f.contains("takes 1000 µs, 200 µs more"), "{f}");
+        let missing = console.lines().take(2).collect::<Vec<_>>().join("\n");
+        let (mut f, mut r) = (String::new(), Report::new());
+        report_round_trips(&missing, Some(1000.0), &mut f, &mut r).unwrap();
+        assert_eq!(r.failures.len(), 1, "a layout that did not run fails");
+        assert!(!f.contains("takes"), "no floor, no comparison: {f}");
     }
 
     #[test]

@@ -11,6 +11,7 @@
 //! - [`dbc`]: the DBC file as an independent reading of the protocol.
 //! - [`sim`]: the setpoint scenario over a bus, and the node on an in-process thread.
 //! - [`nets`]: NCTC nets from the plant's linearisation, for transfer tests and vcan runs.
+//! - [`round_trip`]: what the bus alone costs a lockstep step (round trips, nothing computed).
 //! - [`lockstep`]: a single-threaded wire with faults on a simulated clock: exact time
 //!   bounds, no threads.
 //! - [`soak`]: the node and a real-time plant for millions of steps on that wire, with
@@ -26,6 +27,7 @@ pub mod dbc;
 pub mod lockstep;
 pub mod log;
 pub mod nets;
+pub mod round_trip;
 pub mod sim;
 pub mod soak;
 pub mod tools;

@@ -1,5 +1,5 @@
 //! `neurocan upload|commit|abort|mode|status|monitor|record|plant|deploy|nets|check-log|
-//! scenario|twin`: the CAN tools on a SocketCAN interface, the in-process scenario and the
+//! scenario|round-trip|twin`: the CAN tools on a SocketCAN interface, the in-process scenario and the
 //! host twin of a deployment.
 //!
 //! Closed-loop runs print one `METRICS key=value …` line (numbers in full precision, and the
@@ -21,6 +21,7 @@ use neurocan_shared::plant::{furuta_set, FurutaPendulum};
 
 use crate::can::bus::Bus;
 use crate::can::dbc::Database;
+use crate::can::round_trip::{self, Layout};
 use crate::can::sim::{deploy, run_scenario, spawn_node, trace_of};
 use crate::can::tools::{self, PlantOptions, PlantRun};
 use crate::can::{log, nets, CanLink, SocketLink};
@@ -58,6 +59,11 @@ fn law_parser() -> impl TypedValueParser<Value = ControllerId> {
 fn experiment_parser() -> impl TypedValueParser<Value = Experiment> {
     PossibleValuesParser::new(Experiment::ALL.map(Experiment::name))
         .map(|name| Experiment::from_name(&name).unwrap_or(Experiment::Setpoint))
+}
+
+fn layout_parser() -> impl TypedValueParser<Value = Layout> {
+    PossibleValuesParser::new(Layout::ALL.map(Layout::name))
+        .map(|name| Layout::from_name(&name).unwrap_or(Layout::TwoProcesses))
 }
 
 fn role_parser() -> impl TypedValueParser<Value = ModelRole> {
@@ -304,6 +310,26 @@ pub enum CanCommand {
         /// Write the torques (one f32 bit pattern per line).
         #[arg(long)]
         torques: Option<PathBuf>,
+    },
+    /// What the bus alone costs a lockstep step: round trips of one frame each way with
+    /// nothing computed, between two processes (as the plant and `fw-sim`), two threads or
+    /// one thread. Prints `ROUNDTRIP layout=… round_trips=… seconds=… per_s=… us_each=…`.
+    ///
+    /// Run it with no node on the bus (a node wakes for every frame, though it ignores
+    /// them); ids 0x7F0 and 0x7F1.
+    RoundTrip {
+        /// SocketCAN interface.
+        #[arg(long, short, default_value = "vcan0")]
+        interface: String,
+        /// Where the two sockets live.
+        #[arg(long, value_parser = layout_parser(), default_value = "two-processes")]
+        layout: Layout,
+        /// Round trips to time.
+        #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u32).range(1..))]
+        count: u32,
+        /// Be the echo side of a two-process run (started by the run itself).
+        #[arg(long, hide = true)]
+        echo: bool,
     },
     /// The closed loop of every controller of a `neurocan train` folder on the host twin
     /// (the firmware's loop), printed as the Cortex-M4 image prints it.
@@ -716,6 +742,12 @@ pub fn run(command: CanCommand) -> Result<()> {
             delay,
             torques.as_deref(),
         )?,
+        CanCommand::RoundTrip {
+            interface,
+            layout,
+            count,
+            echo,
+        } => round_trip(&interface, layout, count, echo)?,
         CanCommand::Twin { dir, emit_rust } => twin_traces(&dir, emit_rust.as_deref())?,
     }
     Ok(())
@@ -823,6 +855,32 @@ fn scenario(
 /// The section name of a trained controller's trace (`trained-LAW-EXPERIMENT`).
 fn trained_section(law: ControllerId, experiment: Experiment) -> String {
     format!("trained-{}-{}", law.name(), experiment.name())
+}
+
+/// `neurocan round-trip`: time the round trips, or be the echo of a two-process run.
+fn round_trip(interface: &str, layout: Layout, count: u32, echo: bool) -> Result<()> {
+    if echo {
+        return Ok(round_trip::echo(interface, count, || {
+            println!("{}", round_trip::ECHO_READY);
+            let _ = std::io::stdout().flush();
+        })?);
+    }
+    let run = round_trip::measure(interface, layout, count, || {
+        let program = std::env::current_exe().unwrap_or_else(|_| "neurocan".into());
+        let mut command = std::process::Command::new(program);
+        command.args(["round-trip", "--echo", "--interface", interface]);
+        command.args(["--count", &count.to_string()]);
+        command
+    })?;
+    println!(
+        "ROUNDTRIP layout={} round_trips={} seconds={:.6} per_s={:.1} us_each={:.1}",
+        layout.name(),
+        run.count,
+        run.elapsed.as_secs_f64(),
+        run.per_second(),
+        run.micros_each()
+    );
+    Ok(())
 }
 
 /// `neurocan twin`: every deployed controller through the firmware loop on the host.
