@@ -28,8 +28,9 @@
 //! - **corrupt-upload**: a corrupted net is refused with the CRC error code, commit finds
 //!   nothing staged, the active n_u keeps its CRC and the controller keeps running.
 //! - **watchdog**: the plant (real time) stops; fw-sim must send zero torque with the
-//!   watchdog flag after its bound ([`WATCHDOG_PERIODS`] periods) and within
-//!   [`WATCHDOG_SLACK_MS`] of it.
+//!   watchdog flag after its bound ([`WATCHDOG_PERIODS`] periods) from the last sensor
+//!   frame it had, and within [`WATCHDOG_SLACK_MS`] of the bound counted from its answer to
+//!   that frame (so the link's own delay is not the watchdog's).
 //! - **bus-load**, **isotp**, **four-nodes** ([`stack`]): the real-time loop while `cangen`
 //!   loads the bus at 50 % and 80 % of 500 kbit/s (the loop keeps running, no watchdog
 //!   period, the node reads every load frame; latency and deadline misses printed); a model
@@ -679,12 +680,26 @@ fn check_watchdog(r: &mut Report, name: &str, log: &[Logged], bound_ms: f64) {
         .find(|f| f.id == 0x021 && f.time <= trip.time && f.data.get(7).copied() == seq);
     match sensor {
         Some(sensor) => {
+            // Not before the bound: the node had the frame no earlier than it was sent. Not
+            // later than the slack after it, timed from the node's answer to that frame: the
+            // answer left when the node had the frame, and came back the way the watchdog
+            // frame comes, so the link's delays (a serial line a slow machine's emulated M4
+            // falls behind on) are not counted as the watchdog's.
             let gap_ms = (trip.time - sensor.time) * 1000.0;
+            let answer = log.iter().rev().find(|f| {
+                f.id == 0x031
+                    && f.time >= sensor.time
+                    && f.time <= trip.time
+                    && f.data.get(4).copied() == seq
+                    && f.data.get(5).is_some_and(|b| b & 0x10 == 0)
+            });
+            let late_ms = answer.map_or(gap_ms, |a| (trip.time - a.time) * 1000.0);
             let zero = trip.data.get(..4) == Some(&[0, 0, 0, 0]);
             r.check(
-                zero && gap_ms > bound_ms && gap_ms <= bound_ms + WATCHDOG_SLACK_MS,
+                zero && gap_ms > bound_ms && late_ms <= bound_ms + WATCHDOG_SLACK_MS,
                 format!(
-                    "{name}: zero torque {gap_ms:.1} ms after the last sensor frame the node had (bound {bound_ms} ms, slack {WATCHDOG_SLACK_MS} ms)"
+                    "{name}: zero torque {gap_ms:.1} ms after the last sensor frame the node had was sent, {late_ms:.1} ms after {} (bound {bound_ms} ms, slack {WATCHDOG_SLACK_MS} ms)",
+                    if answer.is_some() { "the node's answer to it" } else { "it (no answer seen)" }
                 ),
             );
         }
@@ -1320,5 +1335,28 @@ mod tests {
         ];
         check_watchdog(&mut r, "torque", &torque, 50.0);
         assert_eq!(r.failures.len(), 4, "{:?}", r.failures);
+    }
+
+    fn answer(time: f64, seq: u8) -> Logged {
+        frame(time, 0x031, &[1, 0, 0, 0, seq, 0x20, 0x44, 0])
+    }
+
+    #[test]
+    fn the_watchdog_is_late_only_counted_from_the_nodes_answer() {
+        // The link delayed sensor 5 by 120 ms on its way to the node (its answer came back
+        // 125 ms after it was sent): the trip 50 ms after that answer is on time.
+        let slow_link = [sensor(0.0, 5), answer(0.125, 5), trip(0.175, 5)];
+        let mut r = Report::new();
+        check_watchdog(&mut r, "slow link", &slow_link, 50.0);
+        assert!(r.failures.is_empty(), "{:?}", r.failures);
+        // Counted from the answer it is still too late, and never early from the sensor.
+        let tardy = [sensor(0.0, 5), answer(0.002, 5), trip(0.2, 5)];
+        check_watchdog(&mut r, "tardy", &tardy, 50.0);
+        let early = [sensor(0.0, 5), answer(0.001, 5), trip(0.040, 5)];
+        check_watchdog(&mut r, "early", &early, 50.0);
+        // An answer to another frame does not count.
+        let other = [sensor(0.0, 5), answer(0.125, 4), trip(0.175, 5)];
+        check_watchdog(&mut r, "other", &other, 50.0);
+        assert_eq!(r.failures.len(), 3, "{:?}", r.failures);
     }
 }
