@@ -126,7 +126,7 @@ fn frame(id: u16) -> Result<RawFrame, LinkError> {
         .ok_or_else(|| LinkError::Bus(format!("no frame with id {id:#x}")))
 }
 
-fn expect(link: &mut SocketLink, index: u32, what: &'static str) -> Result<(), RoundTripError> {
+fn receive(link: &mut SocketLink, index: u32, what: &'static str) -> Result<(), RoundTripError> {
     match link.recv(ROUND_TRIP_TIMEOUT)? {
         Some(_) => Ok(()),
         None => Err(RoundTripError::Timeout {
@@ -143,7 +143,7 @@ pub fn echo(interface: &str, count: u32, ready: impl FnOnce()) -> Result<(), Rou
     ready();
     let pong = frame(PONG_ID)?;
     for index in 0..count {
-        expect(&mut link, index, "ping")?;
+        receive(&mut link, index, "ping")?;
         link.send(&pong)?;
     }
     Ok(())
@@ -164,7 +164,7 @@ pub fn measure(
         let start = Instant::now();
         for index in 0..count {
             pinger.send(&ping)?;
-            expect(pinger, index, "pong")?;
+            receive(pinger, index, "pong")?;
         }
         Ok(start.elapsed())
     };
@@ -175,9 +175,9 @@ pub fn measure(
             let start = Instant::now();
             for index in 0..count {
                 pinger.send(&ping)?;
-                expect(&mut echo, index, "ping")?;
+                receive(&mut echo, index, "ping")?;
                 echo.send(&pong)?;
-                expect(&mut pinger, index, "pong")?;
+                receive(&mut pinger, index, "pong")?;
             }
             start.elapsed()
         }
