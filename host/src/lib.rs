@@ -31,6 +31,7 @@ pub mod findings;
 pub mod fs;
 pub mod identify;
 pub mod manifest;
+pub mod output;
 pub mod pipeline;
 pub mod plant;
 pub mod reference;

@@ -9,13 +9,14 @@
 use std::path::{Path, PathBuf};
 
 use neurocan_shared::model::{self, FILE_CRC};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The manifest's file name.
 pub const FILE: &str = "manifest.json";
 
 /// One file of the folder.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Entry {
     /// Path relative to the folder, `/`-separated.
     pub path: String,
@@ -57,6 +58,27 @@ fn role_of(path: &Path, bytes: &[u8]) -> (String, u32) {
     (role.to_owned(), FILE_CRC.checksum(bytes))
 }
 
+/// `path` relative to `root`, `/`-separated (as the manifest lists it).
+pub fn relative_path(root: &Path, path: &Path) -> String {
+    let relative = path.strip_prefix(root).unwrap_or(path);
+    relative
+        .components()
+        .map(|c| c.as_os_str().to_string_lossy())
+        .collect::<Vec<_>>()
+        .join("/")
+}
+
+/// The manifest entry of the file at `path` (under `root`) holding `bytes`.
+pub fn entry_of(root: &Path, path: &Path, bytes: &[u8]) -> Entry {
+    let (role, crc) = role_of(path, bytes);
+    Entry {
+        path: relative_path(root, path),
+        role,
+        bytes: bytes.len() as u64,
+        crc: format!("{crc:#010x}"),
+    }
+}
+
 fn walk(root: &Path, dir: &Path, out: &mut Vec<Entry>) -> std::io::Result<()> {
     let mut entries: Vec<_> = std::fs::read_dir(dir)?.collect::<Result<_, _>>()?;
     entries.sort_by_key(|e| e.file_name());
@@ -72,18 +94,7 @@ fn walk(root: &Path, dir: &Path, out: &mut Vec<Entry>) -> std::io::Result<()> {
             continue;
         }
         let bytes = std::fs::read(&path)?;
-        let (role, crc) = role_of(&path, &bytes);
-        let relative = path.strip_prefix(root).unwrap_or(&path);
-        out.push(Entry {
-            path: relative
-                .components()
-                .map(|c| c.as_os_str().to_string_lossy())
-                .collect::<Vec<_>>()
-                .join("/"),
-            role,
-            bytes: bytes.len() as u64,
-            crc: format!("{crc:#010x}"),
-        });
+        out.push(entry_of(root, &path, &bytes));
     }
     Ok(())
 }

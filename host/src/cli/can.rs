@@ -648,7 +648,7 @@ pub fn run(command: CanCommand) -> Result<()> {
             let mut link = SocketLink::open_capture(&target.interface)?;
             // Written as it arrives, not through temp-file-and-rename: a recording runs until
             // it is interrupted, and an interrupted capture must keep what it caught.
-            let mut file = std::fs::File::create(&out)
+            let mut file = crate::fs::create_streamed(&out)
                 .with_context(|| format!("{}: cannot create", out.display()))?;
             let epoch = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
@@ -696,13 +696,16 @@ pub fn run(command: CanCommand) -> Result<()> {
                 .params;
             let pendulum = FurutaPendulum::new(params).map_err(|e| anyhow::anyhow!("{e}"))?;
             let (n_u, n_cr) = nets::linear_inverse_nets(&pendulum, &plant);
-            std::fs::create_dir_all(&out)
-                .with_context(|| format!("{}: cannot create", out.display()))?;
+            let staging = crate::output::Staging::new(&out)?;
             for (name, file) in [("n_u.ncan", n_u), ("n_cr.ncan", n_cr)] {
-                let path = out.join(name);
+                let path = staging.path().join(name);
                 crate::fs::write_atomic(&path, &file.to_bytes()?)
-                    .with_context(|| format!("{}: cannot write", path.display()))?;
-                println!("{}", path.display());
+                    .with_context(|| format!("{}: cannot write", out.join(name).display()))?;
+            }
+            staging.write_manifest()?;
+            let out = staging.publish()?;
+            for name in ["n_u.ncan", "n_cr.ncan"] {
+                println!("{}", out.join(name).display());
             }
         }
         CanCommand::CheckLog { log: path, dbc } => {

@@ -5,6 +5,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 
 use crate::demo::{self, DemoContext, DEMOS};
+use crate::output::Staging;
 use crate::report::Report;
 
 /// Arguments of `neurocan demo`.
@@ -43,10 +44,11 @@ pub fn run(args: DemoArgs) -> Result<()> {
             ),
         }
     };
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("{}: cannot create", args.out.display()))?;
+    // Written into a staging folder and published over `--out` at the end, only if `--out`
+    // is new, empty or an earlier run's (see `crate::output`).
+    let staging = Staging::new(&args.out)?;
     let ctx = DemoContext {
-        out_dir: args.out.clone(),
+        out_dir: staging.path().to_owned(),
         quick: args.quick,
         seed: args.seed,
     };
@@ -57,9 +59,11 @@ pub fn run(args: DemoArgs) -> Result<()> {
         eprintln!("demo {}: {:.1} s", d.name, started.elapsed().as_secs_f64());
         report.push(section);
     }
-    let path = report
-        .write(&args.out)
+    report
+        .write(staging.path())
         .with_context(|| format!("{}: cannot write report.md", args.out.display()))?;
-    println!("report: {}", path.display());
+    staging.write_manifest()?;
+    let out = staging.publish()?;
+    println!("report: {}", out.join("report.md").display());
     Ok(())
 }

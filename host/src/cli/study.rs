@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use clap::Args;
 
+use crate::output::Staging;
 use crate::pipeline::ExperimentConfig;
 use crate::study::{self, StudyOptions};
 
@@ -13,8 +14,9 @@ pub struct StudyArgs {
     /// Base experiment config (default: host/configs/default.toml).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Output folder; `study.md` and the variants' folders go there.
-    #[arg(short, long, default_value = "out")]
+    /// Output folder; `study.md`, its figures and the variants' folders go there. It is
+    /// replaced whole, and only if it is new, empty or an earlier study's.
+    #[arg(short, long, default_value = "out/study")]
     pub out: PathBuf,
     /// Seeds per optimiser/initialisation pair (first-order study).
     #[arg(long, default_value_t = 5)]
@@ -39,8 +41,11 @@ pub fn run(args: StudyArgs) -> Result<()> {
         ..StudyOptions::default()
     };
     let started = std::time::Instant::now();
-    study::run(&config, &args.out, &options)?;
-    println!("study: {}", args.out.join("study.md").display());
+    let staging = Staging::new(&args.out)?;
+    study::run(&config, staging.path(), &options)?;
+    staging.write_manifest()?;
+    let out = staging.publish()?;
+    println!("study: {}", out.join("study.md").display());
     println!("finished in {:.1} s", started.elapsed().as_secs_f64());
     Ok(())
 }

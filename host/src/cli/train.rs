@@ -1,9 +1,10 @@
 //! `neurocan train`: run the experiment pipeline (`host::pipeline`) from a TOML config.
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::Args;
 
+use crate::output::Staging;
 use crate::pipeline::{self, ExperimentConfig};
 use crate::report::plot::FigureFormat;
 
@@ -45,15 +46,17 @@ pub fn run(args: TrainArgs) -> Result<()> {
         .unwrap_or_else(|| config.output_dir.clone());
     let started = std::time::Instant::now();
     // The run writes into a fresh folder next to `out` and replaces `out` only when it
-    // succeeded, so `out` is never a mix of an old run's files and a new one's.
-    let staging = crate::fs::temp_sibling(&out)?;
-    let result = pipeline::run(config, &staging, !args.quiet);
+    // succeeded, so `out` is never a mix of an old run's files and a new one's; and only if
+    // `out` is new, empty or an earlier run's (see `crate::output`), checked before the run.
+    let staging = Staging::new(&out)?;
+    let staged = staging.path().to_owned();
+    let result = pipeline::run(config, &staged, !args.quiet);
     let elapsed = started.elapsed().as_secs_f64();
     let shown =
-        |text: String| text.replace(&staging.display().to_string(), &out.display().to_string());
+        |text: String| text.replace(&staged.display().to_string(), &out.display().to_string());
     match result {
         Ok(ctx) => {
-            replace_dir(&staging, &out)?;
+            staging.publish()?;
             println!("report: {}", out.join("report.md").display());
             if let Some(id) = &ctx.identification {
                 println!("identifier: {}", shown(id.model_path.display().to_string()));
@@ -65,38 +68,18 @@ pub fn run(args: TrainArgs) -> Result<()> {
             let mut failed = out.clone().into_os_string();
             failed.push(".failed");
             let failed = PathBuf::from(failed);
-            let kept = replace_dir(&staging, &failed);
-            let message = e.to_string().replace(
-                &staging.display().to_string(),
-                &failed.display().to_string(),
-            );
-            match kept {
-                Ok(()) => eprintln!(
+            let message = e
+                .to_string()
+                .replace(&staged.display().to_string(), &failed.display().to_string());
+            match staging.publish_to(&failed) {
+                Ok(_) => eprintln!(
                     "partial report: {} ({} was left as it was)",
                     failed.join("report.md").display(),
                     out.display()
                 ),
-                Err(k) => eprintln!("the partial run could not be kept: {k:#}"),
+                Err(k) => eprintln!("the partial run was left in {} ({k})", staged.display()),
             }
             bail!("{message}")
         }
     }
-}
-
-/// Move the folder `from` to `to`, replacing a folder already there (moved aside first,
-/// then removed, so `to` is either the old folder or the new one).
-fn replace_dir(from: &Path, to: &Path) -> Result<()> {
-    if to.exists() {
-        let old = crate::fs::temp_sibling(to)?;
-        std::fs::rename(to, &old)
-            .with_context(|| format!("{}: cannot move the old run aside", to.display()))?;
-        std::fs::rename(from, to)
-            .with_context(|| format!("{}: cannot put the new run in place", to.display()))?;
-        std::fs::remove_dir_all(&old)
-            .with_context(|| format!("{}: cannot remove the old run", old.display()))?;
-    } else {
-        std::fs::rename(from, to)
-            .with_context(|| format!("{}: cannot put the run in place", to.display()))?;
-    }
-    Ok(())
 }
