@@ -154,11 +154,13 @@ pub fn furuta(
     params: Option<&Path>,
 ) -> Result<(FurutaPendulum, String), PlantError> {
     let mut file = ParamFile::default();
+    let mut text_crc = 0;
     if let Some(path) = params {
         let text = std::fs::read_to_string(path).map_err(|source| PlantError::Io {
             path: path.to_owned(),
             source,
         })?;
+        text_crc = neurocan_shared::model::FILE_CRC.checksum(text.as_bytes());
         file = toml::from_str(&text).map_err(|e| PlantError::Toml {
             path: path.to_owned(),
             message: e.to_string(),
@@ -181,10 +183,24 @@ pub fn furuta(
             source,
         })?;
     let description = match params {
-        Some(path) => format!("{base} with overrides from {}", path.display()),
+        // The file's name and the CRC of its text, never its path: the description goes
+        // into artefacts, whose bytes must not depend on the folder a run was made in.
+        Some(path) => format!(
+            "{base} with overrides from {} (text CRC-32 {text_crc:#010x})",
+            artefact_name(path)
+        ),
         None => format!("{base} ({})", set.source),
     };
     Ok((plant, description))
+}
+
+/// How an input file is named in an artefact: its file name only (a path would make the
+/// artefact's bytes depend on the folder the run was made in, and leak the machine's layout).
+pub fn artefact_name(path: &Path) -> String {
+    path.file_name().map_or_else(
+        || path.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    )
 }
 
 /// Any plant by name (parameter files apply to Furuta plants only).

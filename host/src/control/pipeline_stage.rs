@@ -267,7 +267,7 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         producer: Producer {
             tool: format!("{} v{}", env!("CARGO_PKG_NAME"), env!("CARGO_PKG_VERSION")),
             binary_crc: own_binary_crc(),
-            config: ctx.config.origin.clone(),
+            config: crate::plant::artefact_name(std::path::Path::new(&ctx.config.origin)),
         },
         plant: PlantEntry {
             description: ctx.plant_description.clone(),
