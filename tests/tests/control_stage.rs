@@ -139,3 +139,53 @@ fn every_deployed_controller_runs_the_report_row_on_the_node() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The design reads the identified model only: the same model designed against two
+/// evaluation plants (the nominal thesis-lab and one with a 30 % heavier pendulum and twice
+/// the arm friction) gives the same gains and the same nets, bit for bit, while the
+/// evaluation on the two plants differs.
+#[test]
+fn the_design_does_not_read_the_evaluation_plant() {
+    let pendulum = FurutaPendulum::new(THESIS_LAB).unwrap();
+    let model = |x: &[f64; 4], u: f64| pendulum.accelerations(x, u);
+    let heavy = FurutaPendulum::new(neurocan_shared::plant::FurutaParams {
+        pendulum_mass: THESIS_LAB.pendulum_mass * 1.3,
+        arm_damping: THESIS_LAB.arm_damping * 2.0,
+        ..THESIS_LAB
+    })
+    .unwrap();
+    let settings = StageSettings {
+        omega_grid: vec![30.0, 100.0],
+        lqr_grid: vec![([1.0, 10.0, 0.1, 1.0], 1.0), ([10.0, 100.0, 1.0, 1.0], 0.1)],
+        arm_grid: vec![([1.0, 100.0, 1.0, 1.0], 1e-3)],
+        pole_speeds: vec![1.0, 1.5],
+        samples: 300,
+        ..StageSettings::default()
+    };
+    let on_nominal = run_stage(&model, None, None, &pendulum, &settings).unwrap();
+    let on_heavy = run_stage(&model, None, None, &heavy, &settings).unwrap();
+    for id in ControllerId::ALL {
+        assert_eq!(
+            on_nominal.set.law(id),
+            on_heavy.set.law(id),
+            "{} gains depend on the evaluation plant",
+            id.label()
+        );
+    }
+    assert_eq!(
+        on_nominal.n_u_file.to_bytes().unwrap(),
+        on_heavy.n_u_file.to_bytes().unwrap()
+    );
+    assert_eq!(
+        on_nominal.n_cr_file.to_bytes().unwrap(),
+        on_heavy.n_cr_file.to_bytes().unwrap()
+    );
+    assert_eq!(
+        on_nominal.tuning, on_heavy.tuning,
+        "tuning ran on the model"
+    );
+    assert_ne!(
+        on_nominal.rows, on_heavy.rows,
+        "the evaluation itself runs on the plant it is given"
+    );
+}

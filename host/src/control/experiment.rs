@@ -403,11 +403,36 @@ impl ControllerSet {
         case: &Case,
         settings: &ExperimentSettings,
     ) -> Result<Trace, ExperimentError> {
+        self.run_on(
+            id,
+            predictor,
+            &plant.pendulum,
+            &plant.integrator,
+            experiment,
+            case,
+            settings,
+        )
+    }
+
+    /// [`Self::run_with`] on any four-state dynamics `dynamics` advanced by `integrator`:
+    /// the design tunes on the identified model ([`super::identified::IdentifiedDynamics`])
+    /// through this, the experiments evaluate on a [`Plant`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn run_on(
+        &self,
+        id: ControllerId,
+        predictor: Option<Predictor>,
+        dynamics: &impl neurocan_shared::plant::Dynamics<4>,
+        integrator: &Integrator,
+        experiment: Experiment,
+        case: &Case,
+        settings: &ExperimentSettings,
+    ) -> Result<Trace, ExperimentError> {
         let mut controller = self.controller_with(id, predictor)?;
         run_closed_loop(
             &mut controller,
-            &plant.pendulum,
-            &plant.integrator,
+            dynamics,
+            integrator,
             &experiment.scenario(settings, case),
         )
         .map_err(|source| ExperimentError::Loop {

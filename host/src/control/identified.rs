@@ -49,6 +49,28 @@ impl AccelerationModel for IdentifiedModel<'_> {
     }
 }
 
+/// An acceleration model as four-state dynamics `ẋ = [α̇, β̇, α̈, β̈]`, so that the
+/// closed loop the experiments run (`super::sim::run_closed_loop`) can run on the identified
+/// model instead of a plant's equations: the controller design tunes its gains this way.
+///
+/// Outside its training envelope a net extrapolates; the closed loops the tuning runs start
+/// inside the control region and a run that leaves it scores as a fall. A non-finite
+/// acceleration is passed on as it is (the loop reports the state as not finite).
+#[derive(Clone, Copy, Debug)]
+pub struct IdentifiedDynamics<'a, M: ?Sized> {
+    /// The model.
+    pub model: &'a M,
+}
+
+impl<M: AccelerationModel + ?Sized> neurocan_shared::plant::Dynamics<4>
+    for IdentifiedDynamics<'_, M>
+{
+    fn derivative(&self, x: &[f64; 4], u: f64) -> [f64; 4] {
+        let [alpha_acc, beta_acc] = self.model.accelerations(x, u);
+        [x[2], x[3], alpha_acc, beta_acc]
+    }
+}
+
 /// RMS error of `model` against `truth` in `[α̈, β̈]` and the RMS of `truth` itself, over
 /// `count` seeded random points of `sample_box` (`[u, α, β, α̇, β̇]`; an unbounded range is
 /// drawn from `[−π, π]`): how good a data source `model` is in that region.

@@ -1,9 +1,10 @@
 //! The `control` stage of `neurocan train` / `cargo xtask train` (see `crate::pipeline`).
 //!
-//! After the identification stage: identify the pendulum around upright (see
-//! [`super::upright`]; the main identifier is excited from hanging and is checked against
-//! the plant in the control region, and the report shows both errors), train the inverse
-//! nets on the upright identifier, design and tune every controller, run the experiments,
+//! After the identification stage: make the design model (see `design_source`: a
+//! near-upright identifier from drop records, simulated for a simulated run, the rig's own
+//! for a recorded one, or else the main identifier), train the inverse nets on it, design
+//! and tune every controller on it (the tuning's closed loops run on the model, see
+//! [`super::stage`]), run the experiments on the configured plant,
 //! and write `identifier_upright.ncan`, `n_u.ncan`, `n_cr.ncan`, the controller files,
 //! `deployment.json`, the plots and a report section (see [`super::report`]). Settings come
 //! from the config's `[control]` table:
@@ -25,6 +26,11 @@
 //! (`input = "voltage"` in its parameter file) the motor voltage (V), limited to the plant's
 //! `input_limit`. The control region and the upright records are sized for the plant by its
 //! pendulum's natural frequency ([`super::stage::rate_scale`]).
+//!
+//! The rule: nothing of the design reads the configured plant's equations. The configured
+//! plant is the simulator of a simulated run's data and the plant the report evaluates on;
+//! the report says which it is against (with recorded data, the configured plant is not the
+//! rig, and the comparisons say so).
 //! [`experiment_settings`] is the one place the experiments' settings are derived from a
 //! config: the stage and the CAN tools' `--config` both call it.
 
@@ -36,7 +42,7 @@ use super::identified::{region_error, IdentifiedModel};
 use super::linear_check::{bode_plot, linearisation_table, step_plot, STEP_ARM_RAD};
 use super::report::{write_control_outputs, OutputContext};
 use super::stage::{run_stage, StageSettings};
-use super::upright::{identify_upright, UprightSettings};
+use super::upright::{identify_upright_from, simulated_drop_records, UprightSettings};
 use crate::pipeline::{Context, ExperimentConfig, PipelineError};
 use crate::report::num;
 use neurocan_shared::plant::FurutaPendulum;
@@ -150,6 +156,160 @@ pub fn experiment_settings(
     })
 }
 
+/// The near-upright model the controllers are designed from, and how it was made.
+struct DesignModel {
+    /// The identifier (inputs `[u, α, β, α̇, β̇]`, outputs `[α̈, β̈]`).
+    net: crate::reference::ReferenceMlp,
+    /// Its model file's provenance.
+    provenance: String,
+    /// What it was identified from, for the report (a sentence or two).
+    description: String,
+    /// What "the plant" of the report's comparisons is.
+    against: String,
+    /// The same in a few words.
+    against_short: &'static str,
+}
+
+/// Choose and make the design model (see the module doc's rule):
+/// - simulated data: a near-upright identifier trained on drop records simulated from the
+///   data's plant (the plant is the data source here, as a rig would be);
+/// - recorded data with `[data.recorded] upright` drop records: the same identifier trained
+///   on those logs;
+/// - recorded data without them: the main identifier, trained on the rig's logs, with a
+///   warning that its data need not reach upright.
+fn design_source(
+    ctx: &mut Context,
+    plant: &FurutaPendulum,
+    settings: &UprightSettings,
+) -> Result<DesignModel, PipelineError> {
+    let input = format!("{} {}", num(settings.torque), plant.actuation().unit());
+    let from_records = |ctx: &mut Context,
+                        records: &[crate::data::Trajectory],
+                        what: String|
+     -> Result<(crate::reference::ReferenceMlp, String), PipelineError> {
+        if records.len() < 5 {
+            return Err(stage_error(format!(
+                "{what}: {} record(s); the near-upright identifier holds every fifth record out \
+                 for validation, so it needs at least 5",
+                records.len()
+            )));
+        }
+        let id = identify_upright_from(records, settings)
+            .map_err(stage_error)?
+            .ok_or_else(|| {
+                stage_error(format!(
+                    "{what}: no record has two samples inside |β| ≤ {:.0}° of upright (β = 0 \
+                     upright): are they near-upright drop records?",
+                    settings.beta_limit.to_degrees()
+                ))
+            })?;
+        ctx.check_samples(
+            "the upright identifier",
+            id.train_samples,
+            id.net.parameter_count(),
+        );
+        let text = format!(
+            "A near-upright identifier (5-{}-2, LM, {} epochs, {} training and {} validation \
+             samples from {}, each cut at |β| = {:.0}°; validation loss {}; \
+             `identifier_upright.ncan`) is the data source of the inverse nets, the \
+             linearisation, the LQR, the gain tuning (closed-loop runs of this model, not of \
+             the plant) and the delay predictor, as the thesis recommends (training data from \
+             several sets, each exciting another region).",
+            settings.hidden,
+            id.report.total_epochs(),
+            id.train_samples,
+            id.validation_samples,
+            what,
+            settings.beta_limit.to_degrees(),
+            id.report
+                .best()
+                .best_validation_loss
+                .map_or("-".into(), num),
+        );
+        Ok((id.net, text))
+    };
+    let Some(recorded) = ctx.config.data.recorded.clone() else {
+        let records = simulated_drop_records(plant, &ctx.integrator, settings);
+        let what = format!(
+            "{} short open-loop drop records simulated from the data's plant, started near \
+             upright under a random held input of up to ±{input}",
+            records.len()
+        );
+        let (net, description) = from_records(ctx, &records, what)?;
+        return Ok(DesignModel {
+            net,
+            provenance: "identifier around upright: short open-loop records from near-upright \
+                         states, LM"
+                .into(),
+            description,
+            against: format!(
+                "the plant that simulated the data ({})",
+                ctx.plant_description
+            ),
+            against_short: "the plant that simulated the data",
+        });
+    };
+    let against = format!(
+        "the configured plant ({}), which is not the rig that recorded the data: those \
+         figures say how far the identified models are from the configured one, not from the rig",
+        ctx.plant_description
+    );
+    if !recorded.upright.is_empty() {
+        let loaded = recorded
+            .load_upright(&ctx.config.base_dir, plant.actuation().into())
+            .map_err(stage_error)?;
+        let names: Vec<String> = loaded
+            .iter()
+            .map(|(path, _)| format!("`{}`", crate::plant::artefact_name(path)))
+            .collect();
+        let records: Vec<_> = loaded.into_iter().map(|(_, t)| t).collect();
+        let what = format!(
+            "{} recorded near-upright drop records ([data.recorded] upright: {})",
+            records.len(),
+            names.join(", ")
+        );
+        let (net, description) = from_records(ctx, &records, what)?;
+        return Ok(DesignModel {
+            net,
+            provenance: "identifier around upright: the rig's recorded near-upright drop \
+                         records, LM"
+                .into(),
+            description,
+            against,
+            against_short: "the configured plant (not the rig)",
+        });
+    }
+    let net = ctx
+        .identification
+        .as_ref()
+        .map(|id| id.net.clone())
+        .ok_or_else(|| {
+            stage_error(
+                "recorded data without [data.recorded] upright drop records: the design needs \
+                 the main identifier, but the identification stage did not run",
+            )
+        })?;
+    ctx.warn(
+        false,
+        "control: [data.recorded] names no near-upright drop records (`upright`), so the \
+         controllers are designed from the main identifier, whose logs need not reach upright",
+    );
+    Ok(DesignModel {
+        net,
+        provenance: "the main identifier from the rig's recorded logs (no near-upright drop \
+                     records were given)"
+            .into(),
+        description: "The main identifier (trained on the rig's recorded logs; \
+                      `identifier_upright.ncan` is a copy) is the data source of the inverse \
+                      nets, the linearisation, the LQR, the gain tuning (closed-loop runs of \
+                      this model, not of the plant) and the delay predictor: [data.recorded] \
+                      gives no near-upright drop records (`upright`)."
+            .into(),
+        against,
+        against_short: "the configured plant (not the rig)",
+    })
+}
+
 /// The stage function for `crate::pipeline::STAGES`.
 pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     let config = ControlConfig::from_table(&ctx.config.control)?;
@@ -182,16 +342,11 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         seed: ctx.config.seed.wrapping_add(17),
         ..UprightSettings::for_plant(&plant)
     };
-    let upright = identify_upright(&plant, &ctx.integrator, &upright_settings)
-        .map_err(stage_error)?
-        .ok_or_else(|| stage_error("the upright records are empty"))?;
-    ctx.check_samples(
-        "the upright identifier",
-        upright.train_samples,
-        upright.net.parameter_count(),
-    );
-    let upright_model = IdentifiedModel::new(&upright.net)
-        .ok_or_else(|| stage_error("upright identifier shape"))?;
+    let design = design_source(ctx, &plant, &upright_settings)?;
+    let upright_model = IdentifiedModel::new(&design.net)
+        .ok_or_else(|| stage_error("the design model is not a 5-input, 2-output identifier"))?;
+    // The configured plant: the simulator of a simulated run's data, and for both kinds of
+    // run the plant the report evaluates on. Nothing of the design reads it.
     let truth = |x: &[f64; 4], u: f64| plant.accelerations(x, u);
     let mut region = settings.region;
     region[0] = (-torque_limit, torque_limit);
@@ -204,9 +359,9 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     bar.inc(1);
     bar.set_message("inverse nets, design, experiments");
     let upright_file = crate::identify::identifier_file(
-        &upright.net,
+        &design.net,
         "identifier_upright",
-        "identifier around upright: short open-loop records from near-upright states, LM",
+        &design.provenance,
         plant.actuation().unit(),
     );
     let stage = run_stage(
@@ -240,12 +395,13 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         }
     }
     ctx.summary.push(format!(
-        "Identifier used for control: `{}` (5-{}-2, trained near upright, where the controllers \
-         work): RMS error α̈ {} and β̈ {} rad/s² in the control region{}.",
+        "Model every design step used: `{}` ({}): RMS error α̈ {} and β̈ {} rad/s² in the \
+         control region against {}{}.",
         super::deploy::MODEL_FILE,
-        upright_settings.hidden,
+        design.provenance,
         num(upright_error.0[0]),
         num(upright_error.0[1]),
+        design.against_short,
         main_error.map_or(String::new(), |(e, _)| format!(
             ", against {} and {} for the main identifier",
             num(e[0]),
@@ -286,11 +442,12 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     )
     .map_err(stage_error)?;
     let mut intro = format!(
-        "Data source of the controller design. The controllers work near upright; the main \
-         identifier was excited from x0 = {:?}. Its error in the control region \
-         (|β| ≤ 60°, |α̇| ≤ 25 rad/s, |β̇| ≤ 12 rad/s, |u| ≤ {} {}; 2000 random points) against the \
-         plant: ",
-        ctx.config.data.x0,
+        "Data source of the controller design. {} Every comparison below with \"the plant\" \
+         or \"true\" values is against {}. The controllers work near upright; the main \
+         identifier's error in the control region (|β| ≤ 60°, |α̇| ≤ 25 rad/s, |β̇| ≤ 12 rad/s, \
+         |u| ≤ {} {}; 2000 random points): ",
+        design.description,
+        design.against,
         num(torque_limit),
         plant.actuation().unit(),
     );
@@ -305,26 +462,9 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
         None => intro.push_str("not available (no identification stage ran)."),
     }
     intro.push_str(&format!(
-        " So a second identifier (5-{}-2, LM, {} epochs, {} training and {} validation samples \
-         from {} short open-loop records started near upright under a random held torque of up to \
-         ±{} {}, cut at |β| = 70°; `identifier_upright.ncan`) is the data source of the inverse \
-         nets and of the linearisation, as the thesis recommends (training data from several \
-         sets, each exciting another region). Its error in the same region: α̈ {} and β̈ {} rad/s²; \
-         validation loss {}.",
-        upright_settings.hidden,
-        upright.report.total_epochs(),
-        upright.train_samples,
-        upright.validation_samples,
-        upright_settings.records,
-        num(torque_limit),
-        plant.actuation().unit(),
+        " The design model's error in the same region: α̈ {} and β̈ {} rad/s².",
         num(upright_error.0[0]),
         num(upright_error.0[1]),
-        upright
-            .report
-            .best()
-            .best_validation_loss
-            .map_or("-".into(), num),
     ));
     section.body = format!(
         "{}\n\n{}{}",

@@ -83,8 +83,8 @@ pub fn controller_file(
                 })
             });
     let provenance = format!(
-        "{} designed by neurocan train ({} v{}) on the identified model of {plant}; tuned on \
-         the nominal setpoint run: {tuning}",
+        "{} designed by neurocan train ({} v{}) from the model identified on {plant}; tuned on \
+         the identified model's closed-loop setpoint run: {tuning}",
         id.label(),
         env!("CARGO_PKG_NAME"),
         env!("CARGO_PKG_VERSION"),

@@ -9,8 +9,16 @@
 //! 3. Design PD, NCTC and NCTC+I for each natural frequency of a small grid and keep, per
 //!    controller, the one that settles fastest in the nominal setpoint run (a fair tuning
 //!    of every controller on the same budget); NCTC+LQR-arm from an LQR on the
-//!    feedback-linearised `n_CR`.
-//! 4. Run the setpoint and servo experiments, nominal and perturbed.
+//!    feedback-linearised `n_CR`. The tuning's setpoint runs close the loop around the
+//!    *identified* model ([`IdentifiedDynamics`]), not the plant.
+//! 4. Run the setpoint and servo experiments, nominal and perturbed, on the evaluation
+//!    plant.
+//!
+//! The rule a caller relies on: every design step (linearisation, LQR, inverse-net
+//! samples, tuning, delay predictor) reads `identified` and `model_file` only. `plant` is
+//! the plant the experiments *evaluate* on, and the source of nothing but its input unit
+//! for the net files' signal names; a test checks that a design's files do not change
+//! when only `plant`'s parameters do.
 
 use nalgebra::{SMatrix, SVector};
 use neurocan_firmware::control::{LqrConfig, ModelNet, NctcConfig, PdConfig, Predictor, SafeLaw};
@@ -26,6 +34,7 @@ use super::experiment::{
     run_experiments, Case, ControllerId, ControllerSet, Experiment, ExperimentError,
     ExperimentSettings, Plant, ResultRow,
 };
+use super::identified::IdentifiedDynamics;
 use super::inverse::{
     inverse_samples, symmetric_limit, to_firmware, train_inverse, InverseError, SampleBox,
     TrainedInverse,
@@ -425,10 +434,15 @@ pub fn run_stage(
     let better = |m: &Metrics, incumbent: Option<&Metrics>| {
         incumbent.is_none_or(|b| score(m).partial_cmp(&score(b)) == Some(std::cmp::Ordering::Less))
     };
+    // The tuning's closed loops run on the identified model, never on `plant`: the design
+    // knows the plant only through what was identified.
+    let design_model = IdentifiedDynamics { model: identified };
     let setpoint = |set: &ControllerSet, id| -> Result<Metrics, StageError> {
-        Ok(metrics(&set.run(
+        Ok(metrics(&set.run_on(
             id,
-            &plant,
+            set.predictor,
+            &design_model,
+            &plant.integrator,
             Experiment::Setpoint,
             &nominal,
             ex,

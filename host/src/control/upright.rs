@@ -4,18 +4,20 @@
 //! thesis does; its records need not come near the upright region the controllers work in,
 //! and a net knows nothing outside its data (the thesis' own finding, and its advice to
 //! compose the training data "of several data sets … each exciting the system in different
-//! areas in state space"). This module records that second data set: many short open-loop
-//! records from random near-upright states under a random held torque (what a rig gives
-//! when the pendulum is let go near the top while the motor is driven), each cut when the
-//! pendulum has fallen past the region; and trains an identifier `[α̈, β̈] = n(u, α, β, α̇,
-//! β̇)` on them with the same LM trainer. Deterministic for a seed.
+//! areas in state space"). That second data set is drop records: short open-loop records
+//! from near-upright states under a driven input (what a rig gives when the pendulum is let
+//! go near the top while the motor is driven), each cut when the pendulum has fallen past
+//! the region. A simulated run simulates them from the data's plant
+//! ([`simulated_drop_records`], deterministic for a seed); a recorded run reads the rig's
+//! own (`[data.recorded] upright`). [`identify_upright_from`] trains an identifier
+//! `[α̈, β̈] = n(u, α, β, α̇, β̇)` on either with the same LM trainer.
 
 use nalgebra::DMatrix;
 use neurocan_shared::plant::{FurutaPendulum, Integrator};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::data::simulate_plant;
+use crate::data::{simulate_plant, Trajectory};
 use crate::identify::new_identifier;
 use crate::reference::ReferenceMlp;
 use crate::train::{train, Samples, TrainError, TrainOptions, TrainReport};
@@ -108,16 +110,18 @@ fn stack(parts: &[Samples]) -> Option<Samples> {
     Samples::new(inputs, targets).ok()
 }
 
-/// Record the upright data from `plant` and train the identifier.
-pub fn identify_upright(
+/// Simulate the near-upright drop records from `plant` (the data a rig gives when the
+/// pendulum is let go near the top while the motor is driven; see the module doc). This is
+/// the *data source* of a simulated run only: a recorded run reads its drop records from
+/// the rig's logs instead ([`identify_upright_from`] takes either).
+pub fn simulated_drop_records(
     plant: &FurutaPendulum,
     integrator: &Integrator,
     settings: &UprightSettings,
-) -> Result<Option<UprightIdentification>, TrainError> {
+) -> Vec<Trajectory> {
     let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
-    let mut train_parts = Vec::new();
-    let mut validation_parts = Vec::new();
-    for record in 0..settings.records {
+    let mut records = Vec::with_capacity(settings.records);
+    for _ in 0..settings.records {
         let x0 = [
             rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
             rng.random_range(-settings.start_beta..=settings.start_beta),
@@ -132,10 +136,25 @@ pub fn identify_upright(
             }
             inputs.push(u);
         }
-        let t = simulate_plant(plant, integrator, x0, &inputs);
+        records.push(simulate_plant(plant, integrator, x0, &inputs));
+    }
+    records
+}
+
+/// Train the upright identifier on drop records (simulated or recorded): each record is cut
+/// where the pendulum has fallen past `settings.beta_limit` (or its state is not finite),
+/// every fifth record is held out for validation. `None` when the cut records leave no
+/// training or no validation samples (fewer than five usable records).
+pub fn identify_upright_from(
+    records: &[Trajectory],
+    settings: &UprightSettings,
+) -> Result<Option<UprightIdentification>, TrainError> {
+    let mut train_parts = Vec::new();
+    let mut validation_parts = Vec::new();
+    for (record, t) in records.iter().enumerate() {
         let keep =
             t.q.iter()
-                .position(|q| q[1].is_nan() || q[1].abs() > settings.beta_limit)
+                .position(|q| !q[1].is_finite() || q[1].abs() > settings.beta_limit)
                 .unwrap_or(t.len());
         if keep < 2 {
             continue;

@@ -36,6 +36,16 @@ pub enum InputUnit {
     Voltage,
 }
 
+impl From<neurocan_shared::plant::furuta::Actuation> for InputUnit {
+    /// The input a plant of this actuation takes.
+    fn from(actuation: neurocan_shared::plant::furuta::Actuation) -> Self {
+        match actuation {
+            neurocan_shared::plant::furuta::Actuation::Torque => Self::Torque,
+            neurocan_shared::plant::furuta::Actuation::Voltage => Self::Voltage,
+        }
+    }
+}
+
 impl InputUnit {
     /// The unit as written in the CSV header.
     pub fn header_unit(self) -> &'static str {
@@ -246,11 +256,7 @@ pub fn simulate_plant(
     x0: [f64; 4],
     inputs: &[f64],
 ) -> Trajectory {
-    let unit = match plant.actuation() {
-        neurocan_shared::plant::furuta::Actuation::Torque => InputUnit::Torque,
-        neurocan_shared::plant::furuta::Actuation::Voltage => InputUnit::Voltage,
-    };
-    simulate(plant, integrator, x0, inputs, unit)
+    simulate(plant, integrator, x0, inputs, plant.actuation().into())
 }
 
 /// Measurement imperfections added to a clean trajectory.

@@ -4,6 +4,7 @@
 //! [data.recorded]
 //! format = "csv"                       # or "candump"
 //! files = ["run1.csv", "run2.csv"]     # one training cycle per file, in order (relative to the config)
+//! upright = ["drop1.csv", "drop2.csv"] # near-upright drop records for the controller design (optional)
 //! filter = { kind = "savitzky-golay", half_window = 15, order = 4 }   # the default; or { kind = "central-difference" }
 //! derive = "missing"                   # csv: derive rates only where a column is missing, or "always"
 //! node = 1                             # candump: the node whose loop was logged
@@ -53,6 +54,12 @@ pub struct RecordedConfig {
     pub format: RecordedFormat,
     /// One file per training cycle.
     pub files: Vec<PathBuf>,
+    /// Near-upright drop records, one record per file (the pendulum let go near the top
+    /// with the motor driven, logged until it has fallen): the controller design's
+    /// near-upright identifier is trained on these. Without them the design works from
+    /// the main identifier (`files`), whose data need not reach upright.
+    #[serde(default)]
+    pub upright: Vec<PathBuf>,
     /// How rates and accelerations are derived from angles.
     #[serde(default)]
     pub filter: DerivativeFilter,
@@ -136,9 +143,28 @@ impl RecordedConfig {
         Ok(())
     }
 
-    /// Read every file (paths relative to `base_dir`) for a plant whose input is `unit`.
+    /// Read every training file (`files`, paths relative to `base_dir`) for a plant whose
+    /// input is `unit`.
     pub fn load(
         &self,
+        base_dir: &Path,
+        unit: InputUnit,
+    ) -> Result<Vec<(PathBuf, Trajectory)>, RecordedError> {
+        self.load_files(&self.files, base_dir, unit)
+    }
+
+    /// Read the near-upright drop records (`upright`; empty when there are none).
+    pub fn load_upright(
+        &self,
+        base_dir: &Path,
+        unit: InputUnit,
+    ) -> Result<Vec<(PathBuf, Trajectory)>, RecordedError> {
+        self.load_files(&self.upright, base_dir, unit)
+    }
+
+    fn load_files(
+        &self,
+        files: &[PathBuf],
         base_dir: &Path,
         unit: InputUnit,
     ) -> Result<Vec<(PathBuf, Trajectory)>, RecordedError> {
@@ -147,8 +173,8 @@ impl RecordedConfig {
             RecordedFormat::Candump => Some(crate::can::dbc::embedded()?),
             RecordedFormat::Csv => None,
         };
-        let mut out = Vec::with_capacity(self.files.len());
-        for file in &self.files {
+        let mut out = Vec::with_capacity(files.len());
+        for file in files {
             let path = base_dir.join(file);
             let t = match (&db, self.format) {
                 (Some(db), _) => read_log(&path, db, self.node, unit, self.filter, self.period)?,

@@ -206,6 +206,7 @@ pub fn section(
         config.data.recorded = Some(RecordedConfig {
             format: RecordedFormat::Csv,
             files: vec![file.into()],
+            upright: Vec::new(),
             filter,
             derive: DeriveConfig::Missing,
             node: 1,
