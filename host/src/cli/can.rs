@@ -310,6 +310,14 @@ pub enum CanCommand {
         /// Write the torques (one f32 bit pattern per line).
         #[arg(long)]
         torques: Option<PathBuf>,
+        /// Run against this plant parameter file (a rig the design never saw, e.g.
+        /// `tests/rigs/qube-heavy.toml`) instead of the folder's plant; its input must be the
+        /// folder's (torque or voltage).
+        #[arg(long, conflicts_with = "check_report")]
+        rig: Option<PathBuf>,
+        /// Initial pendulum angle (deg) instead of the folder's `[control] start_deg`.
+        #[arg(long, conflicts_with = "check_report")]
+        start_deg: Option<f64>,
     },
     /// What the bus alone costs a lockstep step: round trips of one frame each way with
     /// nothing computed, between two processes (as the plant and `fw-sim`), two threads or
@@ -737,12 +745,18 @@ pub fn run(command: CanCommand) -> Result<()> {
             check_report,
             delay,
             torques,
+            rig,
+            start_deg,
         } => scenario(
             &dir,
             law,
             experiment,
             check_report,
-            delay,
+            &LoopOverrides {
+                delay,
+                rig,
+                start_deg,
+            },
             torques.as_deref(),
         )?,
         CanCommand::RoundTrip {
@@ -780,20 +794,50 @@ fn print_upload(file: &str, role: ModelRole, u: &tools::UploadReport) {
     );
 }
 
+/// What `neurocan scenario` changes of the folder's loop.
+struct LoopOverrides {
+    /// Samples of sensor delay.
+    delay: Option<u8>,
+    /// A plant parameter file to run against instead of the folder's plant.
+    rig: Option<PathBuf>,
+    /// Initial pendulum angle (deg).
+    start_deg: Option<f64>,
+}
+
 /// `neurocan scenario`: the deployed controller on the in-process bus.
 fn scenario(
     dir: &Path,
     law: ControllerId,
     experiment: Experiment,
     check_report: bool,
-    delay: Option<u8>,
+    overrides: &LoopOverrides,
     torques: Option<&Path>,
 ) -> Result<()> {
-    let deployment = Deployment::load(dir)?;
+    let mut deployment = Deployment::load(dir)?;
     let controller = deployment.controller(dir, law)?;
-    let plant = deployment.plant().map_err(anyhow::Error::msg)?;
+    let mut plant = deployment.plant().map_err(anyhow::Error::msg)?;
+    if let Some(rig) = &overrides.rig {
+        let (pendulum, description) = crate::plant::furuta(None, Some(rig))?;
+        if pendulum.actuation() != plant.pendulum.actuation() {
+            bail!(
+                "{}: the rig takes a {} input but the controllers of {} command a {}",
+                rig.display(),
+                pendulum.actuation().unit(),
+                dir.display(),
+                plant.pendulum.actuation().unit()
+            );
+        }
+        println!("RIG {description}");
+        plant.pendulum = pendulum;
+    }
+    if let Some(start) = overrides.start_deg {
+        if !(start.is_finite() && start > 0.0 && start < 80.0) {
+            bail!("--start-deg {start} must be above 0 and below 80");
+        }
+        deployment.settings.start_deg = start;
+    }
     let mut scenario = deployment.scenario(experiment);
-    if let Some(delay) = delay {
+    if let Some(delay) = overrides.delay {
         scenario.delay = delay;
     }
     let node = NodeId::new(1).context("node 1")?;
