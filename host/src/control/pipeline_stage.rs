@@ -444,10 +444,13 @@ pub fn control_stage(ctx: &mut Context) -> Result<(), PipelineError> {
     let mut intro = format!(
         "Data source of the controller design. {} Every comparison below with \"the plant\" \
          or \"true\" values is against {}. The controllers work near upright; the main \
-         identifier's error in the control region (|β| ≤ 60°, |α̇| ≤ 25 rad/s, |β̇| ≤ 12 rad/s, \
+         identifier's error in the control region (|β| ≤ {:.0}°, |α̇| ≤ {} rad/s, |β̇| ≤ {} rad/s, \
          |u| ≤ {} {}; 2000 random points): ",
         design.description,
         design.against,
+        region[2].1.to_degrees(),
+        num(region[3].1),
+        num(region[4].1),
         num(torque_limit),
         plant.actuation().unit(),
     );
