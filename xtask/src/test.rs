@@ -7,7 +7,9 @@
 //! so, without the nightly toolchain and cargo-fuzz), `qemu` (the Cortex-M4 image against
 //! golden files) and `hil` (vcan scenarios in a QEMU Linux guest, then the Cortex-M4 image on
 //! its CAN bus). A tier that cannot run here fails with
-//! the reason; none is skipped silently.
+//! the reason; none is skipped silently. When `fuzz` and a QEMU tier both run, `fuzz` runs
+//! beside the QEMU tiers as a child process at nice 19 (they wait on emulation most of the
+//! time) and is reported at the end with its log.
 use std::time::Instant;
 
 use anyhow::{bail, Result};
@@ -115,6 +117,61 @@ fn run_tier(tier: Tier) -> Result<()> {
     }
 }
 
+/// A tier run as a child `cargo xtask test --tier T` at nice 19, its output in a log file.
+struct BesideTier {
+    tier: Tier,
+    child: std::process::Child,
+    log: std::path::PathBuf,
+    started: Instant,
+}
+
+impl BesideTier {
+    fn start(tier: Tier) -> Result<Self> {
+        let dir = root().join("target/ci");
+        std::fs::create_dir_all(&dir)?;
+        let name = format!("{tier:?}").to_lowercase();
+        let log = dir.join(format!("{name}-tier.log"));
+        let out = std::fs::File::create(&log)?;
+        let err = out.try_clone()?;
+        let child = std::process::Command::new("nice")
+            .args(["-n", "19"])
+            .arg(std::env::current_exe()?)
+            .args(["test", "--tier", &name])
+            .stdout(out)
+            .stderr(err)
+            .spawn()?;
+        Ok(Self {
+            tier,
+            child,
+            log,
+            started: Instant::now(),
+        })
+    }
+
+    /// Wait for the child, print its log, and give its result and wall time.
+    fn finish(mut self) -> (Result<()>, f64) {
+        let status = self.child.wait();
+        let secs = self.started.elapsed().as_secs_f64();
+        eprintln!(
+            "\n=== tier {:?} (ran beside the others): its log, {} ===",
+            self.tier,
+            self.log.display()
+        );
+        match std::fs::read_to_string(&self.log) {
+            Ok(text) => eprint!("{text}"),
+            Err(e) => eprintln!("cannot read {}: {e}", self.log.display()),
+        }
+        let result = match status {
+            Ok(s) if s.success() => Ok(()),
+            Ok(s) => Err(anyhow::anyhow!(
+                "the tier's run exited with {s} (its log is above)"
+            )),
+            Err(e) => Err(anyhow::anyhow!("cannot wait for the tier's run: {e}")),
+        };
+        (result, secs)
+    }
+}
+
 pub fn run(args: TestArgs) -> Result<()> {
     let tiers = if args.tier.is_empty() {
         Tier::ALL.to_vec()
@@ -137,7 +194,30 @@ pub fn run(args: TestArgs) -> Result<()> {
         ),
     }
     let mut results = Vec::new();
-    for tier in tiers {
+    // The fuzz tier builds its own sanitizer workspace and the QEMU tiers wait on emulation
+    // most of the time, so with both to run the fuzz tier runs beside them at the lowest CPU
+    // priority (the hil tier's real-time checks keep the cores they need) and is waited for
+    // at the end; its log is printed then. See `BesideTier`.
+    let mut beside: Option<BesideTier> = None;
+    let qemu_after = |i: usize| {
+        tiers[i + 1..]
+            .iter()
+            .any(|t| matches!(t, Tier::Qemu | Tier::Hil))
+    };
+    for (index, &tier) in tiers.iter().enumerate() {
+        if tier == Tier::Fuzz && qemu_after(index) {
+            match BesideTier::start(tier) {
+                Ok(b) => {
+                    eprintln!(
+                        "\n=== tier {tier:?}: runs beside the QEMU tiers (nice 19), log in {} ===",
+                        b.log.display()
+                    );
+                    beside = Some(b);
+                    continue;
+                }
+                Err(e) => eprintln!("tier {tier:?} cannot run beside the others ({e:#}): in turn"),
+            }
+        }
         let free_before = free_disk_bytes(&workspace);
         let disk = free_before.map_or("disk free unknown".to_owned(), |b| {
             format!("{} free", gib(b))
@@ -161,6 +241,15 @@ pub fn run(args: TestArgs) -> Result<()> {
         if failed && !args.keep_going {
             break;
         }
+    }
+    if let Some(b) = beside {
+        let tier = b.tier;
+        let (result, secs) = b.finish();
+        match &result {
+            Ok(()) => eprintln!("=== tier {tier:?} (beside): passed in {secs:.1} s ==="),
+            Err(e) => eprintln!("=== tier {tier:?} (beside): FAILED in {secs:.1} s: {e:#} ==="),
+        }
+        results.push((tier, result, secs));
     }
     eprintln!("\nsummary:");
     for (tier, result, secs) in &results {

@@ -464,7 +464,8 @@ pub fn run_experiments(
     cases: &[Case],
     settings: &ExperimentSettings,
 ) -> Result<Vec<ResultRow>, ExperimentError> {
-    let mut rows = Vec::new();
+    use rayon::prelude::*;
+    let mut runs = Vec::new();
     for case in cases {
         let plant = Plant::with_actuation(
             case.params(plant.params()),
@@ -475,17 +476,22 @@ pub fn run_experiments(
         )?;
         for experiment in Experiment::ALL {
             for &id in controllers {
-                let trace = set.run(id, &plant, experiment, case, settings)?;
-                rows.push(ResultRow {
-                    experiment,
-                    case: case.name.clone(),
-                    controller: id,
-                    metrics: metrics(&trace),
-                });
+                runs.push((case, plant, experiment, id));
             }
         }
     }
-    Ok(rows)
+    // Independent runs, in parallel; the rows keep the serial order (case, experiment, law).
+    runs.par_iter()
+        .map(|&(case, ref plant, experiment, id)| {
+            let trace = set.run(id, plant, experiment, case, settings)?;
+            Ok(ResultRow {
+                experiment,
+                case: case.name.clone(),
+                controller: id,
+                metrics: metrics(&trace),
+            })
+        })
+        .collect()
 }
 
 /// The rows as a Markdown table; `unit` is the plant input's (N·m or V).

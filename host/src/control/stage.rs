@@ -24,6 +24,7 @@ use nalgebra::{SMatrix, SVector};
 use neurocan_firmware::control::{LqrConfig, ModelNet, NctcConfig, PdConfig, Predictor, SafeLaw};
 use neurocan_shared::model::ModelFile;
 use neurocan_shared::plant::FurutaPendulum;
+use rayon::prelude::*;
 use thiserror::Error;
 
 use super::design::{
@@ -320,7 +321,7 @@ pub fn inverse_net_signals(input_unit: &str) -> (NetSignals<'_>, NetSignals<'_>)
 /// envelope on `[u, α, β, α̇, β̇]` if known; `plant` is the plant the experiments run on
 /// (its parameters and actuation).
 pub fn run_stage(
-    identified: &impl AccelerationModel,
+    identified: &(impl AccelerationModel + Sync),
     envelope: Option<&SampleBox>,
     model_file: Option<&ModelFile>,
     plant: &FurutaPendulum,
@@ -508,14 +509,22 @@ pub fn run_stage(
     };
     let mut tuning = Vec::new();
     // LQR weights first: the NCTCs fall back on the chosen LQR.
+    // Each grid's candidates run in parallel and are compared in grid order afterwards, so
+    // the choice is the serial loop's (the first of the best).
     let mut best_lqr: Option<Metrics> = None;
-    for (q, r) in &settings.lqr_grid {
-        let Ok((config, design)) = lqr_gains(&linear, &diag(*q), *r, period, limit) else {
-            continue;
-        };
-        let mut trial = set.clone();
-        trial.lqr = config;
-        let m = setpoint(&trial, ControllerId::Lqr)?;
+    let candidates = settings
+        .lqr_grid
+        .par_iter()
+        .map(|(q, r)| {
+            let Ok((config, design)) = lqr_gains(&linear, &diag(*q), *r, period, limit) else {
+                return Ok(None);
+            };
+            let mut trial = set.clone();
+            trial.lqr = config;
+            Ok(Some((config, design, setpoint(&trial, ControllerId::Lqr)?)))
+        })
+        .collect::<Result<Vec<_>, StageError>>()?;
+    for (config, design, m) in candidates.into_iter().flatten() {
         if better(&m, best_lqr.as_ref()) {
             best_lqr = Some(m);
             (lqr_config, lqr) = (config, design);
@@ -534,21 +543,31 @@ pub fn run_stage(
         });
     }
     let mut best_arm: Option<Metrics> = None;
-    for (q, r) in &settings.arm_grid {
-        let Ok((config, design)) = nctc_arm_gains(
-            &virtual_model,
-            &diag(*q),
-            *r,
-            limits,
-            period,
-            limit,
-            fallback,
-        ) else {
-            continue;
-        };
-        let mut trial = set.clone();
-        trial.nctc_arm = config;
-        let m = setpoint(&trial, ControllerId::NctcArm)?;
+    let candidates = settings
+        .arm_grid
+        .par_iter()
+        .map(|(q, r)| {
+            let Ok((config, design)) = nctc_arm_gains(
+                &virtual_model,
+                &diag(*q),
+                *r,
+                limits,
+                period,
+                limit,
+                fallback,
+            ) else {
+                return Ok(None);
+            };
+            let mut trial = set.clone();
+            trial.nctc_arm = config;
+            Ok(Some((
+                config,
+                design,
+                setpoint(&trial, ControllerId::NctcArm)?,
+            )))
+        })
+        .collect::<Result<Vec<_>, StageError>>()?;
+    for (config, design, m) in candidates.into_iter().flatten() {
         if better(&m, best_arm.as_ref()) {
             best_arm = Some(m);
             set.nctc_arm = config;
@@ -561,21 +580,27 @@ pub fn run_stage(
         .discretise(period)
         .map(|d| super::design::poles(&d.closed_loop(&lqr.gains)))
         .unwrap_or_default();
-    for speed in &settings.pole_speeds {
-        let Some(config) = super::design::nctc_placed_gains(
-            &virtual_model,
-            &lqr_poles,
-            *speed,
-            limits,
-            period,
-            limit,
-            fallback,
-        ) else {
-            continue;
-        };
-        let mut trial = set.clone();
-        trial.nctc_arm = config;
-        let m = setpoint(&trial, ControllerId::NctcArm)?;
+    let candidates = settings
+        .pole_speeds
+        .par_iter()
+        .map(|speed| {
+            let Some(config) = super::design::nctc_placed_gains(
+                &virtual_model,
+                &lqr_poles,
+                *speed,
+                limits,
+                period,
+                limit,
+                fallback,
+            ) else {
+                return Ok(None);
+            };
+            let mut trial = set.clone();
+            trial.nctc_arm = config;
+            Ok(Some((config, setpoint(&trial, ControllerId::NctcArm)?)))
+        })
+        .collect::<Result<Vec<_>, StageError>>()?;
+    for (config, m) in candidates.into_iter().flatten() {
         if better(&m, best_arm.as_ref()) {
             best_arm = Some(m);
             set.nctc_arm = config;
@@ -594,20 +619,27 @@ pub fn run_stage(
         ControllerId::NctcIntegral,
     ] {
         let mut best: Option<(f64, Metrics, PdConfig, NctcConfig)> = None;
-        for &omega in &settings.omega_grid {
-            let mut trial = set.clone();
-            trial.pd = pd_gains(&linear, poles(omega), period, limit);
-            trial.nctc = nctc_gains(poles(omega), limits, period, limit, fallback);
-            trial.nctc_integral =
-                nctc_integral_gains(poles(omega), limits, period, limit, fallback);
-            let m = setpoint(&trial, id)?;
-            if better(&m, best.as_ref().map(|(_, b, _, _)| b)) {
+        let candidates = settings
+            .omega_grid
+            .par_iter()
+            .map(|&omega| {
+                let mut trial = set.clone();
+                trial.pd = pd_gains(&linear, poles(omega), period, limit);
+                trial.nctc = nctc_gains(poles(omega), limits, period, limit, fallback);
+                trial.nctc_integral =
+                    nctc_integral_gains(poles(omega), limits, period, limit, fallback);
+                let m = setpoint(&trial, id)?;
                 let nctc = if id == ControllerId::Nctc {
                     trial.nctc
                 } else {
                     trial.nctc_integral
                 };
-                best = Some((omega, m, trial.pd, nctc));
+                Ok((omega, m, trial.pd, nctc))
+            })
+            .collect::<Result<Vec<_>, StageError>>()?;
+        for (omega, m, pd, nctc) in candidates {
+            if better(&m, best.as_ref().map(|(_, b, _, _)| b)) {
+                best = Some((omega, m, pd, nctc));
             }
         }
         if let Some((omega, m, pd, nctc)) = best {
@@ -624,45 +656,50 @@ pub fn run_stage(
         }
     }
     // 4. Experiments.
-    let mut traces = Vec::new();
-    for experiment in Experiment::ALL {
-        for id in ControllerId::ALL {
-            traces.push((
+    // Every run below is independent of the others: in parallel, collected in the serial
+    // order.
+    let runs: Vec<(Experiment, ControllerId)> = Experiment::ALL
+        .iter()
+        .flat_map(|&e| ControllerId::ALL.iter().map(move |&id| (e, id)))
+        .collect();
+    let traces = runs
+        .par_iter()
+        .map(|&(experiment, id)| {
+            Ok((
                 experiment,
                 id,
                 set.run(id, &plant, experiment, &nominal, ex)?,
-            ));
-        }
-    }
+            ))
+        })
+        .collect::<Result<Vec<_>, ExperimentError>>()?;
     let mut cases = vec![nominal.clone()];
     cases.extend(Case::robustness(ex));
     let rows = run_experiments(&set, &ControllerId::ALL, pendulum, &cases, ex)?;
     let recoverable = ControllerId::ALL
-        .iter()
+        .par_iter()
         .map(|&id| Ok((id, recoverable_angle(&set, id, &plant, ex)?)))
         .collect::<Result<Vec<_>, ExperimentError>>()?;
-    let mut delay_rows = Vec::new();
-    for delay in DELAY_STUDY {
-        for predicted in [false, true] {
-            if predicted && (delay == 0 || set.model.is_none()) {
-                continue;
-            }
+    let delay_runs: Vec<(u8, bool, Experiment, ControllerId)> = DELAY_STUDY
+        .iter()
+        .flat_map(|&delay| [(delay, false), (delay, true)])
+        .filter(|&(delay, predicted)| !(predicted && (delay == 0 || set.model.is_none())))
+        .flat_map(|(delay, predicted)| runs.iter().map(move |&(e, id)| (delay, predicted, e, id)))
+        .collect();
+    let delay_rows = delay_runs
+        .par_iter()
+        .map(|&(delay, predicted, experiment, id)| {
             let s = ExperimentSettings { delay, ..*ex };
             let predictor = predicted.then_some(Predictor { delay });
-            for experiment in Experiment::ALL {
-                for id in ControllerId::ALL {
-                    let trace = set.run_with(id, predictor, &plant, experiment, &nominal, &s)?;
-                    delay_rows.push(DelayRow {
-                        experiment,
-                        controller: id,
-                        delay,
-                        predicted,
-                        metrics: metrics(&trace),
-                    });
-                }
-            }
-        }
-    }
+            let trace = set.run_with(id, predictor, &plant, experiment, &nominal, &s)?;
+            Ok(DelayRow {
+                experiment,
+                controller: id,
+                delay,
+                predicted,
+                metrics: metrics(&trace),
+            })
+        })
+        .collect::<Result<Vec<_>, ExperimentError>>()?;
     Ok(ControlStage {
         set,
         n_u_file,

@@ -400,11 +400,21 @@ fn variant_rows(
     variants: &[Variant],
     progress: bool,
 ) -> Result<Vec<Vec<String>>, PipelineError> {
+    use rayon::prelude::*;
     let b = bar(progress, variants.len() as u64, prefix);
+    // The variants are independent: identified in parallel, tabulated in order. Each row's
+    // time is its own wall time, so it grows when the cores are shared.
+    let identified = variants
+        .par_iter()
+        .enumerate()
+        .map(|(i, v)| {
+            let run = run_variant(out, &format!("{prefix}-{i}"), v);
+            b.inc(1);
+            run
+        })
+        .collect::<Result<Vec<_>, PipelineError>>()?;
     let mut rows = Vec::new();
-    for (i, v) in variants.iter().enumerate() {
-        b.set_message(v.label.clone());
-        let (id, secs) = run_variant(out, &format!("{prefix}-{i}"), v)?;
+    for (v, (id, secs)) in variants.iter().zip(identified) {
         let first = id.cycles.first();
         let last = id.cycles.last();
         let sim = |c: Option<&pipeline::CycleResult>| {
@@ -435,7 +445,6 @@ fn variant_rows(
             sim(last),
             format!("{secs:.1}"),
         ]);
-        b.inc(1);
     }
     b.finish_and_clear();
     Ok(rows)
