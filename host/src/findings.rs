@@ -157,14 +157,16 @@ fn identification_findings(ctx: &Context) -> Vec<Finding> {
             .join(" → "),
         agrees: (losses.len() > 1).then_some(rising),
     }];
-    if let Some(last) = id.cycles.last() {
+    if let Some(last) = id.kept_cycle() {
         let fit = last.simulation.angles.fit_percent;
         findings.push(Finding {
             thesis: "Training as a prediction model gives the best results, and the trained net \
                      can be used as a simulation model with no decrease of performance.",
             criterion: format!(
-                "the last cycle's net, run as a simulation model on the held-out input, fits \
-                 both angles to at least {SIMULATION_FIT_AGREES} %"
+                "the identified net (cycle {}'s, the best-simulating one), run as a simulation \
+                 model on the held-out input, fits both angles to at least \
+                 {SIMULATION_FIT_AGREES} %",
+                last.cycle
             ),
             this_run: format!(
                 "one-step fit α̈ {} %, β̈ {} %; simulation fit α {} %, β {} %{} ({})",

@@ -302,6 +302,39 @@ pub struct SimulationTest {
     pub diverged_at: Option<usize>,
 }
 
+impl SimulationTest {
+    /// The score cycles are ranked by ([`best_simulating`]): the worse of the two angles'
+    /// fits (%), or `−∞` when the simulation diverged or a fit is not a number (a model
+    /// that leaves the state space or cannot be scored is never preferred).
+    pub fn worst_angle_fit(&self) -> f64 {
+        worst_angle_fit(self.angles.fit_percent, self.diverged_at.is_some())
+    }
+}
+
+/// The worse of two angle fits (%), `−∞` if `diverged` or either is NaN.
+pub fn worst_angle_fit(fit_percent: [f64; 2], diverged: bool) -> f64 {
+    if diverged || fit_percent.iter().any(|f| f.is_nan()) {
+        f64::NEG_INFINITY
+    } else {
+        fit_percent[0].min(fit_percent[1])
+    }
+}
+
+/// The index of the best-simulating model among `scores` (each a
+/// [`SimulationTest::worst_angle_fit`]): the highest worst-angle fit, a tie going to the
+/// later model (trained on more of the excitation, so with the wider envelope). `None` for
+/// no scores; if every score is `−∞` the last model is returned.
+pub fn best_simulating(scores: &[f64]) -> Option<usize> {
+    let mut best: Option<usize> = None;
+    for (k, &s) in scores.iter().enumerate() {
+        match best {
+            Some(b) if s < scores[b] => {}
+            _ => best = Some(k),
+        }
+    }
+    best
+}
+
 /// Run the simulation model from the plant's first state over the plant's input.
 pub fn simulation_test<M: AccelerationModel + ?Sized>(
     model: &M,
@@ -335,6 +368,39 @@ mod tests {
     use super::*;
     use crate::data::InputUnit;
     use crate::train::{initialise, Init};
+
+    #[test]
+    fn the_kept_model_is_the_one_whose_worse_angle_fits_best() {
+        // Made-up per-cycle held-out fits: cycle 2 (index 1) is best on its worse angle
+        // although cycle 4 has the best single angle and cycle 5 is the last.
+        let fits = [
+            ([86.7, 84.2], false),
+            ([94.2, 93.7], false),
+            ([95.0, 91.0], false),
+            ([99.0, 60.0], false),
+            ([23.0, 70.0], false),
+        ];
+        let scores: Vec<f64> = fits.iter().map(|(f, d)| worst_angle_fit(*f, *d)).collect();
+        assert_eq!(scores[3], 60.0);
+        assert_eq!(best_simulating(&scores), Some(1));
+        // A diverged simulation never wins, whatever its fit before diverging.
+        let scores = [
+            worst_angle_fit([80.0, 80.0], false),
+            worst_angle_fit([99.0, 99.0], true),
+        ];
+        assert_eq!(best_simulating(&scores), Some(0));
+        // Nor does an unscorable one.
+        let scores = [
+            worst_angle_fit([f64::NAN, 99.0], false),
+            worst_angle_fit([-50.0, 10.0], false),
+        ];
+        assert_eq!(best_simulating(&scores), Some(1));
+        // A tie goes to the later cycle; all diverged: the last; none: none.
+        assert_eq!(best_simulating(&[90.0, 90.0, 89.0]), Some(1));
+        let lost = worst_angle_fit([1.0, 1.0], true);
+        assert_eq!(best_simulating(&[lost, lost]), Some(1));
+        assert_eq!(best_simulating(&[]), None);
+    }
 
     #[test]
     fn residual_tests_see_a_missed_input_and_pass_a_white_residual() {
