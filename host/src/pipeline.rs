@@ -12,7 +12,9 @@
 //! cycle it excites the plant with the thesis torque at that cycle's amplitude `T0`, splits
 //! the record into contiguous train/validation/test blocks, trains the 5-H-2 identifier as
 //! a prediction model with Levenberg–Marquardt (cycle 1 from input-scaled weights with
-//! seeded restarts, later cycles warm-started from the previous one), and tests it one-step
+//! seeded restarts, later cycles warm-started from the previous one; with
+//! `training.cumulative`, the default, each cycle trains on every training block so far and
+//! early-stops on every validation block so far), and tests it one-step
 //! and as a simulation model on a held-out input, through the firmware's f32 net. Every
 //! cycle's model file is kept (`identifier-cycle-N.ncan`).
 //!
@@ -258,6 +260,10 @@ pub struct TrainingConfig {
     /// What simulation-model training compares: `angles` (the measured coordinates, no
     /// derivative filter involved: the choice for a rig's log) or `accelerations`.
     pub simulation_fit: SimulationFit,
+    /// Each cycle's prediction-model training uses every training block so far (and
+    /// early-stops on every validation block so far), not its own cycle's alone, so a
+    /// warm-started cycle does not forget the smaller swings of the earlier ones.
+    pub cumulative: bool,
 }
 
 /// What simulation-model training compares with the data.
@@ -303,7 +309,7 @@ impl Default for TrainingConfig {
         Self {
             optimizer: t.optimizer,
             init: t.init,
-            max_epochs: 200,
+            max_epochs: 1000,
             restarts: 3,
             max_validation_fails: t.max_validation_fails,
             goal: t.goal,
@@ -311,6 +317,7 @@ impl Default for TrainingConfig {
             model: TrainingModel::Prediction,
             simulation_epochs: 50,
             simulation_fit: SimulationFit::Angles,
+            cumulative: true,
         }
     }
 }
@@ -980,6 +987,11 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
         }
     };
     let cycle_count = records.len();
+    // The blocks so far, when `training.cumulative`.
+    let (mut earlier_train, mut earlier_validation): (
+        Option<train::Samples>,
+        Option<train::Samples>,
+    ) = (None, None);
     for (index, (amplitude, source, measured)) in records.into_iter().enumerate() {
         let cycle = index + 1;
         write_trajectory(&data_dir.join(format!("cycle-{cycle}.csv")), &measured)?;
@@ -994,12 +1006,23 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
                 .split(d.train_samples, d.validation_samples)
                 .map_err(|e| ctx_bad(&config, "data", e))?
         };
-        let train_set = split.train.identifier_samples();
+        let mut train_set = split.train.identifier_samples();
         if index == 0 {
             ctx.check_samples("the identifier", train_set.len(), net.parameter_count());
         }
-        let validation =
+        let mut validation =
             (!split.validation.is_empty()).then(|| split.validation.identifier_samples());
+        if config.training.cumulative {
+            if let Some(earlier) = &earlier_train {
+                train_set = earlier.concat(&train_set);
+            }
+            validation = match (earlier_validation.take(), validation) {
+                (Some(e), Some(v)) => Some(e.concat(&v)),
+                (e, v) => e.or(v),
+            };
+            earlier_train = Some(train_set.clone());
+            earlier_validation.clone_from(&validation);
+        }
         let init = if index == 0 {
             config.training.init
         } else {
@@ -1260,7 +1283,8 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
     s.paragraph(format!(
         "Identifier: q̈ = n(u, α, β, α̇, β̇), {} tanh hidden units, {} output bias ({} weights), \
          trained {} with {} (cycle 1: {} initial weights, best of {} \
-         seeded runs; later cycles warm-started), early stopping after {} validation failures, \
+         seeded runs; later cycles warm-started), each cycle on {}, early stopping after {} \
+         validation failures, \
          at most {} epochs per run. Evaluation uses the firmware's f32 `Mlp` built from each \
          cycle's model file. The simulation model integrates the net's accelerations twice \
          from x0 over a held-out `{}` input of {} samples.",
@@ -1271,6 +1295,13 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         c.training.optimizer.name(),
         c.training.init,
         c.training.restarts,
+        if c.training.cumulative {
+            "every training block so far and stopping on every validation block so far \
+             (`training.cumulative`; the thesis' warm start on the new block alone forgets the \
+             earlier, smaller swings)"
+        } else {
+            "its own blocks only (the thesis' warm start; `training.cumulative = false`)"
+        },
         c.training.max_validation_fails,
         c.training.max_epochs,
         c.test.signal.kind(),
@@ -1289,7 +1320,8 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
                 r.source.clone(),
                 format!("{:.2} / {:.2}", swing[0], swing[1]),
                 format!(
-                    "{} / {}",
+                    "{} / {} / {}",
+                    best.best_epoch,
                     best.history.len().saturating_sub(1),
                     r.report.total_epochs()
                 ),
@@ -1316,7 +1348,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
             "cycle",
             "data (T0 in N·m or V)",
             "swing α / β (rad)",
-            "epochs (plotted run / all runs)",
+            "epochs (kept / plotted run / all runs)",
             "stop",
             "train loss",
             "val loss",
@@ -1371,7 +1403,11 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         );
     }
     s.paragraph(
-        "Swing: largest excursion of α and β from x0 in the training block. Losses are mean squared errors in normalised output units. Fit is \
+        "Swing: largest excursion of α and β from x0 in the training block. Epochs: the kept \
+         epoch (the lowest validation loss; 0 means the cycle's training never improved on the \
+         net it started from), the epochs of the run it belongs to and of every run. Losses \
+         are mean squared errors in normalised output units, over the blocks the cycle trained \
+         and stopped on. Fit is \
          100·(1 − ‖y − ŷ‖/‖y − ȳ‖): 100 % is perfect, 0 % is no better than the mean. \
          One-step fits are on each cycle's test block; simulation fits on the held-out input.",
     );

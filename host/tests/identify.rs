@@ -66,8 +66,8 @@ fn identification_is_deterministic_and_runs_through_the_firmware_net() {
     let fw = Mlp::<5, 20, 2>::from_model(&view).expect("firmware accepts it");
     assert_eq!(fw.model_crc(), view.crc);
     assert!(Mlp::<5, 40, 2>::from_model(&view).is_err());
-    // `identifier.ncan` is the last cycle's file: the CRC the report's last row shows.
-    assert_eq!(view.crc, ida.cycles.last().unwrap().model_crc);
+    // `identifier.ncan` is the kept (best-simulating) cycle's file: the CRC of its row.
+    assert_eq!(view.crc, ida.kept_cycle().unwrap().model_crc);
     // The simulation model tracks the plant on the held-out input after the first cycle
     // (weakly nonlinear data): better than 50 % fit on both angles, no divergence.
     let first = &ida.cycles[0];
