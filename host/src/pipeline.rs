@@ -925,13 +925,28 @@ pub fn identify(ctx: &mut Context) -> Result<Identification, PipelineError> {
     let data_dir = ctx.out_dir.join("data");
     std::fs::create_dir_all(&data_dir).map_err(io(&data_dir))?;
 
-    // The held-out test: the plant's response to the test input, from x0.
-    let test_input = config
-        .test
-        .signal
-        .sample(config.test.samples, d.sample_period)
-        .map_err(|e| ctx_bad(&config, "test.signal", e))?;
-    let test_plant = data::simulate_plant(&ctx.plant, &ctx.integrator, d.x0, &test_input);
+    // The held-out test: the rig's own held-out log if `[data.recorded] test` names one,
+    // else the configured plant's response to the test input, from x0.
+    let recorded_test = match &d.recorded {
+        Some(r) => r
+            .load_test(&config.base_dir, ctx.plant.actuation().into())
+            .map_err(|e| PipelineError::Stage {
+                stage: "identify",
+                message: e.to_string(),
+            })?,
+        None => None,
+    };
+    let test_plant = match recorded_test {
+        Some((_, t)) => t,
+        None => {
+            let test_input = config
+                .test
+                .signal
+                .sample(config.test.samples, d.sample_period)
+                .map_err(|e| ctx_bad(&config, "test.signal", e))?;
+            data::simulate_plant(&ctx.plant, &ctx.integrator, d.x0, &test_input)
+        }
+    };
     write_trajectory(&data_dir.join("test-input.csv"), &test_plant)?;
 
     let mut net = identify::new_identifier(config.network.hidden, config.network.output_bias);
@@ -1235,51 +1250,82 @@ fn fmt_fit(f: &Fit) -> [String; 2] {
 fn identification_section(ctx: &Context, id: &Identification) -> Result<Section, PipelineError> {
     let c = &ctx.config;
     let mut s = Section::new("Identification of the rotary pendulum");
-    if let Some(r) = &c.data.recorded {
-        s.paragraph(format!(
-            "Training data: recorded, one cycle per file ({:?} format: {}); rates and \
-             accelerations from the angles by {:?}{}. The amplitudes below do not apply; the \
-             held-out simulation test still runs on the configured plant model.",
-            r.format,
-            r.files
-                .iter()
-                .map(|f| format!("`{}`", f.display()))
-                .collect::<Vec<_>>()
-                .join(", "),
-            r.filter,
-            match r.format {
-                crate::data::recorded::RecordedFormat::Csv => format!(" (derive: {:?})", r.derive),
-                crate::data::recorded::RecordedFormat::Candump => format!(
-                    ", node {}, {}",
-                    r.node,
-                    r.period.map_or("log time stamps".to_owned(), |p| format!(
-                        "sample period {p} s"
-                    ))
-                ),
-            }
-        ));
-    }
-    s.paragraph(format!(
-        "Plant: {}. Angles in rad, β = 0 upright; records start at x0 = {:?}. RK4 with {} \
-         steps per {} s sample. Each training cycle excites the plant with the `{}` signal at \
-         amplitude T0 and splits the record into contiguous blocks of {} training, {} \
-         validation and {} test samples. T0 per cycle: {:?} (the OCR of the thesis' Table 2 \
-         lost its values; these follow its Table 4). Measurement: {}.",
-        ctx.plant_description,
-        c.data.x0,
-        c.data.substeps,
-        c.data.sample_period,
-        c.excitation.signal.kind(),
-        c.data.train_samples,
-        c.data.validation_samples,
-        c.data.test_samples,
-        c.excitation.amplitudes,
-        if c.data.measurement.is_clean() {
-            "clean (no noise, no quantisation), as in the thesis".to_string()
-        } else {
-            format!("{:?}", c.data.measurement)
+    match &c.data.recorded {
+        Some(r) => {
+            let names = |files: &[std::path::PathBuf]| {
+                files
+                    .iter()
+                    .map(|f| format!("`{}`", crate::plant::artefact_name(f)))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            s.paragraph(format!(
+                "Training data: recorded, one cycle per file ({:?} format: {}); rates and accelerations {} by {:?}{}. Each file is split into contiguous \
+                 blocks of {} training, {} validation and {} test samples. Angles in rad, β = 0 \
+                 upright, at the configured sample period of {} s. Held-out simulation test: {}. \
+                 The configured plant, {}, is not the rig; every figure below that compares \
+                 with \"the plant\" compares with it.",
+                r.format,
+                names(&r.files),
+                match (r.format, r.derive) {
+                    (crate::data::recorded::RecordedFormat::Csv, crate::data::recorded::DeriveConfig::Always) =>
+                        "derived from the angles (logged rates ignored)",
+                    _ => "taken from the log where it has them, else derived from the angles",
+                },
+                r.filter,
+                match r.format {
+                    crate::data::recorded::RecordedFormat::Csv => String::new(),
+                    crate::data::recorded::RecordedFormat::Candump => format!(
+                        " (node {}, {})",
+                        r.node,
+                        r.period.map_or("log time stamps".to_owned(), |p| format!(
+                            "sample period {p} s"
+                        ))
+                    ),
+                },
+                c.data.train_samples,
+                c.data.validation_samples,
+                c.data.test_samples,
+                c.data.sample_period,
+                match &r.test {
+                    Some(f) => format!(
+                        "the rig's own held-out log `{}` ({} samples), from its first state under its own input",
+                        crate::plant::artefact_name(f),
+                        id.test_plant.len()
+                    ),
+                    None => format!(
+                        "the configured plant's response to the `{}` test signal, not the rig's \
+                         (name a held-out rig log with `[data.recorded] test`)",
+                        c.test.signal.kind()
+                    ),
+                },
+                ctx.plant_description,
+            ));
         }
-    ));
+        None => {
+            s.paragraph(format!(
+                "Plant: {}. Angles in rad, β = 0 upright; records start at x0 = {:?}. RK4 with {} \
+             steps per {} s sample. Each training cycle excites the plant with the `{}` signal at \
+             amplitude T0 and splits the record into contiguous blocks of {} training, {} \
+             validation and {} test samples. T0 per cycle: {:?} (the OCR of the thesis' Table 2 \
+             lost its values; these follow its Table 4). Measurement: {}.",
+                ctx.plant_description,
+                c.data.x0,
+                c.data.substeps,
+                c.data.sample_period,
+                c.excitation.signal.kind(),
+                c.data.train_samples,
+                c.data.validation_samples,
+                c.data.test_samples,
+                c.excitation.amplitudes,
+                if c.data.measurement.is_clean() {
+                    "clean (no noise, no quantisation), as in the thesis".to_string()
+                } else {
+                    format!("{:?}", c.data.measurement)
+                }
+            ));
+        }
+    }
     s.paragraph(format!(
         "Identifier: q̈ = n(u, α, β, α̇, β̇), {} tanh hidden units, {} output bias ({} weights), \
          trained {} with {} (cycle 1: {} initial weights, best of {} \
@@ -1287,7 +1333,7 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
          validation failures, \
          at most {} epochs per run. Evaluation uses the firmware's f32 `Mlp` built from each \
          cycle's model file. The simulation model integrates the net's accelerations twice \
-         from x0 over a held-out `{}` input of {} samples.",
+         from the held-out test's first state over its input ({}, {} samples).",
         c.network.hidden,
         if c.network.output_bias { "with" } else { "no" },
         id.net.parameter_count(),
@@ -1304,8 +1350,14 @@ fn identification_section(ctx: &Context, id: &Identification) -> Result<Section,
         },
         c.training.max_validation_fails,
         c.training.max_epochs,
-        c.test.signal.kind(),
-        c.test.samples,
+        match c.data.recorded.as_ref().and_then(|r| r.test.as_ref()) {
+            Some(f) => format!("the rig's log `{}`", crate::plant::artefact_name(f)),
+            None => format!(
+                "the `{}` signal on the configured plant",
+                c.test.signal.kind()
+            ),
+        },
+        id.test_plant.len(),
     ));
     let rows: Vec<Vec<String>> = id
         .cycles

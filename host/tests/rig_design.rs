@@ -2,7 +2,8 @@
 //! rig that differs from the configured plant (`tests/rigs/qube-heavy.toml`, read by the
 //! simulator that writes the logs and by nothing else) change the deployed nets and
 //! controllers, and the report says what the design was made from and that its "true"
-//! comparisons are against the configured plant, not the rig.
+//! comparisons are against the configured plant, not the rig. The identifier kept from
+//! those angle-only logs simulates the rig's own held-out log to at least 85 % per angle.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -81,6 +82,23 @@ fn train(config: &Path, out: &Path) -> Output {
     ])
 }
 
+/// The summary's held-out simulation fits `[α, β]` (%): "… fits α A % and β B %".
+fn held_out_fits(report: &str) -> [f64; 2] {
+    let line = report
+        .lines()
+        .find(|l| l.starts_with("- Identification:"))
+        .expect("summary line");
+    let number_after = |key: &str| -> f64 {
+        let at = line.find(key).unwrap_or_else(|| panic!("{key} in {line}")) + key.len();
+        line[at..]
+            .split_whitespace()
+            .next()
+            .and_then(|w| w.parse().ok())
+            .unwrap_or_else(|| panic!("a number after {key} in {line}"))
+    };
+    [number_after("fits α "), number_after("and β ")]
+}
+
 fn bytes_of(out: &Path, file: &str) -> Vec<u8> {
     std::fs::read(out.join(file)).unwrap()
 }
@@ -119,7 +137,16 @@ fn a_rigs_logs_and_drop_records_change_what_gets_deployed() {
         );
         drops.push(format!("\"{name}\""));
     }
-    let logs = "format = \"csv\"\nfiles = [\"log1.csv\", \"log2.csv\", \"log3.csv\", \"log4.csv\", \"log5.csv\"]\n";
+    // The rig's own held-out log: the [test] signal's kind and amplitude, another seed.
+    rig_log(
+        &dir,
+        "heldout.csv",
+        "0,3.141592653589793,0,0",
+        "thesis:amplitude=3,f_start=0.3,f_end=2.0,wobble=0.3,seed=99",
+        "5.01",
+        77,
+    );
+    let logs = "format = \"csv\"\nfiles = [\"log1.csv\", \"log2.csv\", \"log3.csv\", \"log4.csv\", \"log5.csv\"]\ntest = \"heldout.csv\"\n";
     let nominal = config(&dir, "nominal.toml", "");
     let rig = config(
         &dir,
@@ -156,6 +183,14 @@ fn a_rigs_logs_and_drop_records_change_what_gets_deployed() {
     assert!(
         report.contains("not the rig"),
         "names what it compares against"
+    );
+    // Issue 22 item 3: from angle-only QUBE logs the kept identifier simulates the rig's own
+    // held-out log to at least 85 % on each angle.
+    assert!(report.contains("the rig's own held-out log `heldout.csv`"));
+    let fits = held_out_fits(&report);
+    assert!(
+        fits.iter().all(|&f| f >= 85.0),
+        "held-out simulation fit on the rig's own log: {fits:?}"
     );
 
     // Too few drop records: a clear error naming the figure, not a useless model.

@@ -62,6 +62,21 @@ pub enum StageError {
     /// Experiments.
     #[error(transparent)]
     Experiment(#[from] ExperimentError),
+    /// The design model's data do not reach the control region in one signal.
+    #[error(
+        "the design model's data never reach the control region: {signal} spans [{:.3}, {:.3}] \
+         in its training data, the control region needs [{:.3}, {:.3}] (for a pendulum: give \
+         records near upright, e.g. [data.recorded] upright drop records)",
+        data.0, data.1, region.0, region.1
+    )]
+    OutsideData {
+        /// The signal (`u`, `alpha`, `beta`, `alpha_rate`, `beta_rate`).
+        signal: &'static str,
+        /// Its range in the model's training data.
+        data: (f64, f64),
+        /// Its range in the control region.
+        region: (f64, f64),
+    },
 }
 
 /// Everything the stage is told.
@@ -363,8 +378,17 @@ pub fn run_stage(
     let mut sample_box = settings.region;
     sample_box[0] = (-limit, limit);
     if let Some(env) = envelope {
-        for (b, e) in sample_box.iter_mut().zip(env) {
-            *b = (b.0.max(e.0), b.1.min(e.1));
+        const NAMES: [&str; 5] = ["u", "alpha", "beta", "alpha_rate", "beta_rate"];
+        for (index, (b, e)) in sample_box.iter_mut().zip(env).enumerate() {
+            let clipped = (b.0.max(e.0), b.1.min(e.1));
+            if clipped.0 >= clipped.1 {
+                return Err(StageError::OutsideData {
+                    signal: NAMES[index],
+                    data: *e,
+                    region: *b,
+                });
+            }
+            *b = clipped;
         }
     }
     let samples = inverse_samples(identified, &sample_box, settings.samples, settings.seed)?;

@@ -5,6 +5,7 @@
 //! format = "csv"                       # or "candump"
 //! files = ["run1.csv", "run2.csv"]     # one training cycle per file, in order (relative to the config)
 //! upright = ["drop1.csv", "drop2.csv"] # near-upright drop records for the controller design (optional)
+//! test = "held-out.csv"                # the rig's own held-out log for the simulation test (optional)
 //! filter = { kind = "savitzky-golay", half_window = 15, order = 4 }   # the default; or { kind = "central-difference" }
 //! derive = "missing"                   # csv: derive rates only where a column is missing, or "always"
 //! node = 1                             # candump: the node whose loop was logged
@@ -60,6 +61,11 @@ pub struct RecordedConfig {
     /// the main identifier (`files`), whose data need not reach upright.
     #[serde(default)]
     pub upright: Vec<PathBuf>,
+    /// A held-out log of the rig (never trained on): the identifier's simulation test runs
+    /// on it, from its first state under its own input. Without it the test runs on the
+    /// configured plant's response to `[test] signal`, which is not the rig.
+    #[serde(default)]
+    pub test: Option<PathBuf>,
     /// How rates and accelerations are derived from angles.
     #[serde(default)]
     pub filter: DerivativeFilter,
@@ -160,6 +166,20 @@ impl RecordedConfig {
         unit: InputUnit,
     ) -> Result<Vec<(PathBuf, Trajectory)>, RecordedError> {
         self.load_files(&self.upright, base_dir, unit)
+    }
+
+    /// Read the held-out test log (`test`), if one is named.
+    pub fn load_test(
+        &self,
+        base_dir: &Path,
+        unit: InputUnit,
+    ) -> Result<Option<(PathBuf, Trajectory)>, RecordedError> {
+        let Some(file) = &self.test else {
+            return Ok(None);
+        };
+        Ok(self
+            .load_files(std::slice::from_ref(file), base_dir, unit)?
+            .pop())
     }
 
     fn load_files(

@@ -207,6 +207,7 @@ pub fn section(
             format: RecordedFormat::Csv,
             files: vec![file.into()],
             upright: Vec::new(),
+            test: None,
             filter,
             derive: DeriveConfig::Missing,
             node: 1,
