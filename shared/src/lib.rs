@@ -5,6 +5,7 @@
 //! owned types and conveniences for the host.
 //!
 //! - [`control`]: the control laws and their configurations (what a controller file carries).
+//! - [`excitation`]: the identification excitation a node adds to its controller's output.
 //! - [`golden`]: golden vector files (inputs, exact output bits) for bit-exact target checks.
 //! - [`kinematics`]: rotations, quaternions, Denavit–Hartenberg chains, planar arms.
 //! - [`model`]: the NeuroCAN model file (postcard, CRC-32), one format for every network kind.
@@ -15,6 +16,7 @@
 
 pub mod can;
 pub mod control;
+pub mod excitation;
 pub mod golden;
 pub mod kinematics;
 pub mod model;

@@ -93,6 +93,7 @@ fn every_signal_decodes_the_same_through_the_dbc() {
                 non_finite_input: false,
                 watchdog: true,
                 fault: false,
+                excited: true,
             },
             controller: ControllerId::Lqr,
             mode: NodeMode::Fault,
@@ -106,8 +107,42 @@ fn every_signal_decodes_the_same_through_the_dbc() {
             ("NonFiniteInput", 0.0),
             ("WatchdogTripped", 1.0),
             ("Fault", 0.0),
+            ("Excited", 1.0),
             ("Controller", 2.0),
             ("Mode", 4.0),
+        ],
+    );
+    check(
+        Message::Excitation(ExcitationCommand::Start(ExcitationSpec {
+            signal: ExcitationSignal::Multisine {
+                lowest: 2,
+                highest: 40,
+            },
+            amplitude: 1.25,
+            seed: 4000,
+            periods: 6000,
+        })),
+        &[
+            ("Kind", 3.0),
+            ("Seed", 4000.0),
+            ("Amplitude", 1.25),
+            ("BandLow", 2.0),
+            ("BandHigh", 40.0),
+            ("Periods", 6000.0),
+        ],
+    );
+    check(
+        Message::ExcitationStatus(ExcitationStatus {
+            state: ExcitationState::Guard,
+            kind: Some(ExcitationKind::Prbs),
+            seed: 17,
+            samples: 123_456,
+        }),
+        &[
+            ("State", 6.0),
+            ("Kind", 1.0),
+            ("Seed", 17.0),
+            ("Samples", 123_456.0),
         ],
     );
     check(

@@ -684,6 +684,7 @@ where
                 non_finite_input: out.flags.non_finite_input,
                 watchdog: self.faults.has(FaultFlags::WATCHDOG),
                 fault: stopped,
+                excited: false,
             },
             controller: self.controller,
             mode: self.mode,

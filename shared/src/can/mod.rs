@@ -6,8 +6,8 @@
 //! message ([`MessageKind`], lower value = higher bus priority), the lower four which board
 //! ([`NodeId`], 0..=15), so up to sixteen boards share a bus and every message names the board
 //! it comes from or goes to. The mode command has the highest priority, then the sensor and
-//! actuator frames of the control loop; the model transfer runs at the lowest priority so it
-//! can never delay a control step.
+//! actuator frames of the control loop; the model transfer and the excitation command and
+//! status run at the lowest priorities so they can never delay a control step.
 //!
 //! # Layout
 //!
@@ -35,6 +35,15 @@
 //! it; every refusal is a [`TransferResult`] code the host shows. Commit swaps every staged
 //! net in at once; abort drops them.
 //!
+//! # Excitation
+//!
+//! [`ExcitationCommand`] starts a known excitation ([`ExcitationSpec`]) on a running node, or
+//! stops it; the node answers at once with an [`ExcitationStatus`], sends one when the
+//! excitation ends by itself, and one with every telemetry period. Each actuator frame of a
+//! step the excitation was added to has [`ActuatorFlags::excited`] set, and its torque is
+//! the input applied: `sat(u_ctrl + e_k)`. When and why a node stops an excitation is
+//! `neurocan_firmware::control::excitation`.
+//!
 //! # Contract
 //!
 //! [`Message::decode`] never panics, whatever the identifier and bytes: it returns a small
@@ -54,7 +63,7 @@ pub mod slcan;
 use signal::{MessageSpec, SignalSpec};
 
 /// The version of this protocol; the one place it is defined. Bump it on any layout change.
-pub const PROTOCOL_VERSION: u8 = 2;
+pub const PROTOCOL_VERSION: u8 = 3;
 
 /// A board's address on the bus (0..=15).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -112,11 +121,15 @@ pub enum MessageKind {
     IsoTpData = 0x0B,
     /// Node to host: ISO-TP flow control.
     IsoTpFlow = 0x0C,
+    /// Host to node: start or stop the identification excitation.
+    ExcitationCommand = 0x0D,
+    /// Node to host: the excitation's state and samples.
+    ExcitationStatus = 0x0E,
 }
 
 impl MessageKind {
     /// Every kind, in id order.
-    pub const ALL: [MessageKind; 12] = [
+    pub const ALL: [MessageKind; 14] = [
         Self::ModeCommand,
         Self::SensorState,
         Self::ActuatorCommand,
@@ -129,6 +142,8 @@ impl MessageKind {
         Self::Heartbeat,
         Self::IsoTpData,
         Self::IsoTpFlow,
+        Self::ExcitationCommand,
+        Self::ExcitationStatus,
     ];
 
     /// The kind with code `code`, if any.
@@ -139,7 +154,7 @@ impl MessageKind {
     /// The 11-bit identifier of this message for `node`.
     #[inline(always)]
     pub fn id(self, node: NodeId) -> StandardId {
-        // (0x0C << 4) | 15 = 0xCF < 0x7FF: always a valid standard id.
+        // (0x0E << 4) | 15 = 0xEF < 0x7FF: always a valid standard id.
         StandardId::new(((self as u16) << 4) | u16::from(node.get())).unwrap_or(StandardId::ZERO)
     }
 
@@ -238,6 +253,7 @@ impl fmt::Display for DecodeError {
 impl core::error::Error for DecodeError {}
 
 pub use crate::control::ControllerId;
+pub use crate::excitation::{ExcitationKind, ExcitationSignal, ExcitationSpec, ExcitationState};
 
 /// What a node is doing. The code is the wire value.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
@@ -407,12 +423,17 @@ pub struct ActuatorFlags {
     pub watchdog: bool,
     /// The node is in a fault or stop state: zero torque.
     pub fault: bool,
+    /// An excitation sample was added to the controller's output in this step: the torque
+    /// is `sat(u_ctrl + e_k)`.
+    pub excited: bool,
 }
 
 /// The torque command.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ActuatorCommand {
-    /// Torque on the arm (N·m): the controller's `f32`, bit for bit (an IEEE-754 signal).
+    /// Torque on the arm (N·m, or V for a voltage-driven plant): the input the node applies,
+    /// its `f32` bit for bit (an IEEE-754 signal): the controller's output, plus the
+    /// excitation sample when [`ActuatorFlags::excited`].
     pub torque: f32,
     /// The sequence number of the sensor frame this answers.
     pub seq: u8,
@@ -681,6 +702,29 @@ pub struct Heartbeat {
     pub uptime_s: u16,
 }
 
+/// The excitation command.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ExcitationCommand {
+    /// Start this excitation (from the next control step, while running; a running one is
+    /// replaced and restarts at sample 0).
+    Start(ExcitationSpec),
+    /// Stop the excitation.
+    Stop,
+}
+
+/// The excitation's state, as the node reports it.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ExcitationStatus {
+    /// What it is doing (or why it ended).
+    pub state: ExcitationState,
+    /// The kind of the last excitation started (`None`: none yet).
+    pub kind: Option<ExcitationKind>,
+    /// Its seed.
+    pub seed: u16,
+    /// Samples added so far: the index of the next sample while running.
+    pub samples: u32,
+}
+
 /// Bytes of one ISO-TP frame (classic CAN, up to 8).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct IsoTpBytes {
@@ -724,6 +768,10 @@ pub enum Message {
     IsoTpData(IsoTpBytes),
     /// An ISO-TP flow control frame, node to host.
     IsoTpFlow(IsoTpBytes),
+    /// See [`ExcitationCommand`].
+    Excitation(ExcitationCommand),
+    /// See [`ExcitationStatus`].
+    ExcitationStatus(ExcitationStatus),
 }
 
 struct Packer {
@@ -877,6 +925,8 @@ impl Message {
             Self::Heartbeat(_) => MessageKind::Heartbeat,
             Self::IsoTpData(_) => MessageKind::IsoTpData,
             Self::IsoTpFlow(_) => MessageKind::IsoTpFlow,
+            Self::Excitation(_) => MessageKind::ExcitationCommand,
+            Self::ExcitationStatus(_) => MessageKind::ExcitationStatus,
         }
     }
 
@@ -917,8 +967,9 @@ impl Message {
                 p.flag(5, a.flags.non_finite_input)?;
                 p.flag(6, a.flags.watchdog)?;
                 p.flag(7, a.flags.fault)?;
-                p.uint(8, a.controller as u64)?;
-                p.uint(9, a.mode as u64)?;
+                p.flag(8, a.flags.excited)?;
+                p.uint(9, a.controller as u64)?;
+                p.uint(10, a.mode as u64)?;
             }
             Self::Reference(r) => {
                 p = Packer::new(MessageKind::Reference);
@@ -985,6 +1036,27 @@ impl Message {
                 p.uint(0, u64::from(h.counter))?;
                 p.uint(1, h.mode as u64)?;
                 p.uint(2, u64::from(h.uptime_s))?;
+            }
+            Self::Excitation(command) => {
+                p = Packer::new(MessageKind::ExcitationCommand);
+                if let ExcitationCommand::Start(spec) = command {
+                    spec.validate()
+                        .map_err(|e| EncodeError::OutOfRange { signal: e.signal() })?;
+                    let (low, high) = spec.signal.band();
+                    p.uint(0, spec.signal.kind() as u64)?;
+                    p.uint(1, u64::from(spec.seed))?;
+                    p.float(2, spec.amplitude, false)?;
+                    p.uint(3, u64::from(low))?;
+                    p.uint(4, u64::from(high))?;
+                    p.uint(5, u64::from(spec.periods))?;
+                }
+            }
+            Self::ExcitationStatus(s) => {
+                p = Packer::new(MessageKind::ExcitationStatus);
+                p.uint(0, s.state as u64)?;
+                p.uint(1, s.kind.map_or(0, |k| k as u64))?;
+                p.uint(2, u64::from(s.seed))?;
+                p.uint(3, u64::from(s.samples))?;
             }
             Self::IsoTpData(b) | Self::IsoTpFlow(b) => {
                 let id = self.kind().id(node);
@@ -1071,9 +1143,10 @@ impl Message {
                         non_finite_input: u.flag(5),
                         watchdog: u.flag(6),
                         fault: u.flag(7),
+                        excited: u.flag(8),
                     },
-                    controller: u.enumerated(8, ControllerId::from_code)?,
-                    mode: u.enumerated(9, NodeMode::from_code)?,
+                    controller: u.enumerated(9, ControllerId::from_code)?,
+                    mode: u.enumerated(10, NodeMode::from_code)?,
                 })
             }
             MessageKind::Reference => {
@@ -1150,6 +1223,48 @@ impl Message {
                     counter: u.uint(0) as u8,
                     mode: u.enumerated(1, NodeMode::from_code)?,
                     uptime_s: u.uint(2) as u16,
+                })
+            }
+            MessageKind::ExcitationCommand => {
+                let u = unpacker(MessageKind::ExcitationCommand);
+                if u.uint(0) == 0 {
+                    Self::Excitation(ExcitationCommand::Stop)
+                } else {
+                    let kind = u.enumerated(0, ExcitationKind::from_code)?;
+                    let (low, high) = (u.uint(3) as u8, u.uint(4) as u8);
+                    // A PRBS has one hold, which the frame carries twice (see `encode`).
+                    if kind == ExcitationKind::Prbs && high != low {
+                        return Err(u.bad(4));
+                    }
+                    let spec = ExcitationSpec {
+                        signal: ExcitationSignal::from_band(kind, low, high),
+                        amplitude: u.float(2, false),
+                        seed: u.uint(1) as u16,
+                        periods: u.uint(5) as u16,
+                    };
+                    if let Err(e) = spec.validate() {
+                        let index = u
+                            .spec
+                            .signals
+                            .iter()
+                            .position(|s| s.name == e.signal())
+                            .unwrap_or(0);
+                        return Err(u.bad(index));
+                    }
+                    Self::Excitation(ExcitationCommand::Start(spec))
+                }
+            }
+            MessageKind::ExcitationStatus => {
+                let u = unpacker(MessageKind::ExcitationStatus);
+                let kind = match u.uint(1) {
+                    0 => None,
+                    _ => Some(u.enumerated(1, ExcitationKind::from_code)?),
+                };
+                Self::ExcitationStatus(ExcitationStatus {
+                    state: u.enumerated(0, ExcitationState::from_code)?,
+                    kind,
+                    seed: u.uint(2) as u16,
+                    samples: u.uint(3) as u32,
                 })
             }
             MessageKind::IsoTpData | MessageKind::IsoTpFlow => {

@@ -110,6 +110,19 @@ const fn scaled(
     }
 }
 
+const fn scaled_unsigned(
+    name: &'static str,
+    start: u8,
+    len: u8,
+    factor: f64,
+    unit: &'static str,
+) -> SignalSpec {
+    SignalSpec {
+        signed: false,
+        ..scaled(name, start, len, factor, unit)
+    }
+}
+
 const fn float32(name: &'static str, start: u8, unit: &'static str) -> SignalSpec {
     SignalSpec {
         name,
@@ -149,8 +162,10 @@ pub const SENSOR_STATE: MessageSpec = MessageSpec {
     ],
 };
 
-/// Actuator command: the controller's torque as an IEEE-754 `f32` (the plant applies the very
-/// bits the controller computed), the sequence number of the sensor frame it answers, flags.
+/// Actuator command: the torque as an IEEE-754 `f32` (the plant applies the very bits the node
+/// computed: the controller's output, plus the excitation sample while one runs, saturated),
+/// the sequence number of the sensor frame it answers, flags. Bit 47 and byte 7 (bits 56–63)
+/// are free.
 pub const ACTUATOR_COMMAND: MessageSpec = MessageSpec {
     kind: MessageKind::ActuatorCommand,
     name: "ActuatorCommand",
@@ -164,6 +179,7 @@ pub const ACTUATOR_COMMAND: MessageSpec = MessageSpec {
         unsigned("NonFiniteInput", 43, 1),
         unsigned("WatchdogTripped", 44, 1),
         unsigned("Fault", 45, 1),
+        unsigned("Excited", 46, 1),
         unsigned("Controller", 48, 4),
         unsigned("Mode", 52, 4),
     ],
@@ -291,8 +307,39 @@ pub const ISOTP_FLOW: MessageSpec = MessageSpec {
     signals: ISOTP_SIGNALS,
 };
 
+/// Excitation command, host to node: kind (0 stop), seed, amplitude (plant input unit, 0.0005
+/// steps), band (holds or harmonics, see `crate::excitation::ExcitationSignal::band`) and
+/// duration in control periods (0: until stopped).
+pub const EXCITATION_COMMAND: MessageSpec = MessageSpec {
+    kind: MessageKind::ExcitationCommand,
+    name: "ExcitationCommand",
+    dlc: 8,
+    signals: &[
+        unsigned("Kind", 0, 4),
+        unsigned("Seed", 4, 12),
+        scaled_unsigned("Amplitude", 16, 16, 0.0005, "N.m"),
+        unsigned("BandLow", 32, 8),
+        unsigned("BandHigh", 40, 8),
+        unsigned("Periods", 48, 16),
+    ],
+};
+
+/// Excitation status, node to host: state, kind and seed of the last excitation, samples
+/// added so far. Bits 20–31 are free.
+pub const EXCITATION_STATUS: MessageSpec = MessageSpec {
+    kind: MessageKind::ExcitationStatus,
+    name: "ExcitationStatus",
+    dlc: 8,
+    signals: &[
+        unsigned("State", 0, 4),
+        unsigned("Kind", 4, 4),
+        unsigned("Seed", 8, 12),
+        unsigned("Samples", 32, 32),
+    ],
+};
+
 /// Every message of the protocol, in id order.
-pub const MESSAGES: [MessageSpec; 12] = [
+pub const MESSAGES: [MessageSpec; 14] = [
     MODE_COMMAND,
     SENSOR_STATE,
     ACTUATOR_COMMAND,
@@ -305,6 +352,8 @@ pub const MESSAGES: [MessageSpec; 12] = [
     HEARTBEAT,
     ISOTP_DATA,
     ISOTP_FLOW,
+    EXCITATION_COMMAND,
+    EXCITATION_STATUS,
 ];
 
 /// The spec of `kind`.
@@ -323,6 +372,8 @@ pub fn spec(kind: MessageKind) -> &'static MessageSpec {
         MessageKind::Heartbeat => &HEARTBEAT,
         MessageKind::IsoTpData => &ISOTP_DATA,
         MessageKind::IsoTpFlow => &ISOTP_FLOW,
+        MessageKind::ExcitationCommand => &EXCITATION_COMMAND,
+        MessageKind::ExcitationStatus => &EXCITATION_STATUS,
     }
 }
 

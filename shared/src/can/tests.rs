@@ -242,6 +242,120 @@ fn telemetry_golden() {
 }
 
 #[test]
+fn the_excited_flag_is_bit_46_and_leaves_the_rest_of_the_frame_as_it_was() {
+    // The golden frame of `actuator_command_golden` with Excited set: only bit 46 changes.
+    golden(
+        Message::Actuator(ActuatorCommand {
+            torque: -1.234,
+            seq: 7,
+            flags: ActuatorFlags {
+                saturated: true,
+                watchdog: true,
+                excited: true,
+                ..Default::default()
+            },
+            controller: ControllerId::Nctc,
+            mode: NodeMode::Running,
+        }),
+        0x031,
+        &[0xB6, 0xF3, 0x9D, 0xBF, 0x07, 0x51, 0x21, 0x00],
+    );
+}
+
+#[test]
+fn excitation_golden() {
+    let spec = ExcitationSpec {
+        signal: ExcitationSignal::Aprbs {
+            hold_min: 3,
+            hold_max: 9,
+        },
+        amplitude: 0.5,
+        seed: 0x123,
+        periods: 1000,
+    };
+    // Kind 2 | seed 0x123 << 4, amplitude 1000 steps, band 3..9, 1000 periods.
+    golden(
+        Message::Excitation(ExcitationCommand::Start(spec)),
+        0x0D1,
+        &[0x32, 0x12, 0xE8, 0x03, 0x03, 0x09, 0xE8, 0x03],
+    );
+    golden(Message::Excitation(ExcitationCommand::Stop), 0x0D1, &[0; 8]);
+    // A PRBS carries its one hold in both band bytes.
+    golden(
+        Message::Excitation(ExcitationCommand::Start(ExcitationSpec {
+            signal: ExcitationSignal::Prbs { hold: 4 },
+            amplitude: 0.001,
+            seed: 1,
+            periods: 0,
+        })),
+        0x0D1,
+        &[0x11, 0x00, 0x02, 0x00, 0x04, 0x04, 0x00, 0x00],
+    );
+    golden(
+        Message::ExcitationStatus(ExcitationStatus {
+            state: ExcitationState::Running,
+            kind: Some(ExcitationKind::Aprbs),
+            seed: 0x123,
+            samples: 70_000,
+        }),
+        0x0E1,
+        &[0x21, 0x23, 0x01, 0x00, 0x70, 0x11, 0x01, 0x00],
+    );
+    golden(
+        Message::ExcitationStatus(ExcitationStatus::default()),
+        0x0E1,
+        &[0; 8],
+    );
+}
+
+#[test]
+fn a_bad_excitation_command_is_refused_naming_its_signal() {
+    let id = Id::Standard(StandardId::new(0x0D1).unwrap());
+    let bad = |data: [u8; 8]| match Message::decode(id, &data) {
+        Err(DecodeError::BadValue { signal, raw }) => Some((signal, raw)),
+        _ => None,
+    };
+    // Kind 4 does not exist.
+    assert_eq!(bad([0x04, 0, 0xE8, 0x03, 1, 1, 0, 0]), Some(("Kind", 4)));
+    // Amplitude 0.
+    assert_eq!(bad([0x01, 0, 0, 0, 1, 1, 0, 0]), Some(("Amplitude", 0)));
+    // A hold of 0 samples, a multisine from harmonic 0 (DC).
+    assert_eq!(bad([0x01, 0, 0xE8, 0x03, 0, 0, 0, 0]), Some(("BandLow", 0)));
+    assert_eq!(bad([0x03, 0, 0xE8, 0x03, 0, 5, 0, 0]), Some(("BandLow", 0)));
+    // A band upside down, and a PRBS with two different holds.
+    assert_eq!(
+        bad([0x02, 0, 0xE8, 0x03, 5, 4, 0, 0]),
+        Some(("BandHigh", 4))
+    );
+    assert_eq!(
+        bad([0x01, 0, 0xE8, 0x03, 2, 3, 0, 0]),
+        Some(("BandHigh", 3))
+    );
+    // Status states above the last one.
+    let status = Id::Standard(StandardId::new(0x0E1).unwrap());
+    assert_eq!(
+        Message::decode(status, &[0x0A, 0, 0, 0, 0, 0, 0, 0]),
+        Err(DecodeError::BadValue {
+            signal: "State",
+            raw: 10
+        })
+    );
+    // The encoder refuses what the decoder would.
+    let zero = Message::Excitation(ExcitationCommand::Start(ExcitationSpec {
+        signal: ExcitationSignal::Prbs { hold: 1 },
+        amplitude: 0.0,
+        seed: 0,
+        periods: 0,
+    }));
+    assert_eq!(
+        zero.encode::<RawFrame>(node1()),
+        Err(EncodeError::OutOfRange {
+            signal: "Amplitude"
+        })
+    );
+}
+
+#[test]
 fn iso_tp_frames_carry_their_bytes() {
     let bytes = IsoTpBytes {
         len: 8,
