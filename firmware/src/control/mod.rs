@@ -14,6 +14,7 @@
 //! - [`nctc`]: neural computed-torque control (`n_CR` then `n_u`), optionally with integral
 //!   action and arm-state feedback, with envelope checks and a safe fallback law.
 //! - [`predictor`]: delay compensation through the identified model.
+//! - [`excitation`]: the identification excitation's generator (PRBS, APRBS, multisine).
 //! - [`any`]: [`AnyController`], one of the above built from a [`LawConfig`] (what a
 //!   controller file carries), with an optional predictor in front: the type the CAN node
 //!   and the host experiments both run.
@@ -25,6 +26,7 @@
 //! `step` once per period).
 
 pub mod any;
+pub mod excitation;
 pub mod lqr;
 pub mod nctc;
 pub mod pd;
