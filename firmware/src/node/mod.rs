@@ -36,6 +36,20 @@
 //!   (fault flag `CONTROLLER_UNAVAILABLE`).
 //! - **Sensor.** The arm angle arrives wrapped to (−π, π]; [`sensor::SensorDecoder`] counts
 //!   its turns (reset by the arm command).
+//! - **Excitation** (closed-loop identification, issue 22). An [`ExcitationCommand`] start
+//!   while running makes the node add the excitation's samples ([`Generator`]) to its
+//!   controller's output from the next control step: the input applied is
+//!   `sat(u_ctrl + e_k)` at the running law's torque limit, the actuator frame carries it
+//!   with `Excited` set (and `Saturated` saying whether the sum was clipped), and `e_k` is
+//!   sample `k` of [`Generator::new`] on the spec as the frame carried it, so the host
+//!   regenerates it bit for bit. A resent sensor frame gets the same answer and does not
+//!   advance the excitation. It ends, and is not added in that step, when the pendulum
+//!   angle leaves [`BETA_GUARD`], a sensor value or the controller's output is not
+//!   finite, or the controller falls back to its safe law or flags an envelope violation;
+//!   it ends after its last sample, and on a stop command, any mode command, a watchdog
+//!   trip, bus-off and a commit. A start while not running is refused. Every command and
+//!   every end is answered by an [`ExcitationStatus`] at once (the state says why it
+//!   ended), and one goes out with each telemetry period.
 //! - **Bad input.** Frames with unknown ids, wrong DLCs or invalid fields, "not available"
 //!   sensor values, receive and transmit errors, error-passive and bus-off are counted and
 //!   reported in telemetry; bus-off also faults the loop.
@@ -47,19 +61,23 @@ use core::fmt;
 use embedded_can::{nb::Can, Frame, Id};
 use neurocan_shared::can::isotp::{self, RxEvent};
 use neurocan_shared::can::{
-    split_id, ActuatorCommand, ActuatorFlags, ControllerId, Counters, FaultFlags, Heartbeat,
-    IsoTpBytes, Message, ModeCommand, ModelInfo, ModelRole, NodeId, NodeMode, ReferenceSetpoint,
-    SensorState, Status, TransferControl, TransferOp, TransferResult, TransferStatus,
+    split_id, ActuatorCommand, ActuatorFlags, ControllerId, Counters, ExcitationCommand,
+    ExcitationState, ExcitationStatus, FaultFlags, Heartbeat, IsoTpBytes, Message, ModeCommand,
+    ModelInfo, ModelRole, NodeId, NodeMode, ReferenceSetpoint, SensorState, Status,
+    TransferControl, TransferOp, TransferResult, TransferStatus,
 };
+use neurocan_shared::excitation::BETA_GUARD;
 use neurocan_shared::model::controller::{decode_controller, NetCrcs};
 use neurocan_shared::model::{self, DecodeError};
 
+use crate::control::excitation::Generator;
 use crate::control::lqr::LqrConfig;
 use crate::control::nctc::{InverseNet, NctcConfig};
 use crate::control::pd::PdConfig;
 use crate::control::predictor::ModelNet;
 use crate::control::{
-    AnyController, ConfigError, Controller, LawConfig, NctcNets, Predictor, Reference, StepOutput,
+    saturate, AnyController, ConfigError, Controller, LawConfig, NctcNets, Predictor, Reference,
+    StepOutput,
 };
 use crate::twin;
 use sensor::SensorDecoder;
@@ -309,6 +327,9 @@ where
     started_us: u64,
     last_output: StepOutput,
     bus_state: BusState,
+    /// The excitation being added, if one runs.
+    excitation: Option<Generator>,
+    excitation_status: ExcitationStatus,
 }
 
 impl<C, K, const BUF: usize> Node<C, K, BUF>
@@ -355,6 +376,8 @@ where
             started_us: now,
             last_output: StepOutput::default(),
             bus_state: BusState::ErrorActive,
+            excitation: None,
+            excitation_status: ExcitationStatus::default(),
         })
     }
 
@@ -388,9 +411,15 @@ where
         self.counters
     }
 
-    /// The last control step's output.
+    /// The last control step's output: the input applied (with the excitation, if one
+    /// was added).
     pub fn last_output(&self) -> StepOutput {
         self.last_output
+    }
+
+    /// The excitation's state as the next [`ExcitationStatus`] frame reports it.
+    pub fn excitation_status(&self) -> ExcitationStatus {
+        self.excitation_status
     }
 
     /// The file CRC of the active file of `role` (a net or the controller file), if any.
@@ -505,6 +534,8 @@ where
                 if matches!(self.mode, NodeMode::Armed | NodeMode::Running) {
                     self.mode = NodeMode::Fault;
                 }
+                // Not reported from here (a send could fail again): telemetry says it.
+                self.end_excitation(ExcitationState::ModeChange);
             }
             Some(BusState::ErrorPassive) => {
                 self.bus_state = BusState::ErrorPassive;
@@ -564,6 +595,7 @@ where
             Message::Reference(r) => self.on_reference(r),
             Message::TransferControl(t) => self.on_transfer_control(t),
             Message::IsoTpData(bytes) => self.on_isotp(bytes),
+            Message::Excitation(command) => self.on_excitation(command),
             // Frames this node sends itself (another board with our id, or an echo).
             _ => {}
         }
@@ -585,8 +617,88 @@ where
         self.last_answer = None;
     }
 
+    /// End the running excitation, if any, for `why`; whether one was running.
+    fn end_excitation(&mut self, why: ExcitationState) -> bool {
+        match self.excitation.take() {
+            Some(generator) => {
+                self.excitation_status.state = why;
+                self.excitation_status.samples = generator.samples();
+                true
+            }
+            None => false,
+        }
+    }
+
+    fn send_excitation_status(&mut self) {
+        self.send(Message::ExcitationStatus(self.excitation_status));
+    }
+
+    fn on_excitation(&mut self, command: ExcitationCommand) {
+        match command {
+            ExcitationCommand::Start(spec) => {
+                let generator = match (self.mode, &self.running) {
+                    (NodeMode::Running, Some(_)) => Generator::new(&spec).ok(),
+                    _ => None,
+                };
+                match generator {
+                    Some(generator) => {
+                        self.excitation = Some(generator);
+                        self.excitation_status = ExcitationStatus {
+                            state: ExcitationState::Running,
+                            kind: Some(spec.signal.kind()),
+                            seed: spec.seed,
+                            samples: 0,
+                        };
+                    }
+                    // Not running (a decoded spec is valid): nothing to add it to.
+                    None => self.excitation_status.state = ExcitationState::Refused,
+                }
+            }
+            ExcitationCommand::Stop => {
+                self.end_excitation(ExcitationState::Stopped);
+            }
+        }
+        self.send_excitation_status();
+    }
+
+    /// Add the excitation's next sample to `out` (the controller's output for `state`),
+    /// or end it (see the module doc); whether it ended in this step.
+    fn excite(&mut self, state_finite: bool, beta: f32, out: &mut StepOutput) -> (bool, bool) {
+        let limit = self
+            .law_config(self.controller)
+            .map_or(0.0, |(law, _)| law.torque_limit());
+        let Some(generator) = self.excitation.as_mut() else {
+            return (false, false);
+        };
+        let why = if !state_finite || out.flags.non_finite_input {
+            Some(ExcitationState::NonFinite)
+        } else if libm::fabsf(beta) > BETA_GUARD {
+            Some(ExcitationState::Guard)
+        } else if out.flags.fallback {
+            Some(ExcitationState::Fallback)
+        } else if out.flags.envelope_violation {
+            Some(ExcitationState::Envelope)
+        } else {
+            None
+        };
+        if let Some(why) = why {
+            return (false, self.end_excitation(why));
+        }
+        let Some(e) = generator.next_sample() else {
+            return (false, self.end_excitation(ExcitationState::Finished));
+        };
+        let (applied, clipped) = saturate(out.torque + e, limit);
+        out.torque = applied;
+        out.flags.saturated = clipped;
+        let finished = generator.finished();
+        self.excitation_status.samples = generator.samples();
+        let ended = finished && self.end_excitation(ExcitationState::Finished);
+        (true, ended)
+    }
+
     fn on_mode(&mut self, command: ModeCommand) {
         let now = self.clock.now_us();
+        let excitation_ended = self.end_excitation(ExcitationState::ModeChange);
         match command {
             ModeCommand::Idle => {
                 if !matches!(self.mode, NodeMode::Stopped | NodeMode::Fault) {
@@ -622,6 +734,9 @@ where
             }
         }
         self.send_status();
+        if excitation_ended {
+            self.send_excitation_status();
+        }
     }
 
     /// A zero-torque actuator frame outside a step; `seq` is the last sensor frame's.
@@ -659,6 +774,7 @@ where
             self.faults.0 |= FaultFlags::NON_FINITE;
         }
         let mut out = StepOutput::default();
+        let (mut excited, mut excitation_ended) = (false, false);
         if self.mode == NodeMode::Running {
             if let Some(running) = self.running.as_mut() {
                 out = running.step(&state, &self.reference);
@@ -670,6 +786,7 @@ where
             if out.flags.envelope_violation {
                 bump(&mut self.status.envelope_violations);
             }
+            (excited, excitation_ended) = self.excite(finite, state.beta, &mut out);
         }
         out.flags.non_finite_input |= !finite;
         self.last_output = out;
@@ -684,13 +801,16 @@ where
                 non_finite_input: out.flags.non_finite_input,
                 watchdog: self.faults.has(FaultFlags::WATCHDOG),
                 fault: stopped,
-                excited: false,
+                excited,
             },
             controller: self.controller,
             mode: self.mode,
         };
         self.last_answer = Some((sensor, answer));
         self.send(Message::Actuator(answer));
+        if excitation_ended {
+            self.send_excitation_status();
+        }
         let elapsed = self.clock.now_us().saturating_sub(started);
         if elapsed > u64::from(self.config.period_us) {
             bump(&mut self.status.overruns);
@@ -783,6 +903,9 @@ where
         self.n_cr.commit();
         self.model.commit();
         self.controller_file.commit();
+        if self.end_excitation(ExcitationState::ModeChange) {
+            self.send_excitation_status();
+        }
         if self.mode == NodeMode::Running {
             // The law is unchanged (checked above) and its files are consistent, so it
             // builds; a running node that could not rebuild would stop rather than run on.
@@ -922,6 +1045,9 @@ where
             self.status.watchdog_trips = self.status.watchdog_trips.saturating_add(1);
             self.send_zero_torque(self.last_seq, true);
             self.send_status();
+            if self.end_excitation(ExcitationState::ModeChange) {
+                self.send_excitation_status();
+            }
         }
         if let Some(e) = self.rx.poll(now) {
             if let Transfer::Receiving { role, .. } = self.transfer {
@@ -934,6 +1060,7 @@ where
             self.next_telemetry_us = now.saturating_add(u64::from(self.config.telemetry_period_us));
             self.send_status();
             self.send(Message::Counters(self.counters));
+            self.send_excitation_status();
             for role in ModelRole::ALL {
                 let (staged, slot) = self.slot_info(role);
                 let info = ModelInfo {

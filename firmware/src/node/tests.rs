@@ -13,7 +13,7 @@ use neurocan_shared::model::ModelFile;
 use proptest::prelude::*;
 
 use super::*;
-use crate::control::{EnvelopePolicy, LawConfig, Lqr, Nctc, Pd, PendulumState, SafeLaw};
+use crate::control::{saturate, EnvelopePolicy, LawConfig, Lqr, Nctc, Pd, PendulumState, SafeLaw};
 use neurocan_shared::model::controller::{ControllerFile, NetCrcs};
 
 #[derive(Debug)]
@@ -765,4 +765,189 @@ proptest! {
             prop_assert!(Message::decode_frame(f).is_ok(), "the node sent an invalid frame {f:?}");
         }
     }
+}
+
+fn excitation_statuses(messages: &[Message]) -> Vec<ExcitationStatus> {
+    messages
+        .iter()
+        .filter_map(|m| match m {
+            Message::ExcitationStatus(s) => Some(*s),
+            _ => None,
+        })
+        .collect()
+}
+
+fn prbs(amplitude: f32, periods: u16) -> neurocan_shared::excitation::ExcitationSpec {
+    neurocan_shared::excitation::ExcitationSpec {
+        signal: neurocan_shared::excitation::ExcitationSignal::Prbs { hold: 2 },
+        amplitude,
+        seed: 11,
+        periods,
+    }
+}
+
+fn start(node: &mut TestNode, spec: neurocan_shared::excitation::ExcitationSpec) -> Vec<Message> {
+    deliver(node, Message::Excitation(ExcitationCommand::Start(spec)));
+    sent(node)
+}
+
+/// The pendulum angles of a test run: inside the guard, some far enough out that PD
+/// saturates (|kp| · 0.3 > the limit), so clipping of the sum is exercised.
+fn betas(n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|k| 0.3 * libm::sinf(k as f32 * 0.37) * if k % 5 == 0 { 1.0 } else { 0.05 })
+        .collect()
+}
+
+#[test]
+fn the_actuator_frame_carries_the_law_plus_the_host_s_regeneration_bit_for_bit() {
+    for (kind, amplitude) in [(0u8, 0.05f32), (1, 0.4), (2, 0.8)] {
+        let (mut node, _) = node();
+        run_pd(&mut node);
+        let spec = match kind {
+            0 => prbs(amplitude, 60),
+            1 => neurocan_shared::excitation::ExcitationSpec {
+                signal: neurocan_shared::excitation::ExcitationSignal::Aprbs {
+                    hold_min: 1,
+                    hold_max: 4,
+                },
+                ..prbs(amplitude, 60)
+            },
+            _ => neurocan_shared::excitation::ExcitationSpec {
+                signal: neurocan_shared::excitation::ExcitationSignal::Multisine {
+                    lowest: 5,
+                    highest: 60,
+                },
+                ..prbs(amplitude, 60)
+            },
+        };
+        let answer = excitation_statuses(&start(&mut node, spec));
+        assert_eq!(answer.len(), 1);
+        assert_eq!(answer[0].state, ExcitationState::Running);
+        assert_eq!(answer[0].kind, Some(spec.signal.kind()));
+        // What the host does: the spec as the frame carried it, the same generator, the
+        // same law on the states as the sensor frames carried them.
+        let mut regenerated = Generator::new(&spec.as_sent().unwrap()).unwrap();
+        let mut pd = Pd::new(twin::PD).unwrap();
+        let (mut clipped, mut ended) = (0, Vec::new());
+        for (k, beta) in betas(80).into_iter().enumerate() {
+            deliver(&mut node, sensor(beta, k as u8));
+            let out = sent(&mut node);
+            let a = actuators(&out)[0];
+            let state = PendulumState {
+                beta: decoded_beta(beta),
+                ..Default::default()
+            };
+            let law = pd.step(&state, &Reference::default()).torque;
+            match regenerated.next_sample() {
+                Some(e) => {
+                    let (applied, saturated) = saturate(law + e, twin::TORQUE_LIMIT);
+                    assert!(a.flags.excited, "step {k}");
+                    assert_eq!(a.torque.to_bits(), applied.to_bits(), "step {k}");
+                    assert_eq!(a.flags.saturated, saturated, "step {k}");
+                    assert!(a.torque.abs() <= twin::TORQUE_LIMIT);
+                    clipped += usize::from(saturated);
+                }
+                None => {
+                    assert!(!a.flags.excited, "step {k}: after the last sample");
+                    assert_eq!(a.torque.to_bits(), law.to_bits(), "step {k}");
+                }
+            }
+            ended.extend(excitation_statuses(&out).into_iter().map(|s| (k, s)));
+        }
+        assert!(clipped > 0, "some sums clipped at the limit");
+        // One status when it ends, right after its last sample.
+        assert_eq!(ended.len(), 1, "{ended:?}");
+        let (k, status) = ended[0];
+        assert_eq!(k, 59);
+        assert_eq!(status.state, ExcitationState::Finished);
+        assert_eq!(status.samples, 60);
+        assert_eq!(node.excitation_status(), status);
+    }
+}
+
+#[test]
+fn a_resent_sensor_frame_does_not_advance_the_excitation() {
+    let (mut node, _) = node();
+    run_pd(&mut node);
+    start(&mut node, prbs(0.5, 0));
+    deliver(&mut node, sensor(0.01, 1));
+    deliver(&mut node, sensor(0.01, 1));
+    let out = actuators(&sent(&mut node));
+    assert_eq!(out[0], out[1]);
+    assert_eq!(node.excitation_status().samples, 1);
+}
+
+#[test]
+fn the_guard_a_non_finite_value_and_every_command_end_it_and_say_why() {
+    let ends = |setup: &dyn Fn(&mut TestNode, &TestClock)| {
+        let (mut node, clock) = node();
+        run_pd(&mut node);
+        start(&mut node, prbs(0.5, 0));
+        deliver(&mut node, sensor(0.01, 1));
+        assert!(actuators(&sent(&mut node))[0].flags.excited);
+        setup(&mut node, &clock);
+        let out = sent(&mut node);
+        let statuses = excitation_statuses(&out);
+        assert_eq!(statuses.len(), 1, "one status, at once: {out:?}");
+        // Nothing is added after the end.
+        deliver(&mut node, sensor(0.01, 9));
+        if let Some(a) = actuators(&sent(&mut node)).first() {
+            assert!(!a.flags.excited);
+        }
+        (statuses[0].state, statuses[0].samples, actuators(&out))
+    };
+    // The pendulum leaves the guard: that step is the law's alone.
+    let (state, samples, out) = ends(&|node, _| deliver(node, sensor(BETA_GUARD + 0.01, 2)));
+    assert_eq!((state, samples), (ExcitationState::Guard, 1));
+    assert!(!out[0].flags.excited);
+    let (state, ..) = ends(&|node, _| deliver(node, sensor(-(BETA_GUARD + 0.01), 2)));
+    assert_eq!(state, ExcitationState::Guard);
+    let (state, ..) = ends(&|node, _| deliver(node, sensor(f32::NAN, 2)));
+    assert_eq!(state, ExcitationState::NonFinite);
+    let (state, ..) = ends(&|node, _| deliver(node, Message::Excitation(ExcitationCommand::Stop)));
+    assert_eq!(state, ExcitationState::Stopped);
+    for command in [
+        ModeCommand::Idle,
+        ModeCommand::Arm,
+        ModeCommand::Stop,
+        ModeCommand::Run(ControllerId::Pd),
+        ModeCommand::Run(ControllerId::Lqr),
+    ] {
+        let (state, ..) = ends(&|node, _| deliver(node, Message::Mode(command)));
+        assert_eq!(state, ExcitationState::ModeChange, "{command:?}");
+    }
+    let (state, ..) = ends(&|node, clock| {
+        clock
+            .now
+            .set(clock.now.get() + node.config().watchdog_us() + 1);
+        node.poll();
+    });
+    assert_eq!(state, ExcitationState::ModeChange, "watchdog");
+}
+
+#[test]
+fn a_start_while_not_running_is_refused_and_telemetry_reports_the_state() {
+    let (mut node, clock) = node();
+    let refused = excitation_statuses(&start(&mut node, prbs(0.5, 0)));
+    assert_eq!(refused[0].state, ExcitationState::Refused);
+    deliver(&mut node, Message::Mode(ModeCommand::Arm));
+    let refused = excitation_statuses(&start(&mut node, prbs(0.5, 0)));
+    assert_eq!(refused[0].state, ExcitationState::Refused);
+    deliver(&mut node, sensor(0.01, 1));
+    assert!(!actuators(&sent(&mut node))[0].flags.excited);
+    deliver(&mut node, Message::Mode(ModeCommand::Run(ControllerId::Pd)));
+    start(&mut node, prbs(0.5, 0));
+    for k in 0..3 {
+        deliver(&mut node, sensor(0.01, k + 2));
+    }
+    sent(&mut node);
+    // Past the telemetry period, with a sensor frame in the same poll (no watchdog trip).
+    clock.now.set(clock.now.get() + 2_000_000_000);
+    deliver(&mut node, sensor(0.01, 9));
+    let telemetry = excitation_statuses(&sent(&mut node));
+    assert_eq!(telemetry.len(), 1);
+    assert_eq!(telemetry[0].state, ExcitationState::Running);
+    assert_eq!(telemetry[0].samples, 4);
+    assert_eq!(telemetry[0].seed, 11);
 }
