@@ -21,7 +21,8 @@
 //! # The signals
 //!
 //! - **PRBS**: a maximum-length 15-bit Fibonacci LFSR (`x^15 + x^14 + 1`, period 32,767),
-//!   started from `(seed << 3) | 1` (distinct seeds, distinct starts, never zero); bit 1 is
+//!   started from a nonzero state SplitMix32 draws from the seed (so the seed picks a
+//!   point of the one m-sequence and neighbouring seeds share no prefix); bit 1 is
 //!   `+amplitude`, bit 0 `−amplitude`; each level held `hold` samples.
 //! - **APRBS**: SplitMix32 from the seed draws each level `amplitude · (2u − 1)` with `u`
 //!   uniform on the 2^24 grid of `[0, 1)`, and its hold uniform in `[hold_min, hold_max]`.
@@ -173,7 +174,7 @@ impl Generator {
         spec.validate()?;
         let source = match spec.signal {
             ExcitationSignal::Prbs { hold } => Source::Prbs {
-                lfsr: ((spec.seed << 3) | 1) & 0x7FFF,
+                lfsr: (SplitMix32::new(spec.seed).next_u32() % 0x7FFF + 1) as u16,
                 hold,
             },
             ExcitationSignal::Aprbs { hold_min, hold_max } => Source::Aprbs {
@@ -343,7 +344,11 @@ mod tests {
                 assert_eq!(a.len(), 3000, "{signal:?}: periods samples, then None");
                 assert_eq!(a, b, "{signal:?} seed {seed}");
                 let other = bits(Generator::new(&spec(signal, seed ^ 1, 3000)).unwrap());
-                assert_ne!(a, other, "{signal:?}: seed {seed} and {}", seed ^ 1);
+                // Neighbouring seeds differ from the start, not only somewhere: over the
+                // first 200 samples, in at least a quarter of them (independent levels
+                // would differ in about half).
+                let differ = a.iter().zip(&other).take(200).filter(|(x, y)| x != y).count();
+                assert!(differ >= 50, "{signal:?}: seeds {seed}, {}: {differ}", seed ^ 1);
             }
         }
     }
