@@ -347,8 +347,17 @@ mod tests {
                 // Neighbouring seeds differ from the start, not only somewhere: over the
                 // first 200 samples, in at least a quarter of them (independent levels
                 // would differ in about half).
-                let differ = a.iter().zip(&other).take(200).filter(|(x, y)| x != y).count();
-                assert!(differ >= 50, "{signal:?}: seeds {seed}, {}: {differ}", seed ^ 1);
+                let differ = a
+                    .iter()
+                    .zip(&other)
+                    .take(200)
+                    .filter(|(x, y)| x != y)
+                    .count();
+                assert!(
+                    differ >= 50,
+                    "{signal:?}: seeds {seed}, {}: {differ}",
+                    seed ^ 1
+                );
             }
         }
     }

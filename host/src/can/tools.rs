@@ -11,9 +11,10 @@ use embedded_can::Frame;
 use neurocan_firmware::twin::{reference_through_frame, ReferenceSignal};
 use neurocan_shared::can::isotp::{self, IsoTpError, Sender};
 use neurocan_shared::can::{
-    ActuatorCommand, Counters, EncodeError, FaultFlags, Heartbeat, IsoTpBytes, Message,
-    ModeCommand, ModelInfo, ModelRole, NodeId, NodeMode, RawFrame, ReferenceSetpoint, SensorState,
-    Status, TransferControl, TransferOp, TransferResult, TransferStatus,
+    ActuatorCommand, Counters, EncodeError, ExcitationCommand, ExcitationState, ExcitationStatus,
+    FaultFlags, Heartbeat, IsoTpBytes, Message, ModeCommand, ModelInfo, ModelRole, NodeId,
+    NodeMode, RawFrame, ReferenceSetpoint, SensorState, Status, TransferControl, TransferOp,
+    TransferResult, TransferStatus,
 };
 use neurocan_shared::plant::{Dynamics, Integrator};
 
@@ -77,6 +78,14 @@ pub enum ToolError {
         mode: &'static str,
         /// Its fault flags.
         faults: u8,
+    },
+    /// The node did not start the excitation.
+    #[error("{node}: excitation not started: {} ({})", .state.name(), .state.describe())]
+    ExcitationRefused {
+        /// The node.
+        node: NodeId,
+        /// The state it answered with.
+        state: ExcitationState,
     },
 }
 
@@ -338,6 +347,45 @@ pub fn mode(
             timeout: REPLY_TIMEOUT,
         }),
     }
+}
+
+/// Send an excitation command and wait for the node's answer: for a start, the status
+/// showing it running from sample 0 with its kind and seed (or the refusal,
+/// [`ToolError::ExcitationRefused`]); for a stop, the first status not running. Status
+/// frames of the telemetry sent before the command may still be queued, so only one that
+/// shows the command taken counts.
+pub fn excite(
+    link: &mut impl CanLink,
+    node: NodeId,
+    command: ExcitationCommand,
+) -> Result<ExcitationStatus, ToolError> {
+    send(link, node, Message::Excitation(command))?;
+    let taken = |s: &ExcitationStatus| match command {
+        ExcitationCommand::Start(spec) => {
+            s.state == ExcitationState::Refused
+                || (s.state == ExcitationState::Running
+                    && s.samples == 0
+                    && s.seed == spec.seed
+                    && s.kind == Some(spec.signal.kind()))
+        }
+        ExcitationCommand::Stop => s.state != ExcitationState::Running,
+    };
+    let status = wait_for(link, node, REPLY_TIMEOUT, |m| match m {
+        Message::ExcitationStatus(s) if taken(&s) => Some(s),
+        _ => None,
+    })?
+    .ok_or(ToolError::Timeout {
+        node,
+        what: "excitation status",
+        timeout: REPLY_TIMEOUT,
+    })?;
+    if status.state == ExcitationState::Refused {
+        return Err(ToolError::ExcitationRefused {
+            node,
+            state: status.state,
+        });
+    }
+    Ok(status)
 }
 
 /// Everything the node's telemetry says.

@@ -1,5 +1,5 @@
-//! `neurocan upload|commit|abort|mode|status|monitor|record|plant|deploy|nets|check-log|
-//! scenario|round-trip|twin`: the CAN tools on a SocketCAN interface, the in-process scenario and the
+//! `neurocan upload|commit|abort|mode|excite|status|monitor|record|plant|deploy|nets|
+//! check-log|scenario|round-trip|twin`: the CAN tools on a SocketCAN interface, the in-process scenario and the
 //! host twin of a deployment.
 //!
 //! Closed-loop runs print one `METRICS key=value …` line (numbers in full precision, and the
@@ -15,14 +15,20 @@ use clap::{Args, Subcommand};
 use neurocan_firmware::control::AnyController;
 use neurocan_firmware::node::NodeConfig;
 use neurocan_firmware::twin::{self, Header};
-use neurocan_shared::can::{ControllerId, MessageKind, ModeCommand, ModelRole, NodeId};
+use neurocan_shared::can::{
+    ControllerId, ExcitationCommand, ExcitationKind, ExcitationSignal, ExcitationSpec, MessageKind,
+    ModeCommand, ModelRole, NodeId,
+};
+use neurocan_shared::excitation::ExcitationError;
 use neurocan_shared::model::{self, controller::decode_controller, NetworkKind};
 use neurocan_shared::plant::{furuta_set, FurutaPendulum};
 
 use crate::can::bus::Bus;
 use crate::can::dbc::Database;
 use crate::can::round_trip::{self, Layout};
-use crate::can::sim::{deploy, run_scenario, spawn_node, trace_of};
+use crate::can::sim::{
+    deploy, regenerate_applied, run_scenario, run_scenario_excited, spawn_node, trace_of,
+};
 use crate::can::tools::{self, PlantOptions, PlantRun};
 use crate::can::{log, nets, CanLink, SocketLink};
 use crate::control::deploy::{DeployedController, Deployment};
@@ -101,6 +107,92 @@ pub struct PlantArgs {
     /// before (default: the experiment's).
     #[arg(long)]
     delay: Option<u8>,
+}
+
+/// The identification excitation's settings (see `neurocan_shared::excitation`).
+#[derive(Debug, Args, Clone, Default)]
+pub struct ExciteArgs {
+    /// Bound on every sample, in the plant input's unit (N·m, or V for a voltage drive);
+    /// sent in steps of 0.0005.
+    #[arg(long)]
+    amplitude: Option<f32>,
+    /// PRBS: samples each level is held (`3`); APRBS: the hold range (`2-10`); multisine:
+    /// the harmonics of 1/(1024 periods) (`1-50`, at most 16 sines, every s-th of a wider
+    /// band). Default: 1, 1-10, 1-50.
+    #[arg(long)]
+    band: Option<String>,
+    /// Seed (0..=4095); a multisine with seed 0 has Schroeder phases.
+    #[arg(long, default_value_t = 1)]
+    seed: u16,
+    /// Samples to add (control periods); 0 until stopped.
+    #[arg(long, default_value_t = 0)]
+    periods: u16,
+}
+
+const EXCITATION_KINDS: [&str; 3] = ["prbs", "aprbs", "multisine"];
+
+/// `LOW` or `LOW-HIGH`, each 1..=255.
+fn parse_band(text: &str) -> Result<(u8, u8)> {
+    let value = |part: &str| {
+        part.trim()
+            .parse::<u8>()
+            .with_context(|| format!("--band {text}: {part:?} is not a whole number from 0 to 255"))
+    };
+    match text.split_once('-') {
+        None => {
+            let v = value(text)?;
+            Ok((v, v))
+        }
+        Some((low, high)) => Ok((value(low)?, value(high)?)),
+    }
+}
+
+/// The spec of `kind` with `args`; every error names the option that is wrong.
+fn excitation_spec(kind: &str, args: &ExciteArgs) -> Result<ExcitationSpec> {
+    let kind = ExcitationKind::from_name(kind).with_context(|| {
+        format!(
+            "excitation {kind:?}: expected one of {}",
+            EXCITATION_KINDS.join(", ")
+        )
+    })?;
+    let amplitude = args.amplitude.context(
+        "--amplitude is needed: the bound on every sample, in the plant input's unit (N·m or V)",
+    )?;
+    let (low, high) = match (&args.band, kind) {
+        (Some(text), _) => parse_band(text)?,
+        (None, ExcitationKind::Prbs) => (1, 1),
+        (None, ExcitationKind::Aprbs) => (1, 10),
+        (None, ExcitationKind::Multisine) => (1, 50),
+    };
+    if kind == ExcitationKind::Prbs && low != high {
+        bail!("--band {low}-{high}: a PRBS has one hold (e.g. --band 3)");
+    }
+    let spec = ExcitationSpec {
+        signal: ExcitationSignal::from_band(kind, low, high),
+        amplitude,
+        seed: args.seed,
+        periods: args.periods,
+    };
+    spec.validate().map_err(|e| {
+        let option = match e {
+            ExcitationError::Amplitude => format!("--amplitude {amplitude}"),
+            ExcitationError::Seed => format!("--seed {}", args.seed),
+            _ => format!("--band {low}-{high}"),
+        };
+        anyhow::anyhow!("{option}: {e}")
+    })?;
+    Ok(spec)
+}
+
+fn describe_spec(spec: &ExcitationSpec) -> String {
+    let (low, high) = spec.signal.band();
+    format!(
+        "kind={} amplitude={} band={low}-{high} seed={} periods={}",
+        spec.signal.kind().name(),
+        spec.amplitude,
+        spec.seed,
+        spec.periods
+    )
 }
 
 /// A plant, its integrator and the run options.
@@ -231,6 +323,22 @@ pub enum CanCommand {
         #[arg(value_parser = mode_parser())]
         command: ModeCommand,
     },
+    /// Start or stop the identification excitation on a running node: it adds the signal
+    /// to its controller's output while it balances, and every actuator frame carries the
+    /// input applied (flag Excited). It stops by itself after --periods samples, when the
+    /// pendulum leaves 0.35 rad, on a fault or fallback, and on any mode command.
+    ///
+    /// Example: `neurocan mode run-lqr && neurocan excite prbs --amplitude 0.5 --band 3
+    /// --seed 7 --periods 3000`, then `neurocan excite stop`.
+    Excite {
+        #[command(flatten)]
+        target: Target,
+        /// prbs, aprbs, multisine, or stop.
+        #[arg(value_parser = PossibleValuesParser::new(["prbs", "aprbs", "multisine", "stop"]))]
+        kind: String,
+        #[command(flatten)]
+        spec: ExciteArgs,
+    },
     /// Show the node's status, counters, files and heartbeat.
     Status {
         #[command(flatten)]
@@ -318,6 +426,13 @@ pub enum CanCommand {
         /// Initial pendulum angle (deg) instead of the folder's `[control] start_deg`.
         #[arg(long, conflicts_with = "check_report")]
         start_deg: Option<f64>,
+        /// Add this identification excitation (prbs, aprbs, multisine; see `neurocan
+        /// excite` for --amplitude, --band, --seed, --periods) from the first step, and
+        /// check every input the node applied against the host's regeneration, bit for bit.
+        #[arg(long, conflicts_with = "check_report", value_parser = PossibleValuesParser::new(EXCITATION_KINDS))]
+        excite: Option<String>,
+        #[command(flatten)]
+        excitation: ExciteArgs,
     },
     /// What the bus alone costs a lockstep step: round trips of one frame each way with
     /// nothing computed, between two processes (as the plant and `fw-sim`), two threads or
@@ -602,6 +717,25 @@ pub fn run(command: CanCommand) -> Result<()> {
                 status.faults.0
             );
         }
+        CanCommand::Excite { target, kind, spec } => {
+            let command = if kind == "stop" {
+                ExcitationCommand::Stop
+            } else {
+                ExcitationCommand::Start(excitation_spec(&kind, &spec)?.as_sent()?)
+            };
+            let (mut link, node) = target.open()?;
+            let status = tools::excite(&mut link, node, command)?;
+            if let ExcitationCommand::Start(spec) = command {
+                println!("EXCITE-SENT {}", describe_spec(&spec));
+            }
+            println!(
+                "EXCITE state={} kind={} seed={} samples={}",
+                status.state.name(),
+                status.kind.map_or("none", ExcitationKind::name),
+                status.seed,
+                status.samples
+            );
+        }
         CanCommand::Status { target, timeout } => {
             if !(timeout.is_finite() && timeout > 0.0 && timeout <= 3600.0) {
                 bail!("--timeout {timeout}: expected seconds in (0, 3600]");
@@ -747,6 +881,8 @@ pub fn run(command: CanCommand) -> Result<()> {
             torques,
             rig,
             start_deg,
+            excite,
+            excitation,
         } => scenario(
             &dir,
             law,
@@ -756,6 +892,13 @@ pub fn run(command: CanCommand) -> Result<()> {
                 delay,
                 rig,
                 start_deg,
+                excitation: match excite {
+                    Some(kind) => Some(excitation_spec(&kind, &excitation)?),
+                    None if excitation.amplitude.is_some() || excitation.band.is_some() => {
+                        bail!("--amplitude and --band need --excite KIND")
+                    }
+                    None => None,
+                },
             },
             torques.as_deref(),
         )?,
@@ -802,6 +945,8 @@ struct LoopOverrides {
     rig: Option<PathBuf>,
     /// Initial pendulum angle (deg).
     start_deg: Option<f64>,
+    /// An identification excitation to add.
+    excitation: Option<ExcitationSpec>,
 }
 
 /// `neurocan scenario`: the deployed controller on the in-process bus.
@@ -845,26 +990,83 @@ fn scenario(
     let thread =
         spawn_node(bus.endpoint(), NodeConfig::new(node)).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut link = bus.endpoint();
-    let result = deploy(&mut link, node, &controller).and_then(|uploads| {
-        run_scenario(
-            &mut link,
-            node,
-            law,
-            &plant.pendulum,
-            &plant.integrator,
-            &scenario,
-            // Generous: a late answer is resent (and answered without a second step).
-            Duration::from_millis(100),
-        )
-        .map(|run| (uploads, run))
-    });
+    // Generous: a late answer is resent (and answered without a second step).
+    let reply_timeout = Duration::from_millis(100);
+    let result =
+        deploy(&mut link, node, &controller).and_then(|uploads| match &overrides.excitation {
+            None => run_scenario(
+                &mut link,
+                node,
+                law,
+                &plant.pendulum,
+                &plant.integrator,
+                &scenario,
+                reply_timeout,
+            )
+            .map(|run| (uploads, run, None)),
+            Some(spec) => run_scenario_excited(
+                &mut link,
+                node,
+                law,
+                &plant.pendulum,
+                &plant.integrator,
+                &scenario,
+                spec,
+                reply_timeout,
+            )
+            .map(|(run, status)| (uploads, run, Some(status))),
+        });
     thread.stop();
-    let (uploads, run) = result?;
+    let (uploads, run, excitation) = result?;
     for (u, role) in uploads.iter().zip(deployed_roles(&controller)) {
         print_upload(&dir.display().to_string(), role, u);
     }
     let m = metrics(&trace_of(&run, &scenario, plant.integrator.sample_period()));
     print_metrics(&run, Some(&m));
+    if let (Some(spec), Some(status)) = (&overrides.excitation, excitation) {
+        let limit = decode_controller(&controller.controller)?
+            .header
+            .law
+            .torque_limit();
+        let regen = regenerate_applied(
+            &run,
+            &scenario,
+            plant.integrator.sample_period(),
+            build_controller(&controller)?,
+            limit,
+            spec,
+        )
+        .map_err(anyhow::Error::msg)?;
+        println!(
+            "EXCITATION {} state={} samples={} excited_steps={} contiguous={} regenerated={}",
+            describe_spec(&spec.as_sent()?),
+            status.state.name(),
+            status.samples,
+            regen.excited,
+            regen.contiguous,
+            if regen.mismatches.is_empty() {
+                "equal"
+            } else {
+                "differs"
+            }
+        );
+        if let Some((k, node_input, host_input)) = regen.mismatches.first() {
+            bail!(
+                "step {k}: the node applied {node_input:e} ({:#010x}), the host regenerates {host_input:e} ({:#010x}); {} of {} steps differ",
+                node_input.to_bits(),
+                host_input.to_bits(),
+                regen.mismatches.len(),
+                regen.applied.len()
+            );
+        }
+        if u32::try_from(regen.excited).ok() != Some(status.samples) {
+            bail!(
+                "{} steps carry the Excited flag but the node reports {} samples added",
+                regen.excited,
+                status.samples
+            );
+        }
+    }
     if let Some(path) = torques {
         write_torques(path, &run.torques)?;
     }
@@ -1051,6 +1253,38 @@ mod tests {
     use super::*;
     use neurocan_shared::plant::furuta::THESIS_LAB;
     use neurocan_shared::plant::FurutaPendulum;
+
+    #[test]
+    fn excitation_options_build_the_spec_and_errors_name_the_option() {
+        let args = |amplitude: Option<f32>, band: Option<&str>, seed: u16| ExciteArgs {
+            amplitude,
+            band: band.map(str::to_owned),
+            seed,
+            periods: 3000,
+        };
+        let spec = excitation_spec("aprbs", &args(Some(0.5), Some("2-10"), 7)).unwrap();
+        assert_eq!(
+            spec.signal,
+            ExcitationSignal::Aprbs {
+                hold_min: 2,
+                hold_max: 10
+            }
+        );
+        assert_eq!((spec.amplitude, spec.seed, spec.periods), (0.5, 7, 3000));
+        let prbs = excitation_spec("prbs", &args(Some(0.5), None, 1)).unwrap();
+        assert_eq!(prbs.signal, ExcitationSignal::Prbs { hold: 1 });
+        let error = |kind: &str, a: ExciteArgs| excitation_spec(kind, &a).unwrap_err().to_string();
+        assert!(error("prbs", args(None, None, 1)).contains("--amplitude is needed"));
+        assert!(error("prbs", args(Some(-1.0), None, 1)).starts_with("--amplitude -1"));
+        assert!(error("prbs", args(Some(40.0), None, 1)).starts_with("--amplitude 40"));
+        assert!(error("prbs", args(Some(0.5), None, 5000)).starts_with("--seed 5000"));
+        assert!(error("prbs", args(Some(0.5), Some("2-3"), 1)).contains("one hold"));
+        assert!(error("multisine", args(Some(0.5), Some("0-9"), 1)).starts_with("--band 0-9"));
+        assert!(error("aprbs", args(Some(0.5), Some("9-2"), 1)).starts_with("--band 9-2"));
+        assert!(error("aprbs", args(Some(0.5), Some("2-x"), 1)).contains("\"x\""));
+        assert!(error("aprbs", args(Some(0.5), Some("300"), 1)).contains("300"));
+        assert!(error("sine", args(Some(0.5), None, 1)).contains("expected one of"));
+    }
 
     #[test]
     fn an_uploaded_net_must_be_the_role_it_is_sent_as() {
