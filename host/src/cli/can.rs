@@ -433,6 +433,20 @@ pub enum CanCommand {
         excite: Option<String>,
         #[command(flatten)]
         excitation: ExciteArgs,
+        /// Write the run as a rig log (CSV: time, the input the node applied, α, β; angles
+        /// only, as an encoder gives them), for `[data.recorded]` (`files`, `upright`, `test`).
+        #[arg(long)]
+        log: Option<PathBuf>,
+        /// With --log: round the logged angles to an encoder of this many counts per
+        /// revolution.
+        #[arg(long, requires = "log")]
+        encoder_counts: Option<u32>,
+        /// With --log: Gaussian noise on the logged angles after quantisation (rad).
+        #[arg(long, requires = "log", default_value_t = 0.0)]
+        angle_noise: f64,
+        /// With --log: seed of the angle noise.
+        #[arg(long, requires = "log", default_value_t = 0)]
+        noise_seed: u64,
     },
     /// What the bus alone costs a lockstep step: round trips of one frame each way with
     /// nothing computed, between two processes (as the plant and `fw-sim`), two threads or
@@ -883,6 +897,10 @@ pub fn run(command: CanCommand) -> Result<()> {
             start_deg,
             excite,
             excitation,
+            log,
+            encoder_counts,
+            angle_noise,
+            noise_seed,
         } => scenario(
             &dir,
             law,
@@ -899,6 +917,15 @@ pub fn run(command: CanCommand) -> Result<()> {
                     }
                     None => None,
                 },
+                log: log.map(|path| RigLog {
+                    path,
+                    measurement: crate::data::Measurement {
+                        encoder_counts_per_rev: encoder_counts,
+                        angle_noise,
+                        seed: noise_seed,
+                        ..crate::data::Measurement::default()
+                    },
+                }),
             },
             torques.as_deref(),
         )?,
@@ -937,6 +964,45 @@ fn print_upload(file: &str, role: ModelRole, u: &tools::UploadReport) {
     );
 }
 
+/// Where and how `neurocan scenario --log` writes the run.
+struct RigLog {
+    /// The CSV.
+    path: PathBuf,
+    /// The encoder and noise of the logged angles.
+    measurement: crate::data::Measurement,
+}
+
+/// Write `trace` (the input the plant got, its true angles) as an angles-only rig CSV with
+/// `log`'s measurement imperfections.
+fn write_rig_log(
+    log: &RigLog,
+    trace: &crate::control::sim::Trace,
+    unit: crate::data::InputUnit,
+) -> Result<()> {
+    log.measurement
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--encoder-counts/--angle-noise: {e}"))?;
+    let column = |i: usize| trace.state.iter().map(|x| x[i]).collect::<Vec<f64>>();
+    let (alpha, beta, alpha_rate, beta_rate) = (column(0), column(1), column(2), column(3));
+    let zeros = vec![0.0; trace.time.len()];
+    let clean = crate::data::Trajectory::from_channels(
+        trace.time.clone(),
+        trace.torque.clone(),
+        unit,
+        [&alpha, &beta],
+        [&alpha_rate, &beta_rate],
+        [&zeros, &zeros],
+        false,
+    );
+    let mut out = Vec::new();
+    crate::data::csv_file::write_csv_columns(&log.measurement.apply(&clean), &mut out, true)
+        .with_context(|| format!("{}: cannot write", log.path.display()))?;
+    crate::fs::write_atomic(&log.path, &out)
+        .with_context(|| format!("{}: cannot write", log.path.display()))?;
+    println!("LOG {} samples={}", log.path.display(), trace.time.len());
+    Ok(())
+}
+
 /// What `neurocan scenario` changes of the folder's loop.
 struct LoopOverrides {
     /// Samples of sensor delay.
@@ -947,6 +1013,8 @@ struct LoopOverrides {
     start_deg: Option<f64>,
     /// An identification excitation to add.
     excitation: Option<ExcitationSpec>,
+    /// Write the run as a rig log.
+    log: Option<RigLog>,
 }
 
 /// `neurocan scenario`: the deployed controller on the in-process bus.
@@ -1021,8 +1089,12 @@ fn scenario(
     for (u, role) in uploads.iter().zip(deployed_roles(&controller)) {
         print_upload(&dir.display().to_string(), role, u);
     }
-    let m = metrics(&trace_of(&run, &scenario, plant.integrator.sample_period()));
+    let trace = trace_of(&run, &scenario, plant.integrator.sample_period());
+    let m = metrics(&trace);
     print_metrics(&run, Some(&m));
+    if let Some(log) = &overrides.log {
+        write_rig_log(log, &trace, plant.pendulum.actuation().into())?;
+    }
     if let (Some(spec), Some(status)) = (&overrides.excitation, excitation) {
         let limit = decode_controller(&controller.controller)?
             .header
