@@ -177,7 +177,7 @@ fn a_rigs_logs_and_drop_records_change_what_gets_deployed() {
     }
     let report = std::fs::read_to_string(rig_out.join("report.md")).unwrap();
     assert!(
-        report.contains("20 recorded near-upright drop records"),
+        report.contains("20 recorded near-upright records"),
         "{report}"
     );
     assert!(

@@ -262,18 +262,23 @@ fn design_source(
             .iter()
             .map(|(path, _)| format!("`{}`", crate::plant::artefact_name(path)))
             .collect();
+        // A closed-loop log of a state feedback alone cannot tell the plant from the law:
+        // every record must have an input a linear state feedback does not explain.
+        for (path, t) in &loaded {
+            crate::data::candump::check_identifiable(path, t).map_err(stage_error)?;
+        }
         let records: Vec<_> = loaded.into_iter().map(|(_, t)| t).collect();
         let what = format!(
-            "{} recorded near-upright drop records ([data.recorded] upright: {})",
+            "{} recorded near-upright records ([data.recorded] upright: {})",
             records.len(),
             names.join(", ")
         );
         let (net, description) = from_records(ctx, &records, what)?;
         return Ok(DesignModel {
             net,
-            provenance: "identifier around upright: the rig's recorded near-upright drop \
-                         records, LM"
-                .into(),
+            provenance: "identifier around upright: the rig's recorded near-upright records, \
+                         LM"
+            .into(),
             description,
             against,
             against_short: "the configured plant (not the rig)",

@@ -55,10 +55,13 @@ pub struct RecordedConfig {
     pub format: RecordedFormat,
     /// One file per training cycle.
     pub files: Vec<PathBuf>,
-    /// Near-upright drop records, one record per file (the pendulum let go near the top
-    /// with the motor driven, logged until it has fallen): the controller design's
-    /// near-upright identifier is trained on these. Without them the design works from
-    /// the main identifier (`files`), whose data need not reach upright.
+    /// Near-upright records, one per file: drop records (the pendulum let go near the top
+    /// with the motor driven, logged until it has fallen) to start a rig with no
+    /// controller, or closed-loop logs of the balanced pendulum under a known excitation
+    /// (`neurocan excite`, `neurocan scenario --excite … --log`). The controller design's
+    /// near-upright identifier is trained on these (each cut where |β| passes 70°).
+    /// Without them the design works from the main identifier (`files`), whose data need
+    /// not reach upright.
     #[serde(default)]
     pub upright: Vec<PathBuf>,
     /// A held-out log of the rig (never trained on): the identifier's simulation test runs
