@@ -3,24 +3,15 @@
 //! wrong, and a non-zero exit.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use neurocan_shared::model::{decode, Activation, Affine, Interval, ModelFile};
 
-/// A scratch directory for one test.
-fn scratch(test: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("model_cli-{test}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("scratch directory");
-    dir
-}
+mod common;
 
-fn neurocan(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_neurocan"))
-        .args(args)
-        .output()
-        .expect("neurocan runs")
-}
+use common::{neurocan, scratch};
+
+const SUITE: &str = "model_cli";
 
 fn stdout(out: &Output) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
@@ -73,7 +64,7 @@ fn assert_one_line_error(out: &Output, path: &Path, what: &str) {
 
 #[test]
 fn inspect_prints_header_sizes_envelope_provenance_and_crc() {
-    let dir = scratch("inspect");
+    let dir = scratch(SUITE, "inspect");
     let (path, bytes) = write_model(&dir);
     let crc = decode(&bytes).unwrap().crc;
     let out = neurocan(&["model", "inspect", path.to_str().unwrap()]);
@@ -114,7 +105,7 @@ fn inspect_prints_header_sizes_envelope_provenance_and_crc() {
 
 #[test]
 fn export_then_import_gives_the_same_bytes() {
-    let dir = scratch("round-trip");
+    let dir = scratch(SUITE, "round-trip");
     let (path, bytes) = write_model(&dir);
     let out = neurocan(&["model", "export", path.to_str().unwrap(), "--json"]);
     assert!(
@@ -164,7 +155,7 @@ fn export_then_import_gives_the_same_bytes() {
 
 #[test]
 fn bad_model_files_give_one_line_naming_the_file() {
-    let dir = scratch("bad-files");
+    let dir = scratch(SUITE, "bad-files");
     let (_, bytes) = write_model(&dir);
     let flipped = dir.join("flipped.ncan");
     let mut damaged = bytes.clone();
@@ -197,7 +188,7 @@ fn bad_model_files_give_one_line_naming_the_file() {
 
 #[test]
 fn bad_json_gives_one_line_naming_the_file_and_the_field() {
-    let dir = scratch("bad-json");
+    let dir = scratch(SUITE, "bad-json");
     let good = model().to_json();
     let out_path = dir.join("out.ncan");
     let out = out_path.to_str().unwrap();
@@ -249,7 +240,7 @@ fn bad_json_gives_one_line_naming_the_file_and_the_field() {
 fn controller_files_inspect_export_and_import_like_models() {
     use neurocan_shared::control::{LawConfig, LqrConfig};
     use neurocan_shared::model::controller::{ControllerFile, NetCrcs};
-    let dir = scratch("controller");
+    let dir = scratch(SUITE, "controller");
     let file = ControllerFile::new(
         "controller-lqr",
         "cli test",
@@ -307,7 +298,7 @@ fn controller_files_inspect_export_and_import_like_models() {
 #[test]
 fn family_parameters_are_shown_and_read_by_name() {
     use neurocan_host::family::som;
-    let dir = scratch("family-params");
+    let dir = scratch(SUITE, "family-params");
     let config = som::maps(true)[2];
     let map = som::Map {
         config,

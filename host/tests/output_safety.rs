@@ -14,19 +14,11 @@ use std::process::{Command, Output};
 
 use neurocan_shared::model::{Activation, ModelFile};
 
-fn scratch(test: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("output_safety-{test}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("scratch directory");
-    dir
-}
+mod common;
 
-fn neurocan(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_neurocan"))
-        .args(args)
-        .output()
-        .expect("neurocan runs")
-}
+use common::{neurocan, scratch};
+
+const SUITE: &str = "output_safety";
 
 fn path_str(path: &Path) -> &str {
     path.to_str().expect("utf-8 scratch path")
@@ -111,7 +103,7 @@ fn root_or_skip(test: &str, needs: &str) -> bool {
 
 #[test]
 fn train_refuses_a_users_folder_and_changes_nothing() {
-    let dir = scratch("train-foreign");
+    let dir = scratch(SUITE, "train-foreign");
     let out = dir.join("thatfolder");
     std::fs::create_dir_all(out.join("src")).unwrap();
     std::fs::write(out.join("precious.txt"), "mine").unwrap();
@@ -140,7 +132,7 @@ fn train_refuses_a_users_folder_and_changes_nothing() {
 
 #[test]
 fn demo_replaces_its_own_folder_and_refuses_it_once_a_user_added_a_file() {
-    let dir = scratch("demo-own");
+    let dir = scratch(SUITE, "demo-own");
     let out = dir.join("demos");
     let demo = |out: &Path| neurocan(&["demo", "perceptron", "--quick", "--out", path_str(out)]);
     let first = demo(&out);
@@ -167,7 +159,7 @@ fn demo_replaces_its_own_folder_and_refuses_it_once_a_user_added_a_file() {
 
 #[test]
 fn single_file_writers_refuse_folders_fifos_and_links_to_them() {
-    let dir = scratch("not-a-file");
+    let dir = scratch(SUITE, "not-a-file");
     let (binary, json) = model_and_json(&dir);
     let folder = dir.join("a-folder");
     std::fs::create_dir(&folder).unwrap();
@@ -209,7 +201,7 @@ fn single_file_writers_refuse_folders_fifos_and_links_to_them() {
 
 #[test]
 fn single_file_writers_replace_a_regular_file_and_write_through_a_link_to_one() {
-    let dir = scratch("regular");
+    let dir = scratch(SUITE, "regular");
     let (binary, json) = model_and_json(&dir);
     let file = dir.join("old.ncan");
     std::fs::write(&file, "old").unwrap();
@@ -240,7 +232,7 @@ fn writers_refuse_a_device_node_and_leave_it_a_device() {
     if !root_or_skip("writers_refuse_a_device_node", "mknod") {
         return;
     }
-    let dir = scratch("device");
+    let dir = scratch(SUITE, "device");
     let (binary, json) = model_and_json(&dir);
     // A node of our own with /dev/full's numbers (char 1:7), in the scratch folder.
     let node = dir.join("full-node");
@@ -268,7 +260,7 @@ fn a_full_disk_fails_and_names_the_file() {
     if !root_or_skip("a_full_disk_fails_and_names_the_file", "mount -t tmpfs") {
         return;
     }
-    let dir = scratch("full");
+    let dir = scratch(SUITE, "full");
     let (binary, json) = model_and_json(&dir);
     let disk = dir.join("tiny");
     std::fs::create_dir(&disk).unwrap();

@@ -6,12 +6,11 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn scratch(test: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("reproducible-{test}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("scratch directory");
-    dir
-}
+mod common;
+
+use common::scratch;
+
+const SUITE: &str = "reproducible";
 
 /// Copy the QUBE config and its parameter file into `dir`, train from there, return `out`.
 fn train_in(dir: &Path) -> PathBuf {
@@ -59,7 +58,7 @@ fn artefacts(out: &Path) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn one_design_made_in_two_folders_has_the_same_bytes_and_no_paths() {
-    let root = scratch("two-folders");
+    let root = scratch(SUITE, "two-folders");
     let a = train_in(&root.join("first"));
     let b = train_in(&root.join("second/deeper/folder"));
     let (a, b) = (artefacts(&a), artefacts(&b));

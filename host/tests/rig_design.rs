@@ -6,21 +6,13 @@
 //! those angle-only logs simulates the rig's own held-out log to at least 85 % per angle.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn scratch(test: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("rig_design-{test}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("scratch directory");
-    dir
-}
+mod common;
 
-fn neurocan(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_neurocan"))
-        .args(args)
-        .output()
-        .expect("neurocan runs")
-}
+use common::{neurocan, scratch};
+
+const SUITE: &str = "rig_design";
 
 fn rig_params() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/rigs/qube-heavy.toml")
@@ -105,7 +97,7 @@ fn bytes_of(out: &Path, file: &str) -> Vec<u8> {
 
 #[test]
 fn a_rigs_logs_and_drop_records_change_what_gets_deployed() {
-    let dir = scratch("deployed");
+    let dir = scratch(SUITE, "deployed");
     std::fs::copy(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/qube-servo-2-voltage.toml"),
         dir.join("qube-servo-2-voltage.toml"),
