@@ -18,6 +18,8 @@
 //! - [`pipeline`], [`report`]: the main job (`neurocan train`) and its Markdown/PNG report;
 //!   [`findings`]: its table against the thesis' conclusions.
 //! - [`can`]: SocketCAN tools, the in-process bus with fault injection, the plant node.
+//! - [`scope`]: a node's loop as the bus shows it, live or from a log (`neurocan scope`,
+//!   `neurocan plot`).
 //! - [`cli`]: the `neurocan` command line.
 #![deny(unsafe_code)]
 
@@ -37,6 +39,7 @@ pub mod plant;
 pub mod reference;
 pub mod report;
 pub mod robot;
+pub mod scope;
 pub mod signals;
 pub mod study;
 pub mod train;
