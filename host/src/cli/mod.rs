@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 pub mod can;
 pub mod demo;
 pub mod model;
+pub mod scope;
 pub mod simulate;
 pub mod soak;
 pub mod study;
@@ -27,6 +28,8 @@ Examples:
   neurocan deploy --dir out --law nctc-arm --interface vcan0    # nets + controller to a node
   neurocan plant --dir out --experiment setpoint --realtime     # the plant as a bus node
   neurocan record -o run.log                                    # candump -L, until Ctrl-C
+  neurocan plot run.log -o run.png --node 1                     # the recorded run's traces
+  neurocan scope -i vcan0 --node 1                              # the loop live (q quits)
   neurocan simulate --input thesis:amplitude=4 --duration 8 --angles-only --out rig.csv";
 
 #[derive(Debug, Subcommand)]
@@ -48,6 +51,16 @@ enum Command {
     Soak(soak::SoakArgs),
     /// Run a demo of the network family or the robot neurocontrollers (`list` names them).
     Demo(demo::DemoArgs),
+    /// Draw a recorded run (`candump -L` log) of one node as the report's figures.
+    ///
+    /// Example: `neurocan plot run.log -o run.png --node 1 --limit 2.5`.
+    Plot(scope::PlotArgs),
+    /// Watch a node's loop live on a SocketCAN interface (read only), or replay a log, in a
+    /// terminal view: traces, law and CRCs, mode, counters, latency, deadline misses.
+    ///
+    /// Keys: p pause, +/- time base, n/N node, s snapshot (PNG + candump log), q quit.
+    /// Example: `neurocan scope -i vcan0 --node 1`, `neurocan scope --log run.log --speed 2`.
+    Scope(scope::ScopeArgs),
     /// Print the CAN database (DBC) the firmware and the tools speak, built into `neurocan`.
     Dbc,
 }
@@ -63,6 +76,8 @@ pub fn run() -> anyhow::Result<()> {
         Command::Study(args) => study::run(args),
         Command::Demo(args) => demo::run(args),
         Command::Soak(args) => soak::run(args),
+        Command::Plot(args) => scope::plot(args),
+        Command::Scope(args) => scope::scope(args),
         Command::Dbc => {
             print!("{}", crate::can::dbc::EMBEDDED);
             Ok(())
