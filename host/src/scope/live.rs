@@ -82,37 +82,54 @@ impl Reader {
         }
         socket.set_recv_timestamp(true).map_err(&io)?;
         socket.set_read_timeout(READ_WAIT).map_err(&io)?;
+        Ok(Self::spawn(move || {
+            match socket.read_frame_with_timestamp() {
+                Ok((socketcan::CanFrame::Data(f), at)) => {
+                    Ok(Some((epoch_micros(at), RawFrame::from_frame(&f))))
+                }
+                Ok(_) => Ok(None),
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock
+                            | std::io::ErrorKind::TimedOut
+                            | std::io::ErrorKind::Interrupted
+                    ) =>
+                {
+                    Ok(None)
+                }
+                Err(e) => Err(io(e)),
+            }
+        }))
+    }
+
+    /// Read with `read` on a thread (what [`Reader::open`] does with a socket; a test
+    /// passes an in-process bus endpoint). `read` returns the next frame with its receive
+    /// time, or `None` after waiting a while (at most a tenth of a second or so, so the
+    /// thread sees a stop request).
+    pub fn spawn(
+        mut read: impl FnMut() -> Result<Option<(u64, RawFrame)>, LinkError> + Send + 'static,
+    ) -> Self {
         let (tx, rx) = mpsc::sync_channel(QUEUE);
         let dropped = Arc::new(AtomicU64::new(0));
         let stop = Arc::new(AtomicBool::new(false));
         let (d, s) = (dropped.clone(), stop.clone());
         let handle = std::thread::spawn(move || {
             while !s.load(Ordering::Relaxed) {
-                match socket.read_frame_with_timestamp() {
-                    Ok((socketcan::CanFrame::Data(f), at)) => {
-                        if !hand_over(&tx, &d, (epoch_micros(at), RawFrame::from_frame(&f))) {
-                            return Ok(());
-                        }
+                if let Some(item) = read()? {
+                    if !hand_over(&tx, &d, item) {
+                        return Ok(());
                     }
-                    Ok(_) => {}
-                    Err(e)
-                        if matches!(
-                            e.kind(),
-                            std::io::ErrorKind::WouldBlock
-                                | std::io::ErrorKind::TimedOut
-                                | std::io::ErrorKind::Interrupted
-                        ) => {}
-                    Err(e) => return Err(io(e)),
                 }
             }
             Ok(())
         });
-        Ok(Self {
+        Self {
             rx,
             dropped,
             stop,
             handle: Some(handle),
-        })
+        }
     }
 
     /// Up to `max` queued frames, without waiting.
@@ -174,6 +191,99 @@ mod tests {
             epoch_micros(SystemTime::UNIX_EPOCH - Duration::from_secs(1)),
             0
         );
+    }
+
+    /// The live path with the in-process bus in place of the socket: a 100 Hz real-time
+    /// loop read by the reader thread, fed to a scope as `neurocan scope` does, then the
+    /// scope's frames written as a candump log and plotted back.
+    #[test]
+    fn a_real_time_loop_read_live_replays_to_the_same_figures() {
+        use crate::can::bus::Bus;
+        use crate::can::sim::spawn_node;
+        use crate::can::tools::{self, PlantOptions};
+        use crate::can::CanLink;
+        use crate::scope::figures::{self, Traces};
+        use crate::scope::{Scope, ScopeConfig};
+        use neurocan_firmware::node::NodeConfig;
+        use neurocan_shared::can::{ControllerId, ModeCommand, NodeId};
+        use neurocan_shared::plant::{FurutaPendulum, Integrator};
+
+        let bus = Bus::new(11);
+        let node = NodeId::new(1).unwrap();
+        let thread = spawn_node(bus.endpoint(), NodeConfig::new(node)).unwrap();
+        let mut watch = bus.endpoint();
+        let mut reader = Reader::spawn(move || {
+            Ok(watch
+                .recv(Duration::from_millis(50))?
+                .map(|f| (epoch_micros(SystemTime::now()), f)))
+        });
+        let mut host = bus.endpoint();
+        let steps = 100;
+        let run = (|| {
+            tools::mode(&mut host, node, ModeCommand::Arm)?;
+            tools::mode(&mut host, node, ModeCommand::Run(ControllerId::Pd))?;
+            let options = PlantOptions {
+                steps,
+                lockstep: false,
+                ..PlantOptions::default()
+            };
+            let plant = FurutaPendulum::new(neurocan_firmware::twin::PLANT).unwrap();
+            let run = tools::run_plant(
+                &mut host,
+                node,
+                &plant,
+                &Integrator::DEFAULT,
+                &options,
+                |_, _, _| {},
+            )?;
+            tools::mode(&mut host, node, ModeCommand::Stop)?;
+            Ok::<_, tools::ToolError>(run)
+        })();
+        thread.stop();
+        let run = run.unwrap();
+        std::thread::sleep(Duration::from_millis(300));
+        let mut scope = Scope::new(ScopeConfig::new(node, Some(60_000_000)));
+        for (t, f) in reader.drain(usize::MAX) {
+            scope.feed(t, &f);
+        }
+        scope.note_dropped(reader.take_dropped());
+        assert!(reader.failure().is_none());
+        drop(reader);
+        // Every sensor frame of the run seen once, nothing dropped or skipped.
+        let sum = scope.summary();
+        assert_eq!(sum.samples, steps as usize);
+        assert_eq!(scope.tally().dropped, 0);
+        assert_eq!(scope.tally().seq_skipped, 0);
+        // Every answer the plant took in its period, the scope saw, with the same torque.
+        let fresh: Vec<usize> = (0..steps as usize)
+            .filter(|&k| run.commands[k].seq == k as u8 && k >= run.lost as usize)
+            .collect();
+        assert!(sum.answered >= run.latencies.len(), "{sum:?}");
+        for &k in &fresh {
+            if let Some(a) = scope.samples()[k].answer {
+                assert_eq!(a.torque, run.commands[k].torque, "step {k}");
+            }
+        }
+        let lat = sum.latency.unwrap();
+        let mut plant_side: Vec<u64> = run.latencies.iter().map(|d| d.as_micros() as u64).collect();
+        let plant_side = crate::scope::model::Latency::of(&mut plant_side);
+        eprintln!(
+            "scope latency {lat:?}; plant-side {plant_side:?}; lost {}",
+            run.lost
+        );
+        // The scope's frames as a candump log, plotted: the same figures.
+        let dir = std::env::temp_dir().join(format!("neurocan-live-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let log = dir.join("live.log");
+        figures::write_log(&log, scope.frames(), "vcan0").unwrap();
+        let replayed = figures::plot_log(&log, &dir.join("live.png"), scope.config()).unwrap();
+        assert_eq!(replayed.summary(), sum);
+        // (Compared as text: the reference is NaN, no reference was sent, and NaN ≠ NaN.)
+        assert_eq!(
+            format!("{:?}", Traces::of(&replayed, None)),
+            format!("{:?}", Traces::of(&scope, None))
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
