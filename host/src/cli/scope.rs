@@ -297,6 +297,39 @@ mod tests {
     use clap::Parser;
 
     use crate::cli::Cli;
+    use neurocan_shared::control::LawConfig;
+    use neurocan_shared::model::controller::{encode_controller, ControllerHeader, NetCrcs};
+    use neurocan_shared::model::NetworkKind;
+
+    #[test]
+    fn the_limit_comes_from_the_controller_file_or_the_error_names_it() {
+        let pd = neurocan_firmware::twin::PD;
+        let header = ControllerHeader {
+            kind: NetworkKind::Controller,
+            name: "pd",
+            provenance: "test",
+            law: LawConfig::Pd(pd),
+            nets: NetCrcs::default(),
+            predictor: None,
+        };
+        let mut bytes = vec![0u8; neurocan_shared::model::MAX_FILE_LEN];
+        let len = encode_controller(&header, &mut bytes).unwrap();
+        let dir = std::env::temp_dir().join(format!("neurocan-limit-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("pd.ncan");
+        std::fs::write(&path, &bytes[..len]).unwrap();
+        assert_eq!(
+            super::controller_limit(&path).unwrap(),
+            f64::from(pd.torque_limit)
+        );
+        std::fs::write(&path, b"not a model file").unwrap();
+        let e = super::controller_limit(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("pd.ncan") && e.contains("not a controller file"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     fn parses(args: &[&str]) -> Result<(), String> {
         Cli::try_parse_from(args)

@@ -14,6 +14,20 @@
 //!
 //! Time stamps are the kernel's, the same clock `candump -L` writes, so a `candump -L`
 //! capture taken beside the scope replays to the same latencies.
+//!
+//! # What is tested where
+//!
+//! The build machine's kernel has no CAN, so `cargo test` runs the reader thread on the
+//! in-process bus ([`Reader::spawn`] with an endpoint) and everything after it (scope, keys,
+//! view, snapshot, replay) sans-IO. Not run yet, and what a test in the vcan guest of
+//! `cargo xtask hil` would add: [`Reader::open`] itself (the socket options, kernel
+//! `SO_TIMESTAMPNS` stamps, a read timeout that lets the thread stop); `neurocan scope -i
+//! vcan0` under `tmux` against `fw-sim` and a lockstep and a 100 Hz real-time `neurocan
+//! plant`, the captured pane checked for the law, non-zero traces and the counters; the `s`
+//! key's PNG decoding; a `neurocan record` capture taken beside it replayed
+//! (`neurocan scope --log … --headless`) to the same `SCOPE` line as the live run's
+//! (`--headless --duration`); and the reader-queue drops at 100 Hz and with `cangen` at
+//! 80 % bus load.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
