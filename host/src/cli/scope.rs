@@ -121,8 +121,18 @@ pub fn scope_line(scope: &Scope) -> String {
     )
 }
 
+/// Refuse a figure name the plotting cannot write: the bitmap backend picks the image format
+/// by the name's extension (and fails late on any other), so only `.png` and `.svg` go.
+fn figure_name(out: &Path) -> Result<()> {
+    match out.extension().and_then(|e| e.to_str()) {
+        Some(e) if e.eq_ignore_ascii_case("png") || e.eq_ignore_ascii_case("svg") => Ok(()),
+        _ => anyhow::bail!("{}: a figure's name ends in .png or .svg", out.display()),
+    }
+}
+
 /// Run `neurocan plot`.
 pub fn plot(args: PlotArgs) -> Result<()> {
+    figure_name(&args.out)?;
     let config = args.loop_args.config(None)?;
     let scope = figures::plot_log(&args.log, &args.out, &config)?;
     println!("{}", scope_line(&scope));
@@ -335,6 +345,19 @@ mod tests {
         Cli::try_parse_from(args)
             .map(|_| ())
             .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn a_figure_name_must_end_in_png_or_svg() {
+        for ok in ["run.png", "a/b.SVG", "x.Png"] {
+            super::figure_name(std::path::Path::new(ok)).unwrap();
+        }
+        for bad in ["run", "run.ncan", "run.png.txt"] {
+            let e = super::figure_name(std::path::Path::new(bad))
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with(bad) && e.contains(".png or .svg"), "{e}");
+        }
     }
 
     #[test]
