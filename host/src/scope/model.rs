@@ -184,6 +184,8 @@ pub struct NodeState {
     pub transfer: Option<(u64, TransferStatus)>,
     /// The last mode command a host sent the node.
     pub command: Option<(u64, ModeCommand)>,
+    /// The last excitation status the node reported (`neurocan excite`).
+    pub excitation: Option<(u64, neurocan_shared::can::ExcitationStatus)>,
 }
 
 impl NodeState {
@@ -461,6 +463,9 @@ impl Scope {
                 }
             }
             Message::TransferStatus(t) => node.transfer = Some((time_us, t)),
+            Message::ExcitationStatus(e) => node.excitation = Some((time_us, e)),
+            // The command itself: the node's status answer says what it did.
+            Message::Excitation(_) => {}
             Message::TransferControl(_) | Message::IsoTpData(_) | Message::IsoTpFlow(_) => {}
         }
     }
