@@ -440,9 +440,9 @@ impl ExperimentConfig {
         match toml::to_string(self) {
             Ok(text) => {
                 s.paragraph(format!(
-                    "From {}, with every default filled in (relative paths are relative to `{}`):",
-                    self.origin,
-                    self.base_dir.display()
+                    "From `{}`, with every default filled in (relative paths are relative to \
+                     that file's folder):",
+                    plant::artefact_name(Path::new(&self.origin)),
                 ));
                 s.paragraph(format!("```toml\n{}```", text));
             }
@@ -794,7 +794,7 @@ impl Context {
             "Produced by `neurocan train` ({} v{}) from {}, seed {}.",
             env!("CARGO_PKG_NAME"),
             env!("CARGO_PKG_VERSION"),
-            config.origin,
+            plant::artefact_name(Path::new(&config.origin)),
             config.seed
         );
         Ok(Self {

@@ -61,6 +61,15 @@ fn one_design_made_in_two_folders_has_the_same_bytes_and_no_paths() {
     let root = scratch(SUITE, "two-folders");
     let a = train_in(&root.join("first"));
     let b = train_in(&root.join("second/deeper/folder"));
+    for out in [&a, &b] {
+        // The report holds timings, so it is not byte-identical; but no path either.
+        let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+        let root_text = root.display().to_string();
+        assert!(
+            !report.contains(&root_text) && !report.contains(env!("CARGO_MANIFEST_DIR")),
+            "report.md holds a machine path"
+        );
+    }
     let (a, b) = (artefacts(&a), artefacts(&b));
     let names: Vec<_> = a.iter().map(|(n, _)| n.as_str()).collect();
     for expected in [

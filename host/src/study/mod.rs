@@ -478,7 +478,8 @@ pub fn run(
          stage of `neurocan train` on the default plant and are evaluated like it: through the \
          firmware's f32 net, one-step on each cycle's test block, and as a simulation model on the \
          held-out input. Fit is 100·(1 − ‖y − ŷ‖/‖y − ȳ‖) in %. Each variant's files are under `study/`.",
-        base.origin, base.seed
+        crate::plant::artefact_name(Path::new(&base.origin)),
+        base.seed
     );
     report.push(optimisers(out, options)?);
 
