@@ -26,6 +26,7 @@
 pub mod can;
 pub mod cli;
 pub mod control;
+pub mod cycle;
 pub mod data;
 pub mod demo;
 pub mod family;

@@ -32,7 +32,7 @@ use crate::can::sim::{
 use crate::can::tools::{self, PlantOptions, PlantRun};
 use crate::can::{log, nets, CanLink, SocketLink};
 use crate::control::deploy::{DeployedController, Deployment};
-use crate::control::experiment::{Experiment, Plant};
+use crate::control::experiment::{Experiment, ExperimentSettings, Plant};
 use crate::control::metrics::{metrics, Metrics};
 
 /// Interface and node, common to every CAN tool.
@@ -57,7 +57,7 @@ impl Target {
     }
 }
 
-fn law_parser() -> impl TypedValueParser<Value = ControllerId> {
+pub(crate) fn law_parser() -> impl TypedValueParser<Value = ControllerId> {
     PossibleValuesParser::new(ControllerId::ALL.map(ControllerId::name))
         .map(|name| ControllerId::from_name(&name).unwrap_or_default())
 }
@@ -107,6 +107,41 @@ pub struct PlantArgs {
     /// before (default: the experiment's).
     #[arg(long)]
     delay: Option<u8>,
+    /// With --dir or --config: run this plant parameter file (a rig the design never saw,
+    /// e.g. `tests/rigs/qube-heavy.toml`) instead of the folder's or config's plant, with
+    /// the same integrator and experiment; its input must be the same (torque or voltage).
+    #[arg(long, value_name = "RIG.toml")]
+    params: Option<PathBuf>,
+    /// With --dir or --config: the initial pendulum angle (deg) instead of `[control]
+    /// start_deg`.
+    #[arg(long)]
+    start_deg: Option<f64>,
+}
+
+/// The plant of `rig` (a parameter file) in place of `plant`, whose controllers were
+/// designed for `plant`'s input (`what` names where they come from).
+fn rig_pendulum(rig: &Path, plant: &FurutaPendulum, what: &Path) -> Result<FurutaPendulum> {
+    let (pendulum, description) = crate::plant::furuta(None, Some(rig))?;
+    if pendulum.actuation() != plant.actuation() {
+        bail!(
+            "{}: the rig takes a {} input but the controllers of {} command a {}",
+            rig.display(),
+            pendulum.actuation().unit(),
+            what.display(),
+            plant.actuation().unit()
+        );
+    }
+    println!("RIG {description}");
+    Ok(pendulum)
+}
+
+/// `--start-deg`: the initial pendulum angle of an experiment.
+fn set_start_deg(settings: &mut ExperimentSettings, start: f64) -> Result<()> {
+    if !(start.is_finite() && start > 0.0 && start < 80.0) {
+        bail!("--start-deg {start} must be above 0 and below 80");
+    }
+    settings.start_deg = start;
+    Ok(())
 }
 
 /// The identification excitation's settings (see `neurocan_shared::excitation`).
@@ -129,7 +164,7 @@ pub struct ExciteArgs {
     periods: u16,
 }
 
-const EXCITATION_KINDS: [&str; 3] = ["prbs", "aprbs", "multisine"];
+pub(crate) const EXCITATION_KINDS: [&str; 3] = ["prbs", "aprbs", "multisine"];
 
 /// `LOW` or `LOW-HIGH`, each 1..=255.
 fn parse_band(text: &str) -> Result<(u8, u8)> {
@@ -148,7 +183,7 @@ fn parse_band(text: &str) -> Result<(u8, u8)> {
 }
 
 /// The spec of `kind` with `args`; every error names the option that is wrong.
-fn excitation_spec(kind: &str, args: &ExciteArgs) -> Result<ExcitationSpec> {
+pub(crate) fn excitation_spec(kind: &str, args: &ExciteArgs) -> Result<ExcitationSpec> {
     let kind = ExcitationKind::from_name(kind).with_context(|| {
         format!(
             "excitation {kind:?}: expected one of {}",
@@ -206,12 +241,16 @@ impl PlantArgs {
     fn setup(&self) -> Result<PlantSetup> {
         let (plant, scenario) = match (&self.dir, &self.config) {
             (Some(dir), _) => {
-                let d = Deployment::load(dir)?;
+                let mut d = Deployment::load(dir)?;
                 let experiment = self.experiment.context("--dir needs --experiment")?;
-                (
-                    d.plant().map_err(anyhow::Error::msg)?,
-                    Some(d.scenario(experiment)),
-                )
+                if let Some(start) = self.start_deg {
+                    set_start_deg(&mut d.settings, start)?;
+                }
+                let mut plant = d.plant().map_err(anyhow::Error::msg)?;
+                if let Some(rig) = &self.params {
+                    plant.pendulum = rig_pendulum(rig, &plant.pendulum, dir)?;
+                }
+                (plant, Some(d.scenario(experiment)))
             }
             (None, Some(path)) => {
                 let config = crate::pipeline::ExperimentConfig::from_file(path)?;
@@ -224,19 +263,28 @@ impl PlantArgs {
                     crate::plant::furuta(Some(&config.plant.name), params.as_deref())?;
                 let pendulum = FurutaPendulum::new(*pendulum.params())
                     .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-                let settings =
+                let mut settings =
                     crate::control::pipeline_stage::experiment_settings(&config, &pendulum)?;
+                if let Some(start) = self.start_deg {
+                    set_start_deg(&mut settings, start)?;
+                }
                 let experiment = self.experiment.context("--config needs --experiment")?;
                 let case = crate::control::experiment::Case::nominal();
-                let plant = Plant::new(
+                let mut plant = Plant::new(
                     *pendulum.params(),
                     settings.period,
                     settings.substeps,
                     "nominal",
                 )?;
+                if let Some(rig) = &self.params {
+                    plant.pendulum = rig_pendulum(rig, &plant.pendulum, path)?;
+                }
                 (plant, Some(experiment.scenario(&settings, &case)))
             }
             (None, None) => {
+                if self.params.is_some() || self.start_deg.is_some() {
+                    bail!("--params and --start-deg need --dir or --config");
+                }
                 let params = furuta_set(&self.plant)
                     .with_context(|| {
                         format!("--plant {}: not a built-in parameter set", self.plant)
@@ -497,7 +545,7 @@ fn mode_parser() -> impl TypedValueParser<Value = ModeCommand> {
 }
 
 /// A duration in seconds: positive and finite.
-fn seconds_parser(text: &str) -> std::result::Result<f64, String> {
+pub(crate) fn seconds_parser(text: &str) -> std::result::Result<f64, String> {
     match text.parse::<f64>() {
         Ok(s) if s.is_finite() && s > 0.0 => Ok(s),
         Ok(s) => Err(format!("{s}: a duration must be positive and finite (s)")),
@@ -1030,24 +1078,10 @@ fn scenario(
     let controller = deployment.controller(dir, law)?;
     let mut plant = deployment.plant().map_err(anyhow::Error::msg)?;
     if let Some(rig) = &overrides.rig {
-        let (pendulum, description) = crate::plant::furuta(None, Some(rig))?;
-        if pendulum.actuation() != plant.pendulum.actuation() {
-            bail!(
-                "{}: the rig takes a {} input but the controllers of {} command a {}",
-                rig.display(),
-                pendulum.actuation().unit(),
-                dir.display(),
-                plant.pendulum.actuation().unit()
-            );
-        }
-        println!("RIG {description}");
-        plant.pendulum = pendulum;
+        plant.pendulum = rig_pendulum(rig, &plant.pendulum, dir)?;
     }
     if let Some(start) = overrides.start_deg {
-        if !(start.is_finite() && start > 0.0 && start < 80.0) {
-            bail!("--start-deg {start} must be above 0 and below 80");
-        }
-        deployment.settings.start_deg = start;
+        set_start_deg(&mut deployment.settings, start)?;
     }
     let mut scenario = deployment.scenario(experiment);
     if let Some(delay) = overrides.delay {

@@ -2,6 +2,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod can;
+pub mod cycle;
 pub mod demo;
 pub mod model;
 pub mod scope;
@@ -44,6 +45,12 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Run the experiment pipeline (identification, …) from a TOML config.
     Train(train::TrainArgs),
+    /// Identify and design a rig in closed loop over CAN: from the rig's logs, deploy, balance
+    /// it under a known excitation and record, identify from those records, redesign,
+    /// redeploy; printing each design's CRCs.
+    ///
+    /// Example: `neurocan cycle --config rig.toml --out rig-cycle -i can0 --cycles 2`.
+    Cycle(cycle::CycleArgs),
     /// Reproduce the thesis' Appendix E comparisons as Markdown tables.
     Study(study::StudyArgs),
     /// Soak the firmware node: millions of control steps with faults, uploads and watchdog
@@ -73,6 +80,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Can(cmd) => can::run(cmd),
         Command::Simulate(args) => simulate::run(args),
         Command::Train(args) => train::run(args),
+        Command::Cycle(args) => cycle::run(args),
         Command::Study(args) => study::run(args),
         Command::Demo(args) => demo::run(args),
         Command::Soak(args) => soak::run(args),

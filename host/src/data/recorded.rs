@@ -5,6 +5,7 @@
 //! format = "csv"                       # or "candump"
 //! files = ["run1.csv", "run2.csv"]     # one training cycle per file, in order (relative to the config)
 //! upright = ["drop1.csv", "drop2.csv"] # near-upright drop records for the controller design (optional)
+//! upright_format = "candump"           # the upright records' format when it is not `format` (optional)
 //! test = "held-out.csv"                # the rig's own held-out log for the simulation test (optional)
 //! filter = { kind = "savitzky-golay", half_window = 15, order = 4 }   # the default; or { kind = "central-difference" }
 //! derive = "missing"                   # csv: derive rates only where a column is missing, or "always"
@@ -64,6 +65,10 @@ pub struct RecordedConfig {
     /// not reach upright.
     #[serde(default)]
     pub upright: Vec<PathBuf>,
+    /// The format of the `upright` records when it differs from `format` (a rig cycle's
+    /// closed-loop candump logs beside open-loop CSV logs).
+    #[serde(default)]
+    pub upright_format: Option<RecordedFormat>,
     /// A held-out log of the rig (never trained on): the identifier's simulation test runs
     /// on it, from its first state under its own input. Without it the test runs on the
     /// configured plant's response to `[test] signal`, which is not the rig.
@@ -159,7 +164,7 @@ impl RecordedConfig {
         base_dir: &Path,
         unit: InputUnit,
     ) -> Result<Vec<(PathBuf, Trajectory)>, RecordedError> {
-        self.load_files(&self.files, base_dir, unit)
+        self.load_files(&self.files, self.format, base_dir, unit)
     }
 
     /// Read the near-upright drop records (`upright`; empty when there are none).
@@ -168,7 +173,8 @@ impl RecordedConfig {
         base_dir: &Path,
         unit: InputUnit,
     ) -> Result<Vec<(PathBuf, Trajectory)>, RecordedError> {
-        self.load_files(&self.upright, base_dir, unit)
+        let format = self.upright_format.unwrap_or(self.format);
+        self.load_files(&self.upright, format, base_dir, unit)
     }
 
     /// Read the held-out test log (`test`), if one is named.
@@ -181,27 +187,28 @@ impl RecordedConfig {
             return Ok(None);
         };
         Ok(self
-            .load_files(std::slice::from_ref(file), base_dir, unit)?
+            .load_files(std::slice::from_ref(file), self.format, base_dir, unit)?
             .pop())
     }
 
     fn load_files(
         &self,
         files: &[PathBuf],
+        format: RecordedFormat,
         base_dir: &Path,
         unit: InputUnit,
     ) -> Result<Vec<(PathBuf, Trajectory)>, RecordedError> {
         self.validate()?;
-        let db = match self.format {
+        let db = match format {
             RecordedFormat::Candump => Some(crate::can::dbc::embedded()?),
             RecordedFormat::Csv => None,
         };
         let mut out = Vec::with_capacity(files.len());
         for file in files {
             let path = base_dir.join(file);
-            let t = match (&db, self.format) {
-                (Some(db), _) => read_log(&path, db, self.node, unit, self.filter, self.period)?,
-                (None, _) => {
+            let t = match &db {
+                Some(db) => read_log(&path, db, self.node, unit, self.filter, self.period)?,
+                None => {
                     let f = std::fs::File::open(&path).map_err(|source| RecordedError::Io {
                         path: path.clone(),
                         source,

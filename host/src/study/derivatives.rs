@@ -207,6 +207,7 @@ pub fn section(
             format: RecordedFormat::Csv,
             files: vec![file.into()],
             upright: Vec::new(),
+            upright_format: None,
             test: None,
             filter,
             derive: DeriveConfig::Missing,
