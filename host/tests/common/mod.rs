@@ -21,3 +21,4 @@ pub fn neurocan(args: &[&str]) -> Output {
         .output()
         .expect("neurocan runs")
 }
+pub mod rig;
