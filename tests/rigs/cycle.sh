@@ -19,41 +19,14 @@ work="${2:-$root/target/rig-cycle}"
 seed0="${SEED:-0}"
 N="$(realpath "${NEUROCAN:-$root/target/release/neurocan}")"
 [ -x "$N" ] || { echo "cycle.sh: no neurocan at $N (cargo build --release -p neurocan-host, or set NEUROCAN)" >&2; exit 2; }
-mkdir -p "$work" && cd "$work"
-rm -rf run-* ./*.csv c1 c2
-cp "$root/host/configs/qube-servo-2-voltage.toml" .
-cp "$rig" rig-truth.toml
-log() { "$N" simulate --params "$rig" --encoder-counts 2048 --angle-noise 0.0005 --angles-only "$@" 2>/dev/null; }
-# a. Open-loop logs (thesis signal, 1-5 V), a held-out log, 40 drop records.
-for a in 1 2 3 4 5; do
-  log --input "thesis:amplitude=$a,f_start=0.3,f_end=2.0,wobble=0.3,seed=$a" --duration 8.1 --seed $((a + 1000 * seed0)) -o "log$a.csv"
-done
-log --input "thesis:amplitude=3,f_start=0.3,f_end=2.0,wobble=0.3,seed=99" --duration 5.01 --seed 77 -o heldout.csv
-drops=()
-for k in $(seq 0 39); do
-  beta=$(awk -v k="$k" -v s="$seed0" 'BEGIN { printf "%.4f", 0.45 * sin(1.7 * k + 0.3 + s) }')
-  rate=$(awk -v k="$k" -v s="$seed0" 'BEGIN { printf "%.4f", 3 * cos(2.3 * k + s) }')
-  log "--x0=0,$beta,0,$rate" --input "aprbs:amplitude=10,min_hold=2,max_hold=6,seed=$((k + 100 * seed0))" --duration 0.6 --seed $((100 + k + 1000 * seed0)) -o "drop$k.csv"
-  drops+=("\"drop$k.csv\"")
-done
-config() { # NAME PARAMS UPRIGHT-LIST (empty: simulated drop records from PARAMS)
-  {
-    echo 'failures_expected = true'
-    echo '[plant]'; echo 'name = "qube-servo-2"'; echo "params = \"$2\""
-    echo '[excitation]'; echo 'amplitudes = [1.0, 2.0, 3.0, 4.0, 5.0]'
-    echo 'signal = { kind = "thesis", amplitude = 1.0, f_start = 0.3, f_end = 2.0, wobble = 0.3, seed = 0 }'
-    echo '[demos]'; echo 'enabled = false'
-    echo '[control]'; echo 'start_deg = 15.0'
-    if [ -n "$3" ]; then
-      echo '[data.recorded]'; echo 'format = "csv"'
-      echo 'files = ["log1.csv", "log2.csv", "log3.csv", "log4.csv", "log5.csv"]'
-      echo 'test = "heldout.csv"'; echo "upright = [$3]"
-    fi
-  } > "$1.toml"
-}
+mkdir -p "$work"
+NEUROCAN="$N" SEED="$seed0" "$root/tests/rigs/bootstrap.sh" "$rig" "$work"
+cd "$work"
+rm -rf run-* c1 c2
 join() { local IFS=,; echo "$*"; }
-config bootstrap qube-servo-2-voltage.toml "$(join "${drops[@]}")"
-config oracle rig-truth.toml ""
+config() { # NAME UPRIGHT-LIST: the bootstrap config with other near-upright records
+  sed "s|^upright = .*|upright = [$2]|" bootstrap.toml > "$1.toml"
+}
 for c in bootstrap oracle; do "$N" train --quiet --config "$c.toml" --out "run-$c" >/dev/null; done
 # b, c. Closed-loop logs under excitation, redesign; twice.
 previous=run-bootstrap
@@ -66,7 +39,7 @@ for cycle in 1 2; do
       --angle-noise 0.0005 --noise-seed "$seed" | grep -E "^EXCITATION" | sed "s/^/cycle $cycle: /"
     records+=("\"c$cycle/cl$s.csv\"")
   done
-  config "cycle$cycle" qube-servo-2-voltage.toml "$(join "${records[@]}")"
+  config "cycle$cycle" "$(join "${records[@]}")"
   "$N" train --quiet --config "cycle$cycle.toml" --out "run-cycle$cycle" >/dev/null
   previous="run-cycle$cycle"
 done
