@@ -13,7 +13,10 @@
 //! from design-0 in every deployed net, its config names the closed-loop logs and nothing of
 //! the rig; on the rig its LQR stays up in the servo run with an RMS error within 10 % of the
 //! oracle design's (made from the rig's true equations). The settling and arm-drift goals are
-//! not met yet (see issue 22's note) and are printed, not asserted.
+//! not met yet (see issue 22's note) and are printed, not asserted; nor is the second
+//! cycle, whose design falls. The servo result holds on this bootstrap set (20 drop
+//! records); on the 40 of `tests/rigs/bootstrap.sh` (the rig boot of `cargo xtask hil`)
+//! design-1 falls: the cycle's outcome still depends on its bootstrap data.
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -44,13 +44,17 @@
 //! same trained controllers run on it, and their torques must be fw-sim's (this boot's) and
 //! the in-process run's, bit for bit; see [`m4`] for its checks and figures.
 //!
+//! A third boot ([`rig`]) runs issue 22's acceptance cycle on vcan0: `neurocan cycle` with
+//! fw-sim against a rig plant (`neurocan plant --params tests/rigs/qube-heavy.toml`) whose
+//! parameters no design step reads, then the before/after table against an oracle design.
+//!
 //! The tier fails if a guest does not boot, does not finish within the timeout, or any
 //! check fails. It prints the figures: upload frames and bus time at 500 kbit/s against the
 //! ISO-TP lower bound, lockstep steps per second in the guest, latency, frames lost, the
 //! bus loads achieved with their latency and deadline misses, the ISO-TP interop result, and
 //! for the Cortex-M4 the serial link's frames per second, its lockstep rate, its
-//! instructions per poll and its clock's drift. `--boot vcan` or `--boot m4` runs one boot
-//! (with `m4` alone, the comparison with fw-sim is reported as skipped).
+//! instructions per poll and its clock's drift. `--boot vcan`, `--boot m4` or `--boot rig`
+//! runs one boot (with `m4` alone, the comparison with fw-sim is reported as skipped).
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -65,6 +69,7 @@ use crate::util::{display, exec, root};
 
 mod link;
 mod m4;
+mod rig;
 mod stack;
 
 /// How late after its bound the watchdog frame may come: fw-sim polls every 1 ms, but the
@@ -87,6 +92,8 @@ pub enum Boot {
     Vcan,
     /// The Cortex-M4 node image on slcan0.
     M4,
+    /// Issue 22's rig cycle on vcan0 (`hil/rig.rs`).
+    Rig,
 }
 
 #[derive(Debug, Args)]
@@ -94,7 +101,8 @@ pub struct HilArgs {
     /// Seconds before a guest is killed.
     #[arg(long, default_value_t = 300)]
     timeout: u64,
-    /// Run only these boots (default: both, vcan first).
+    /// Run only these boots (default: all three, vcan first; the rig boot gets at least
+    /// 1500 s: it trains in the guest).
     #[arg(long, value_enum, value_delimiter = ',')]
     boot: Vec<Boot>,
 }
@@ -208,6 +216,25 @@ struct Trained {
     model: Option<String>,
 }
 
+/// Copy the folder `from` (recursively) to `to` in `stage`.
+fn copy_tree(stage: &Path, from: &Path, to: &str) -> Result<()> {
+    for entry in std::fs::read_dir(from).with_context(|| format!("{}", from.display()))? {
+        let path = entry?.path();
+        let name = format!(
+            "{to}/{}",
+            path.file_name()
+                .context("a file without a name")?
+                .to_string_lossy()
+        );
+        if path.is_dir() {
+            copy_tree(stage, &path, &name)?;
+        } else {
+            copy_into(stage, &path, &name)?;
+        }
+    }
+    Ok(())
+}
+
 fn read_trained(dir: &Path) -> Result<Trained> {
     let path = dir.join("deployment.json");
     let text = std::fs::read_to_string(&path)
@@ -258,6 +285,7 @@ fn initramfs(
     modules: &Path,
     binaries: &[PathBuf],
     trained: &Trained,
+    rig: Option<&Path>,
 ) -> Result<PathBuf> {
     let stage = hil.join("initramfs");
     let _ = std::fs::remove_dir_all(&stage);
@@ -266,6 +294,18 @@ fn initramfs(
         .context("busybox-static is needed (`cargo xtask setup`)")?;
     copy_into(&stage, &root().join("xtask/guest/init"), "/init")?;
     copy_into(&stage, &root().join("xtask/guest/m4"), "/m4")?;
+    copy_into(&stage, &root().join("xtask/guest/rig"), "/rig-cycle")?;
+    if let Some(dir) = rig {
+        copy_tree(&stage, dir, "/rig")?;
+        // The rig boot trains in the guest, and the report's plots need a font.
+        copy_tree(&stage, Path::new("/etc/fonts"), "/etc/fonts")?;
+        copy_tree(
+            &stage,
+            Path::new("/usr/share/fonts/truetype/dejavu"),
+            "/usr/share/fonts/truetype/dejavu",
+        )
+        .context("the DejaVu fonts are needed (`cargo xtask setup`)")?;
+    }
     for (name, path) in [
         ("can", "kernel/net/can/can.ko"),
         ("can-dev", "kernel/drivers/net/can/dev/can-dev.ko"),
@@ -1102,7 +1142,7 @@ pub fn run(args: HilArgs) -> Result<()> {
     let hil = root.join("target/hil");
     std::fs::create_dir_all(&hil)?;
     let boots = if args.boot.is_empty() {
-        vec![Boot::Vcan, Boot::M4]
+        vec![Boot::Vcan, Boot::M4, Boot::Rig]
     } else {
         args.boot.clone()
     };
@@ -1130,7 +1170,18 @@ pub fn run(args: HilArgs) -> Result<()> {
         );
     }
     let (vmlinuz, modules) = kernel(&hil)?;
-    let initrd = initramfs(&hil, &modules, &binaries, &trained)?;
+    let prepared = if boots.contains(&Boot::Rig) {
+        Some(rig::prepare(&hil, &host.neurocan)?)
+    } else {
+        None
+    };
+    let initrd = initramfs(
+        &hil,
+        &modules,
+        &binaries,
+        &trained,
+        prepared.as_ref().map(|p| p.guest_dir.as_path()),
+    )?;
     let mut failures = Vec::new();
     let mut warnings: Vec<String> = Vec::new();
     let mut times = Vec::new();
@@ -1170,6 +1221,20 @@ pub fn run(args: HilArgs) -> Result<()> {
         failures.extend(report.failures);
         warnings.extend(report.warnings);
         figure_lines.extend(report.lines);
+    }
+    if let Some(prepared) = &prepared {
+        let (console, secs) = rig::boot(&vmlinuz, &initrd, args.timeout.max(1500))?;
+        times.push(format!("rig guest {secs:.1} s"));
+        let console_path = hil.join("console-rig.log");
+        std::fs::write(&console_path, &console)?;
+        let report = rig::judge(&console, &host.neurocan, prepared)
+            .with_context(|| format!("console saved in {}", console_path.display()))?;
+        println!("rig boot (issue 22's cycle on vcan0 against tests/rigs/qube-heavy.toml):");
+        for line in &report.lines {
+            println!("{line}");
+        }
+        failures.extend(report.failures);
+        warnings.extend(report.warnings);
     }
     // `cargo xtask bench --vcan` reads the figures from here.
     std::fs::write(hil.join("figures.txt"), figure_lines.join("\n"))?;
