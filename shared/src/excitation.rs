@@ -227,24 +227,6 @@ impl ExcitationSpec {
         Ok(())
     }
 
-    /// The spec as a node receives it from the command frame: the amplitude rounded to a
-    /// multiple of [`AMPLITUDE_STEP`] by the frame's own encoder and decoder, everything else
-    /// unchanged. The host regenerates a node's samples from this, never from the spec it
-    /// typed, so both sides start from the same bits.
-    pub fn as_sent(&self) -> Result<Self, ExcitationError> {
-        use crate::can::{ExcitationCommand, Message, NodeId, RawFrame};
-        self.validate()?;
-        let message = Message::Excitation(ExcitationCommand::Start(*self));
-        let sent = NodeId::new(0)
-            .and_then(|node| message.encode::<RawFrame>(node).ok())
-            .and_then(|frame| Message::decode_frame(&frame).ok());
-        match sent {
-            Some((_, Message::Excitation(ExcitationCommand::Start(spec)))) => Ok(spec),
-            // validate() passed, so the frame encodes and decodes (tested below).
-            _ => Err(ExcitationError::Amplitude),
-        }
-    }
-
     /// The harmonics a multisine sums, lowest first (empty for the other kinds): `lowest`,
     /// `lowest + s`, … up to `highest`, with the step `s = ⌈(highest − lowest + 1) /
     /// MAX_SINES⌉`, so at most [`MAX_SINES`] of them.

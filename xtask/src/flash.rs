@@ -18,7 +18,7 @@ use std::process::Command;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 
-use crate::qemu::{build_image, image_size, ImageSize};
+use crate::image::{build_image, image_size, ImageSize};
 use crate::util::{display, exec, root};
 
 /// The chip as probe-rs names it.

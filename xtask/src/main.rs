@@ -17,6 +17,7 @@ mod bench;
 mod flash;
 mod fuzz;
 mod hil;
+mod image;
 mod qemu;
 mod setup;
 mod test;

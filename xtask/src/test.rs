@@ -15,10 +15,9 @@ use std::time::Instant;
 use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
 
+use crate::image::THUMB_TARGET;
 use crate::util::{cargo, exec, free_disk_bytes, gib, root, CrossToolchain};
 
-/// The Cortex-M target the no_std crates must build for.
-pub const THUMB_TARGET: &str = "thumbv7em-none-eabihf";
 /// Disk a whole `cargo xtask test` from a clean `target/` needs, with margin (measured: about
 /// the figure in the README under `target/` and `fuzz/target/` with `CARGO_INCREMENTAL=0`, as
 /// `.ci/run` sets).

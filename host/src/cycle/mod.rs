@@ -127,7 +127,7 @@ pub fn run_on(options: &CycleOptions, bus: &impl Bus) -> Result<()> {
     result.map_err(|e| {
         anyhow::anyhow!(
             "{}",
-            crate::cli::error_line(&e).replace(&staged, &out.display().to_string())
+            format!("{e:#}").replace(&staged, &out.display().to_string())
         )
     })?;
     println!("CYCLE-DONE out={}", out.display());

@@ -255,6 +255,27 @@ impl core::error::Error for DecodeError {}
 pub use crate::control::ControllerId;
 pub use crate::excitation::{ExcitationKind, ExcitationSignal, ExcitationSpec, ExcitationState};
 
+/// The frame's view of an excitation (kept here, with the codec it runs, so the excitation
+/// module needs nothing of the CAN layer).
+impl ExcitationSpec {
+    /// The spec as a node receives it from the command frame: the amplitude rounded to a
+    /// multiple of [`crate::excitation::AMPLITUDE_STEP`] by the frame's own encoder and decoder, everything else
+    /// unchanged. The host regenerates a node's samples from this, never from the spec it
+    /// typed, so both sides start from the same bits.
+    pub fn as_sent(&self) -> Result<Self, crate::excitation::ExcitationError> {
+        self.validate()?;
+        let message = Message::Excitation(ExcitationCommand::Start(*self));
+        let sent = NodeId::new(0)
+            .and_then(|node| message.encode::<RawFrame>(node).ok())
+            .and_then(|frame| Message::decode_frame(&frame).ok());
+        match sent {
+            Some((_, Message::Excitation(ExcitationCommand::Start(spec)))) => Ok(spec),
+            // validate() passed, so the frame encodes and decodes (tested below).
+            _ => Err(crate::excitation::ExcitationError::Amplitude),
+        }
+    }
+}
+
 /// What a node is doing. The code is the wire value.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
 pub enum NodeMode {

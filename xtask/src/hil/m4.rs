@@ -685,5 +685,5 @@ pub fn judge(
 
 /// Where `cargo xtask hil` builds the node image.
 pub fn node_image() -> Result<PathBuf> {
-    crate::qemu::build_image(&crate::util::root().join("firmware/qemu"), "node", &[])
+    crate::image::build_image(&crate::util::root().join("firmware/qemu"), "node", &[])
 }
