@@ -5,7 +5,9 @@
 //!
 //! The derived config is the bootstrap config's own TOML with three changes, and nothing
 //! else: `[data.recorded] upright` names the cycle's candump logs (`upright_format =
-//! "candump"`, the logged `node`, and `period` when the logs are read by sample index), and
+//! "candump"`, the logged `node`, `upright_delay` = the bootstrap's `[control] delay` (the
+//! loop's sensor delay, so each logged state is paired with the input that moved it), and
+//! `period` when the logs are read by sample index), and
 //! every relative path the bootstrap names (`[plant] params`, `[data.recorded] files` and
 //! `test`) is rewritten relative to the folder the derived config is written to, so the file
 //! runs from there with `neurocan train --config` and holds no absolute path the bootstrap did
@@ -36,6 +38,11 @@ pub fn derive(
     time: LogTime,
 ) -> Result<Table> {
     let mut config = bootstrap.clone();
+    let delay = bootstrap
+        .get("control")
+        .and_then(|c| c.get("delay"))
+        .and_then(Value::as_integer)
+        .unwrap_or(0);
     let dir = std::fs::canonicalize(dir).with_context(|| format!("{}", dir.display()))?;
     let rebase = |value: &mut Value, key: &str| -> Result<()> {
         let Value::String(text) = value else {
@@ -81,6 +88,7 @@ pub fn derive(
         ),
     );
     recorded.insert("upright_format".into(), Value::String("candump".into()));
+    recorded.insert("upright_delay".into(), Value::Integer(delay));
     recorded.insert("node".into(), Value::Integer(i64::from(node)));
     match time {
         LogTime::Sequence(period) => {

@@ -117,6 +117,19 @@ impl Trajectory {
         [self.q[k][0], self.q[k][1], self.qd[k][0], self.qd[k][1]]
     }
 
+    /// The record of a loop with `d` samples of sensor delay, re-paired so that each state is
+    /// beside the input that moves it: sample `k` keeps its state and gets the input logged at
+    /// `k − d` (the first `d` samples, whose input is not in the log, are dropped).
+    pub fn delay_input(&self, d: usize) -> Trajectory {
+        if d == 0 {
+            return self.clone();
+        }
+        let n = self.len().saturating_sub(d);
+        let mut shifted = self.slice(d, n);
+        shifted.input = self.input[..n].to_vec();
+        shifted
+    }
+
     /// Samples `start..start + len` (clamped).
     pub fn slice(&self, start: usize, len: usize) -> Trajectory {
         let start = start.min(self.len());
@@ -348,6 +361,23 @@ impl Measurement {
 mod tests {
     use super::*;
     use neurocan_shared::plant::furuta::THESIS_LAB;
+
+    #[test]
+    fn a_delayed_loops_record_pairs_each_state_with_the_input_that_moved_it() {
+        // A plant with one sample of sensor delay: the logged state of sample k is x_{k-1},
+        // so the input that moves it to sample k + 1 is the one logged at k - 1.
+        let t = sample_trajectory();
+        let shifted = t.delay_input(1);
+        assert_eq!(shifted.len(), t.len() - 1);
+        assert_eq!(shifted.time[0], t.time[1]);
+        assert_eq!(shifted.q[0], t.q[1]);
+        assert_eq!(shifted.input[0], t.input[0]);
+        // Sample j of the result is the log's sample j + 1.
+        assert_eq!(shifted.q[10], t.q[11]);
+        assert_eq!(shifted.input[10], t.input[10]);
+        assert_eq!(t.delay_input(0), t);
+        assert!(t.slice(0, 1).delay_input(3).is_empty());
+    }
 
     fn sample_trajectory() -> Trajectory {
         let plant = FurutaPendulum::new(THESIS_LAB).unwrap();

@@ -6,6 +6,7 @@
 //! files = ["run1.csv", "run2.csv"]     # one training cycle per file, in order (relative to the config)
 //! upright = ["drop1.csv", "drop2.csv"] # near-upright drop records for the controller design (optional)
 //! upright_format = "candump"           # the upright records' format when it is not `format` (optional)
+//! upright_delay = 1                    # samples of sensor delay in the upright records' loop (default 0)
 //! test = "held-out.csv"                # the rig's own held-out log for the simulation test (optional)
 //! filter = { kind = "savitzky-golay", half_window = 15, order = 4 }   # the default; or { kind = "central-difference" }
 //! derive = "missing"                   # csv: derive rates only where a column is missing, or "always"
@@ -69,6 +70,12 @@ pub struct RecordedConfig {
     /// closed-loop candump logs beside open-loop CSV logs).
     #[serde(default)]
     pub upright_format: Option<RecordedFormat>,
+    /// Samples of sensor delay in the loop that logged the `upright` records: a logged state
+    /// is `d` samples old, so the input that moves it from sample `k` to `k + 1` is the one
+    /// logged at `k − d` ([`Trajectory::delay_input`]). A rig cycle sets it to the bootstrap
+    /// config's `[control] delay`.
+    #[serde(default)]
+    pub upright_delay: usize,
     /// A held-out log of the rig (never trained on): the identifier's simulation test runs
     /// on it, from its first state under its own input. Without it the test runs on the
     /// configured plant's response to `[test] signal`, which is not the rig.
@@ -174,7 +181,11 @@ impl RecordedConfig {
         unit: InputUnit,
     ) -> Result<Vec<(PathBuf, Trajectory)>, RecordedError> {
         let format = self.upright_format.unwrap_or(self.format);
-        self.load_files(&self.upright, format, base_dir, unit)
+        let records = self.load_files(&self.upright, format, base_dir, unit)?;
+        Ok(records
+            .into_iter()
+            .map(|(path, t)| (path, t.delay_input(self.upright_delay)))
+            .collect())
     }
 
     /// Read the held-out test log (`test`), if one is named.

@@ -208,6 +208,7 @@ pub fn section(
             files: vec![file.into()],
             upright: Vec::new(),
             upright_format: None,
+            upright_delay: 0,
             test: None,
             filter,
             derive: DeriveConfig::Missing,
