@@ -35,7 +35,7 @@ pub struct FlashArgs {
     /// Build and check the budget only; do not look for a probe.
     #[arg(long)]
     build_only: bool,
-    /// Probe to use when several are connected (`probe-rs list` shows VID:PID[:serial]).
+    /// Probe to use when several are connected (`probe-rs list` shows `VID:PID[:serial]`).
     #[arg(long)]
     probe: Option<String>,
 }

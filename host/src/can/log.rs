@@ -2,6 +2,7 @@
 //! the format `canplayer` and `cantools` read. Parsing names the line it refuses.
 
 use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use embedded_can::{Frame, Id};
@@ -30,6 +31,39 @@ pub struct LogError {
     pub reason: &'static str,
     /// The line.
     pub text: String,
+}
+
+/// Why a log file cannot be read: the error every reader of a log file returns first.
+#[derive(Debug, thiserror::Error)]
+pub enum LogFileError {
+    /// The file cannot be read.
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A line is not in the `candump -L` format.
+    #[error("{path}: {source}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// The line and what is wrong.
+        source: LogError,
+    },
+}
+
+/// Read and parse the log file at `path` ([`parse`]).
+pub fn read(path: &Path) -> Result<Vec<LogLine>, LogFileError> {
+    let text = std::fs::read_to_string(path).map_err(|source| LogFileError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    parse(&text).map_err(|source| LogFileError::Format {
+        path: path.to_owned(),
+        source,
+    })
 }
 
 /// Format one frame as a `candump -L` line (no newline).

@@ -41,22 +41,9 @@ use crate::can::log;
 /// Why a log cannot be read as a trajectory.
 #[derive(Debug, Error)]
 pub enum CandumpError {
-    /// The file cannot be read.
-    #[error("{path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        source: std::io::Error,
-    },
-    /// A line is not in the `candump -L` format.
-    #[error("{path}: {source}")]
-    Format {
-        /// The file.
-        path: PathBuf,
-        /// The line and what is wrong.
-        source: log::LogError,
-    },
+    /// The file cannot be read, or a line is not in the `candump -L` format.
+    #[error(transparent)]
+    File(#[from] log::LogFileError),
     /// The DBC lacks a message or signal the reader needs.
     #[error("DBC: no {what}")]
     Dbc {
@@ -216,14 +203,7 @@ pub fn read_log(
     filter: DerivativeFilter,
     period: Option<f64>,
 ) -> Result<Trajectory, CandumpError> {
-    let text = std::fs::read_to_string(path).map_err(|source| CandumpError::Io {
-        path: path.to_owned(),
-        source,
-    })?;
-    let lines = log::parse(&text).map_err(|source| CandumpError::Format {
-        path: path.to_owned(),
-        source,
-    })?;
+    let lines = log::read(path)?;
     let sensor = message(db, "SensorState")?;
     let actuator = message(db, "ActuatorCommand")?;
     let get = |m: &DbcMessage, name: &'static str| {

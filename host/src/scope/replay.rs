@@ -15,22 +15,9 @@ use crate::can::log;
 /// Why a log cannot be replayed.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
-    /// The file cannot be read.
-    #[error("{path}: cannot read: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        source: std::io::Error,
-    },
-    /// A line is not in the `candump -L` format.
-    #[error("{path}: {source}")]
-    Format {
-        /// The file.
-        path: PathBuf,
-        /// The line and what is wrong.
-        source: log::LogError,
-    },
+    /// The file cannot be read, or a line is not in the `candump -L` format.
+    #[error(transparent)]
+    File(#[from] log::LogFileError),
     /// The log holds no frame.
     #[error("{path}: the log holds no frame")]
     Empty {
@@ -56,14 +43,7 @@ fn micros(seconds: f64) -> u64 {
 
 /// Read the log at `path`.
 pub fn load(path: &Path) -> Result<Recording, ReplayError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ReplayError::Io {
-        path: path.to_owned(),
-        source,
-    })?;
-    let lines = log::parse(&text).map_err(|source| ReplayError::Format {
-        path: path.to_owned(),
-        source,
-    })?;
+    let lines = log::read(path)?;
     let interface =
         lines
             .first()
