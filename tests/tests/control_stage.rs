@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use neurocan_firmware::node::NodeConfig;
 use neurocan_host::can::bus::Bus;
-use neurocan_host::can::sim::{deploy, run_scenario, spawn_node, trace_of};
+use neurocan_host::can::sim::{deploy, recoverable_angle, run_scenario, spawn_node, trace_of};
 use neurocan_host::control::deploy::{Deployment, PlantEntry, Producer};
 use neurocan_host::control::experiment::{ControllerId, Experiment};
 use neurocan_host::control::metrics::metrics;
@@ -84,9 +84,11 @@ fn every_deployed_controller_runs_the_report_row_on_the_node() {
                 &plant.pendulum,
                 &plant.integrator,
                 &scenario,
+                None,
                 Duration::from_millis(200),
             )
-            .unwrap();
+            .unwrap()
+            .0;
             let node = node.stop();
             assert_eq!(
                 node.active_crc(ModelRole::Controller)
@@ -116,6 +118,36 @@ fn every_deployed_controller_runs_the_report_row_on_the_node() {
                 .unwrap();
             assert_eq!(table.metrics, row.metrics);
         }
+
+        // The largest recoverable angle over the bus (`neurocan scenario --recoverable`)
+        // is the report's, found by the twin loop: the same scan, the same runs.
+        let bus = Bus::new(12);
+        let node = spawn_node(bus.endpoint(), NodeConfig::new(node_id)).unwrap();
+        let mut host = bus.endpoint();
+        deploy(&mut host, node_id, &deployed).unwrap();
+        let on_bus = recoverable_angle(
+            &mut host,
+            node_id,
+            entry.law,
+            &plant.pendulum,
+            &plant.integrator,
+            &deployment.settings,
+            None,
+            Duration::from_millis(200),
+        )
+        .unwrap();
+        node.stop();
+        let in_report = stage
+            .recoverable
+            .iter()
+            .find(|(id, _)| *id == entry.law)
+            .map(|(_, a)| *a);
+        assert_eq!(
+            Some(on_bus),
+            in_report,
+            "{}: recoverable angle over the bus vs the report",
+            entry.law.label()
+        );
     }
 
     // What the stage found: the arm feedback keeps the pendulum up and the arm near rest,

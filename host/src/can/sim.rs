@@ -4,7 +4,7 @@
 //! `cargo test` and `neurocan scenario`, so their torques and metrics can be compared bit for
 //! bit with each other and with the report.
 //!
-//! A run can carry an identification excitation ([`run_scenario_excited`]): the node adds it
+//! A run can carry an identification excitation ([`run_scenario`]): the node adds it
 //! to its law's output, and [`regenerate_applied`] recomputes on the host, from the sensor
 //! frames the plant sent and the spec as the command frame carried it, every input the
 //! node applied, so a test (or `neurocan scenario --excite`) checks the node's actuator
@@ -30,7 +30,10 @@ use super::bus::Endpoint;
 use super::tools::{self, PlantOptions, PlantRun, ToolError, UploadReport};
 use super::{CanLink, StdClock};
 use crate::control::deploy::DeployedController;
+use crate::control::experiment::{Case, Experiment, ExperimentSettings};
+use crate::control::metrics::metrics;
 use crate::control::sim::Trace;
+use crate::control::stage::{caught_and_held, largest_caught};
 
 /// The firmware node running on its own thread, polling an in-process endpoint.
 pub struct NodeThread {
@@ -108,7 +111,12 @@ pub fn deploy(
     Ok(uploads)
 }
 
-/// Arm the node, run `law`, run the plant through `scenario` in lockstep, stop the node.
+/// Arm the node, run `law`, start `excitation` if there is one (refused unless the node
+/// answers that it runs), run the plant through `scenario` in lockstep, stop the node. The
+/// node adds the excitation from the first sensor frame on, until it ends (see
+/// `neurocan_firmware::node`). Returns the run and, with an excitation, its state after the
+/// stop command ended it (or after it ended by itself: the state says which).
+#[allow(clippy::too_many_arguments)]
 pub fn run_scenario<D: Dynamics<4>>(
     link: &mut impl CanLink,
     node: NodeId,
@@ -116,49 +124,64 @@ pub fn run_scenario<D: Dynamics<4>>(
     plant: &D,
     integrator: &Integrator,
     scenario: &Scenario,
+    excitation: Option<&ExcitationSpec>,
     reply_timeout: Duration,
-) -> Result<PlantRun, ToolError> {
+) -> Result<(PlantRun, Option<ExcitationStatus>), ToolError> {
     tools::mode(link, node, ModeCommand::Arm)?;
     tools::mode(link, node, ModeCommand::Run(law))?;
+    if let Some(spec) = excitation {
+        tools::excite(link, node, ExcitationCommand::Start(*spec))?;
+    }
     let options = PlantOptions {
         reply_timeout,
         ..PlantOptions::for_scenario(scenario)
     };
     let run = tools::run_plant(link, node, plant, integrator, &options, |_, _, _| {});
+    let ended = match (&run, excitation) {
+        (Ok(_), Some(_)) => Some(tools::excite(link, node, ExcitationCommand::Stop)),
+        _ => None,
+    };
     tools::mode(link, node, ModeCommand::Stop)?;
-    run
+    Ok((run?, ended.transpose()?))
 }
 
-/// Arm the node, run `law`, start `excitation` (refused unless the node answers that it
-/// runs), run the plant through `scenario` in lockstep, stop the node. The node adds the
-/// excitation from the first sensor frame on, until it ends (see `neurocan_firmware::node`).
-/// Returns the run and the excitation's state after the stop command ended it (or after
-/// it ended by itself: the state says which).
+/// The largest recoverable angle (deg) of `law`, deployed on `node`, on `plant`: the
+/// report's definition and scan ([`largest_caught`] with [`caught_and_held`]), each angle one
+/// setpoint run of `settings` from that angle over `link` (with `delay` samples of sensor
+/// delay instead of the settings' own, if given). `None` if not even 5° is caught.
 #[allow(clippy::too_many_arguments)]
-pub fn run_scenario_excited<D: Dynamics<4>>(
+pub fn recoverable_angle<D: Dynamics<4>>(
     link: &mut impl CanLink,
     node: NodeId,
     law: ControllerId,
     plant: &D,
     integrator: &Integrator,
-    scenario: &Scenario,
-    excitation: &ExcitationSpec,
+    settings: &ExperimentSettings,
+    delay: Option<u8>,
     reply_timeout: Duration,
-) -> Result<(PlantRun, ExcitationStatus), ToolError> {
-    tools::mode(link, node, ModeCommand::Arm)?;
-    tools::mode(link, node, ModeCommand::Run(law))?;
-    tools::excite(link, node, ExcitationCommand::Start(*excitation))?;
-    let options = PlantOptions {
-        reply_timeout,
-        ..PlantOptions::for_scenario(scenario)
-    };
-    let run = tools::run_plant(link, node, plant, integrator, &options, |_, _, _| {});
-    let ended = run
-        .as_ref()
-        .ok()
-        .map(|_| tools::excite(link, node, ExcitationCommand::Stop));
-    tools::mode(link, node, ModeCommand::Stop)?;
-    Ok((run?, ended.transpose()?.unwrap_or_default()))
+) -> Result<Option<f64>, ToolError> {
+    largest_caught(|deg| {
+        let settings = ExperimentSettings {
+            start_deg: deg,
+            ..*settings
+        };
+        let mut scenario = Experiment::Setpoint.scenario(&settings, &Case::nominal());
+        if let Some(delay) = delay {
+            scenario.delay = delay;
+        }
+        let (run, _) = run_scenario(
+            link,
+            node,
+            law,
+            plant,
+            integrator,
+            &scenario,
+            None,
+            reply_timeout,
+        )?;
+        let trace = trace_of(&run, &scenario, integrator.sample_period());
+        Ok(caught_and_held(&metrics(&trace)))
+    })
 }
 
 /// The host's regeneration of an excited run (see [`regenerate_applied`]).
@@ -178,7 +201,7 @@ pub struct Regeneration {
     pub contiguous: bool,
 }
 
-/// Recompute every input the node applied in `run` (a run of [`run_scenario_excited`]):
+/// Recompute every input the node applied in `run` (a run of [`run_scenario`]):
 /// the sensor frame the plant sent at each step (the state `scenario.delay` steps back, as
 /// [`tools::run_plant`] picks it) through the frame codec and the node's sensor decoder,
 /// the reference through its frame, `law` (built fresh, as the node builds it on the run
@@ -301,18 +324,19 @@ mod tests {
             initial: [0.0, 0.05, 0.0, 0.0],
             ..twin::tilt("excited")
         };
-        let result = run_scenario_excited(
+        let result = run_scenario(
             &mut link,
             node,
             ControllerId::Lqr,
             &plant,
             &Integrator::DEFAULT,
             &scenario,
-            spec,
+            Some(spec),
             Duration::from_millis(100),
         );
         let stopped = thread.stop();
         let (run, status) = result.unwrap();
+        let status = status.expect("an excited run reports its excitation");
         assert_eq!(stopped.mode(), NodeMode::Stopped);
         let law = AnyController::new(&LawConfig::Lqr(twin::LQR), None).unwrap();
         let regeneration = regenerate_applied(

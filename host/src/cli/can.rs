@@ -27,7 +27,7 @@ use crate::can::bus::Bus;
 use crate::can::dbc::Database;
 use crate::can::round_trip::{self, Layout};
 use crate::can::sim::{
-    deploy, regenerate_applied, run_scenario, run_scenario_excited, spawn_node, trace_of,
+    deploy, recoverable_angle, regenerate_applied, run_scenario, spawn_node, trace_of,
 };
 use crate::can::tools::{self, PlantOptions, PlantRun};
 use crate::can::{log, nets, CanLink, SocketLink};
@@ -474,6 +474,13 @@ pub enum CanCommand {
         /// Initial pendulum angle (deg) instead of the folder's `[control] start_deg`.
         #[arg(long, conflicts_with = "check_report")]
         start_deg: Option<f64>,
+        /// Instead of one run: the largest recoverable angle, the largest initial pendulum
+        /// angle the law catches the pendulum from and then holds it with the arm still
+        /// (setpoint runs over the bus, on --rig if given; the report's definition and scan:
+        /// 5° steps, then bisection to 0.5°). Prints `RECOVERABLE law=… deg=…` (`none` if
+        /// not even 5°).
+        #[arg(long, conflicts_with_all = ["check_report", "start_deg", "excite", "log", "torques"])]
+        recoverable: bool,
         /// Add this identification excitation (prbs, aprbs, multisine; see `neurocan
         /// excite` for --amplitude, --band, --seed, --periods) from the first step, and
         /// check every input the node applied against the host's regeneration, bit for bit.
@@ -943,6 +950,7 @@ pub fn run(command: CanCommand) -> Result<()> {
             torques,
             rig,
             start_deg,
+            recoverable,
             excite,
             excitation,
             log,
@@ -958,6 +966,7 @@ pub fn run(command: CanCommand) -> Result<()> {
                 delay,
                 rig,
                 start_deg,
+                recoverable,
                 excitation: match excite {
                     Some(kind) => Some(excitation_spec(&kind, &excitation)?),
                     None if excitation.amplitude.is_some() || excitation.band.is_some() => {
@@ -1059,10 +1068,49 @@ struct LoopOverrides {
     rig: Option<PathBuf>,
     /// Initial pendulum angle (deg).
     start_deg: Option<f64>,
+    /// Scan for the largest recoverable angle instead of one run.
+    recoverable: bool,
     /// An identification excitation to add.
     excitation: Option<ExcitationSpec>,
     /// Write the run as a rig log.
     log: Option<RigLog>,
+}
+
+/// `neurocan scenario --recoverable`: the largest angle from which the deployed `law`
+/// catches and holds the pendulum on `plant`, over the in-process bus
+/// ([`recoverable_angle`]).
+fn recoverable(
+    deployment: &Deployment,
+    controller: &DeployedController,
+    law: ControllerId,
+    plant: &Plant,
+    delay: Option<u8>,
+) -> Result<()> {
+    let node = NodeId::new(1).context("node 1")?;
+    let bus = Bus::new(0);
+    let thread =
+        spawn_node(bus.endpoint(), NodeConfig::new(node)).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut link = bus.endpoint();
+    let result = deploy(&mut link, node, controller).and_then(|_| {
+        recoverable_angle(
+            &mut link,
+            node,
+            law,
+            &plant.pendulum,
+            &plant.integrator,
+            &deployment.settings,
+            delay,
+            Duration::from_millis(100),
+        )
+    });
+    thread.stop();
+    let angle = result?;
+    println!(
+        "RECOVERABLE law={} deg={}",
+        law.name(),
+        angle.map_or_else(|| "none".to_owned(), |a| a.to_string())
+    );
+    Ok(())
 }
 
 /// `neurocan scenario`: the deployed controller on the in-process bus.
@@ -1083,6 +1131,15 @@ fn scenario(
     if let Some(start) = overrides.start_deg {
         set_start_deg(&mut deployment.settings, start)?;
     }
+    if overrides.recoverable {
+        if experiment != Experiment::Setpoint {
+            bail!(
+                "--recoverable scans setpoint runs: it takes no --experiment {}",
+                experiment.name()
+            );
+        }
+        return recoverable(&deployment, &controller, law, &plant, overrides.delay);
+    }
     let mut scenario = deployment.scenario(experiment);
     if let Some(delay) = overrides.delay {
         scenario.delay = delay;
@@ -1094,30 +1151,19 @@ fn scenario(
     let mut link = bus.endpoint();
     // Generous: a late answer is resent (and answered without a second step).
     let reply_timeout = Duration::from_millis(100);
-    let result =
-        deploy(&mut link, node, &controller).and_then(|uploads| match &overrides.excitation {
-            None => run_scenario(
-                &mut link,
-                node,
-                law,
-                &plant.pendulum,
-                &plant.integrator,
-                &scenario,
-                reply_timeout,
-            )
-            .map(|run| (uploads, run, None)),
-            Some(spec) => run_scenario_excited(
-                &mut link,
-                node,
-                law,
-                &plant.pendulum,
-                &plant.integrator,
-                &scenario,
-                spec,
-                reply_timeout,
-            )
-            .map(|(run, status)| (uploads, run, Some(status))),
-        });
+    let result = deploy(&mut link, node, &controller).and_then(|uploads| {
+        run_scenario(
+            &mut link,
+            node,
+            law,
+            &plant.pendulum,
+            &plant.integrator,
+            &scenario,
+            overrides.excitation.as_ref(),
+            reply_timeout,
+        )
+        .map(|(run, status)| (uploads, run, status))
+    });
     thread.stop();
     let (uploads, run, excitation) = result?;
     for (u, role) in uploads.iter().zip(deployed_roles(&controller)) {

@@ -270,24 +270,31 @@ pub fn caught_and_held(m: &Metrics) -> bool {
 }
 
 /// The largest initial pendulum angle (deg) from which controller `id` of `set` catches the
-/// pendulum and holds it with the arm still ([`caught_and_held`]) on `plant`: a scan in 5°
-/// steps from 5° to [`MAX_START_DEG`] up to the first angle that fails, refined by bisection
-/// to 0.5° between the last success and that failure. Every smaller angle of the scan was
-/// caught too; angles between scan points are assumed to behave like their neighbours.
+/// pendulum and holds it with the arm still ([`caught_and_held`]) on `plant`, by the scan of
+/// [`largest_caught`].
 pub fn recoverable_angle(
     set: &ControllerSet,
     id: ControllerId,
     plant: &Plant,
     settings: &ExperimentSettings,
 ) -> Result<Option<f64>, ExperimentError> {
-    let caught = |deg: f64| -> Result<bool, ExperimentError> {
+    largest_caught(|deg| {
         let s = ExperimentSettings {
             start_deg: deg,
             ..*settings
         };
         let trace = set.run(id, plant, Experiment::Setpoint, &Case::nominal(), &s)?;
         Ok(caught_and_held(&metrics(&trace)))
-    };
+    })
+}
+
+/// The largest start angle (deg) that `caught` accepts: a scan in 5° steps from 5° to
+/// [`MAX_START_DEG`] up to the first angle that fails, refined by bisection to 0.5° between
+/// the last success and that failure; `None` if 5° fails. Every smaller angle of the scan was
+/// caught too; angles between scan points are assumed to behave like their neighbours. The
+/// one definition of "largest recoverable angle": the report's (the twin loop) and `neurocan
+/// scenario --recoverable`'s (over the bus, on a rig) both scan with it.
+pub fn largest_caught<E>(mut caught: impl FnMut(f64) -> Result<bool, E>) -> Result<Option<f64>, E> {
     let mut good: Option<f64> = None;
     let mut bad: Option<f64> = None;
     let mut deg = 5.0;
