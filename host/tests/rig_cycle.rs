@@ -2,19 +2,23 @@
 //! [`cycle::run_on`]) closes identification and design on a rig it never reads.
 //!
 //! The rig is `tests/rigs/qube-heavy.toml` (pendulum +15 %, arm friction ×2, winding
-//! resistance +8 %). Only the simulator reads it: the bootstrap logs, and a plant thread that
-//! answers the node's actuator frames over the bus for each record run, released 5° from
-//! upright when the cycle starts the run's excitation. The firmware node is the same code as
+//! resistance +8 %) with one extra sample of sensor delay. Only the simulator reads it: the
+//! bootstrap logs, and a plant thread that answers the node's actuator frames over the bus
+//! for each record run, released 5° from upright when the cycle starts the run's
+//! excitation. The firmware node is the same code as
 //! on the MCU (`spawn_node`). The cycle trains design-0 from the rig's open-loop logs and
 //! drop records, records ten excited closed-loop runs from the bus (candump -L), identifies
-//! from those logs only and trains design-1.
+//! from those logs only and trains design-1; a second cycle records with design-1 and
+//! trains design-2.
 //!
 //! Checked against bounds the issue states, not against this code's output: design-1 differs
 //! from design-0 in every deployed net, its config names the closed-loop logs and nothing of
-//! the rig; on the rig its LQR stays up in the servo run with an RMS error within 10 % of the
-//! oracle design's (made from the rig's true equations), and its arm drift is below
-//! 0.1 rad/s. The settling goal (within 10 % of the oracle's) is not met on every seed and
-//! the second cycle is not judged (issue 22's note); both are printed, not asserted.
+//! the rig. On the rig, design-1's LQR meets the issue's goal against the oracle design
+//! (made from the rig's true equations): the servo run stays up, the arm drift is below
+//! 0.1 rad/s, and settling time, servo RMS and largest recoverable angle (`neurocan scenario
+//! --recoverable`) are each within 10 % of the oracle's (better counts as within). The second
+//! cycle's design-2 meets the same goal against design-1 (a second cycle is no worse). The
+//! NCTC+LQR-arm figures are printed, not asserted: the oracle's own falls in the servo run.
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -54,11 +58,27 @@ const RUNS: usize = 10;
 const CYCLES: usize = 2;
 const PERIODS: u16 = 500;
 
-/// The rig's extra samples of sensor delay. The issue's QUBE rig has one; with it the cycle's
-/// design-1 stays up in one of three excitation seeds (issue 22's note), so this test runs
-/// the rig without it, where the goals below held on three of three seeds (101, 201, 301),
-/// and the rig boot of `cargo xtask hil` runs the one-sample rig and reports its figures.
-const DELAY: u8 = 0;
+/// The rig's extra samples of sensor delay: the issue's QUBE rig has one. The bootstrap and
+/// the oracle configs declare it in `[control] delay`, as a user who knows the loop does.
+const DELAY: u8 = 1;
+
+/// The excitation seed of the record runs (the goals held for 101, 201 and 301, with and
+/// without the delay: issue 22's note).
+const SEED: u16 = 101;
+
+/// `RIG_DELAY` and `RIG_SEED` override [`DELAY`] and [`SEED`], to measure the cycle on
+/// another loop or seed by hand (`RIG_DELAY=0 RIG_SEED=201 cargo test -p neurocan-host
+/// --test rig_cycle -- --nocapture` prints the table). CI sets neither.
+fn knob<T: std::str::FromStr>(name: &str, default: T) -> T {
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+fn delay() -> u8 {
+    knob("RIG_DELAY", DELAY)
+}
 
 /// The rig as a plant node: for every excitation start on the bus, one lockstep run from 5°
 /// that outlasts the excitation a little. Returns the runs it answered.
@@ -74,7 +94,7 @@ fn rig_plant(
         steps: u32::from(PERIODS) + 30,
         initial: [0.0, 5f64.to_radians(), 0.0, 0.0],
         reference: None,
-        delay: DELAY,
+        delay: delay(),
         ..PlantOptions::default()
     };
     std::thread::spawn(move || {
@@ -117,7 +137,7 @@ fn on_rig(dir: &Path, law: &str, experiment: &str) -> std::collections::HashMap<
         "--experiment",
         experiment,
         "--delay",
-        &DELAY.to_string(),
+        &delay().to_string(),
     ]);
     let stdout = String::from_utf8_lossy(&run.stdout);
     let line = stdout
@@ -135,6 +155,35 @@ fn on_rig(dir: &Path, law: &str, experiment: &str) -> std::collections::HashMap<
         .collect()
 }
 
+/// `neurocan scenario --recoverable` of `law` in `dir` on the rig: the largest recoverable
+/// angle (deg), `None` if not even 5°.
+fn recoverable_on_rig(dir: &Path, law: &str) -> Option<f64> {
+    let run = neurocan(&[
+        "scenario",
+        "--dir",
+        dir.to_str().unwrap(),
+        "--law",
+        law,
+        "--rig",
+        rig_params().to_str().unwrap(),
+        "--recoverable",
+        "--delay",
+        &delay().to_string(),
+    ]);
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    let deg = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("RECOVERABLE "))
+        .and_then(|l| l.split_whitespace().find_map(|w| w.strip_prefix("deg=")))
+        .unwrap_or_else(|| {
+            panic!(
+                "no RECOVERABLE: {stdout}{}",
+                String::from_utf8_lossy(&run.stderr)
+            )
+        });
+    deg.parse().ok()
+}
+
 fn number(fields: &std::collections::HashMap<String, String>, key: &str) -> f64 {
     fields[key].parse().unwrap_or(f64::INFINITY)
 }
@@ -149,7 +198,8 @@ fn one_cycle_on_an_unseen_rig_redesigns_from_its_closed_loop_logs() {
         "bootstrap.toml",
         nominal,
         &format!(
-            "delay = {DELAY}\n[data.recorded]\n{logs}upright = [{}]\n",
+            "delay = {}\n[data.recorded]\n{logs}upright = [{}]\n",
+            delay(),
             drops.join(", ")
         ),
     );
@@ -159,7 +209,7 @@ fn one_cycle_on_an_unseen_rig_redesigns_from_its_closed_loop_logs() {
         &dir,
         "oracle.toml",
         "rig-truth.toml",
-        &format!("delay = {DELAY}\n"),
+        &format!("delay = {}\n", delay()),
     );
 
     let node = NodeId::new(1).unwrap();
@@ -183,7 +233,7 @@ fn one_cycle_on_an_unseen_rig_redesigns_from_its_closed_loop_logs() {
                 hold_max: 10,
             },
             amplitude: 4.0,
-            seed: 101,
+            seed: knob("RIG_SEED", SEED),
             periods: PERIODS,
         },
         wait: Duration::from_secs(20),
@@ -245,6 +295,7 @@ fn one_cycle_on_an_unseen_rig_redesigns_from_its_closed_loop_logs() {
         String::from_utf8_lossy(&run.stderr)
     );
     let mut table = String::new();
+    let mut figures = std::collections::HashMap::new();
     for (name, d) in [
         ("design-0", out.join("design-0")),
         ("design-1", out.join("design-1")),
@@ -252,28 +303,104 @@ fn one_cycle_on_an_unseen_rig_redesigns_from_its_closed_loop_logs() {
         ("oracle", oracle_out.clone()),
     ] {
         for law in ["lqr", "nctc-arm"] {
-            let sp = on_rig(&d, law, "setpoint");
-            let sv = on_rig(&d, law, "servo");
-            table.push_str(&format!(
-                "{name} {law}: settling {} s, drift {} rad/s, servo up {}, RMS {}°\n",
-                sp["settling_s"], sp["arm_drift"], sv["stayed_up"], sv["rms_error_deg"]
-            ));
+            let f = Figures::on_rig(&d, law);
+            table.push_str(&format!("{name} {law}: {f}\n"));
+            figures.insert((name, law), f);
         }
     }
     println!("{table}");
-    let after = on_rig(&out.join("design-1"), "lqr", "servo");
-    let after_setpoint = on_rig(&out.join("design-1"), "lqr", "setpoint");
-    let best = on_rig(&oracle_out, "lqr", "servo");
-    assert_eq!(
-        after["stayed_up"], "true",
-        "design-1's LQR falls in the servo run:\n{table}"
-    );
-    assert!(
-        number(&after, "rms_error_deg") <= 1.1 * number(&best, "rms_error_deg"),
-        "design-1's LQR servo RMS is not within 10 % of the oracle's:\n{table}"
-    );
-    assert!(
-        number(&after_setpoint, "arm_drift") < 0.1,
-        "design-1's LQR arm drift is not below 0.1 rad/s:\n{table}"
-    );
+    let lqr = |name| &figures[&(name, "lqr")];
+    // After one cycle, against the oracle.
+    lqr("design-1")
+        .no_worse_than(lqr("oracle"))
+        .unwrap_or_else(|short| panic!("design-1's LQR against the oracle: {short}\n{table}"));
+    // A second cycle is no worse than the first.
+    lqr("design-2")
+        .no_worse_than(lqr("design-1"))
+        .unwrap_or_else(|short| panic!("design-2's LQR against design-1's: {short}\n{table}"));
+}
+
+/// One design's figures on the rig (issue 22 item 4).
+#[derive(Debug)]
+struct Figures {
+    /// Setpoint from 15°: time to settle within 1° (s), if it does.
+    settling: Option<f64>,
+    /// Setpoint: |mean α̇| over the second half (rad/s).
+    drift: f64,
+    /// Servo: stayed up.
+    servo_up: bool,
+    /// Servo: RMS tracking error (deg).
+    servo_rms: f64,
+    /// Largest recoverable angle (deg).
+    recoverable: Option<f64>,
+}
+
+impl Figures {
+    fn on_rig(dir: &Path, law: &str) -> Self {
+        let sp = on_rig(dir, law, "setpoint");
+        let sv = on_rig(dir, law, "servo");
+        Self {
+            settling: sp["settling_s"].parse().ok(),
+            drift: number(&sp, "arm_drift"),
+            servo_up: sv["stayed_up"] == "true",
+            servo_rms: number(&sv, "rms_error_deg"),
+            recoverable: recoverable_on_rig(dir, law),
+        }
+    }
+
+    /// The issue's goal against `reference`: the servo run stays up, the arm drift is below
+    /// 0.1 rad/s, and each figure is within 10 % of the reference's (settling time and servo
+    /// RMS at most 1.1 times, the recoverable angle at least 0.9 times; being better is
+    /// within). Every shortfall named.
+    fn no_worse_than(&self, reference: &Figures) -> Result<(), String> {
+        let mut short = Vec::new();
+        if !self.servo_up {
+            short.push("falls in the servo run".to_owned());
+        }
+        if self.drift >= 0.1 {
+            short.push(format!("arm drift {} rad/s (goal < 0.1)", self.drift));
+        }
+        match (self.settling, reference.settling) {
+            (None, _) => short.push("never settles".to_owned()),
+            (Some(s), Some(r)) if s > 1.1 * r => {
+                short.push(format!("settling {s} s > 1.1 × {r} s"))
+            }
+            _ => {}
+        }
+        if self.servo_rms > 1.1 * reference.servo_rms {
+            short.push(format!(
+                "servo RMS {}° > 1.1 × {}°",
+                self.servo_rms, reference.servo_rms
+            ));
+        }
+        match (self.recoverable, reference.recoverable) {
+            (None, _) => short.push("recovers from no angle".to_owned()),
+            (Some(a), Some(r)) if a < 0.9 * r => {
+                short.push(format!("recoverable {a}° < 0.9 × {r}°"))
+            }
+            _ => {}
+        }
+        if short.is_empty() {
+            Ok(())
+        } else {
+            Err(short.join("; "))
+        }
+    }
+}
+
+impl std::fmt::Display for Figures {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let opt = |v: Option<f64>, unit: &str, none: &str| {
+            v.map_or(none.to_owned(), |v| format!("{v:.3}{unit}"))
+        };
+        write!(
+            f,
+            "settling {}, drift {:.4} rad/s, servo {} RMS {:.2}°, recoverable {}",
+            opt(self.settling, " s", "never"),
+            self.drift,
+            if self.servo_up { "up" } else { "falls" },
+            self.servo_rms,
+            opt(self.recoverable, "°", "none")
+        )
+    }
 }

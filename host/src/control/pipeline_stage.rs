@@ -262,14 +262,20 @@ fn design_source(
             .iter()
             .map(|(path, _)| format!("`{}`", crate::plant::artefact_name(path)))
             .collect();
-        // A closed-loop log of a state feedback alone cannot tell the plant from the law:
-        // every record must have an input a linear state feedback does not explain.
-        for (path, t) in &loaded {
-            crate::data::candump::check_identifiable(path, t).map_err(stage_error)?;
-        }
         let records: Vec<_> = loaded.into_iter().map(|(_, t)| t).collect();
+        let filtered = match recorded.upright_filter {
+            crate::data::recorded::UprightFilter::StateVariable { sigma } => format!(
+                "angles, rates, accelerations and input through one state-variable filter \
+                 (Gaussian, σ = {} samples)",
+                num(sigma)
+            ),
+            crate::data::recorded::UprightFilter::Derivative => {
+                "rates and accelerations from the [data.recorded] filter beside the raw input"
+                    .to_owned()
+            }
+        };
         let what = format!(
-            "{} recorded near-upright records ([data.recorded] upright: {})",
+            "{} recorded near-upright records ([data.recorded] upright: {}; {filtered})",
             records.len(),
             names.join(", ")
         );

@@ -11,6 +11,7 @@ pub mod candump;
 pub mod csv_file;
 pub mod derivative;
 pub mod recorded;
+pub mod state_variable;
 
 pub use csv_file::{
     hold_input, read_csv, read_csv_with, read_input_csv, write_csv, CsvError, Derive, HEADER,

@@ -7,6 +7,7 @@
 //! upright = ["drop1.csv", "drop2.csv"] # near-upright drop records for the controller design (optional)
 //! upright_format = "candump"           # the upright records' format when it is not `format` (optional)
 //! upright_delay = 1                    # samples of sensor delay in the upright records' loop (default 0)
+//! upright_filter = { kind = "state-variable", sigma = 2.0 }   # the default; or { kind = "derivative" }
 //! test = "held-out.csv"                # the rig's own held-out log for the simulation test (optional)
 //! filter = { kind = "savitzky-golay", half_window = 15, order = 4 }   # the default; or { kind = "central-difference" }
 //! derive = "missing"                   # csv: derive rates only where a column is missing, or "always"
@@ -76,6 +77,11 @@ pub struct RecordedConfig {
     /// config's `[control] delay`.
     #[serde(default)]
     pub upright_delay: usize,
+    /// How the `upright` records become training pairs: through the state-variable filter
+    /// (the default: angles, rates, accelerations and input filtered alike,
+    /// [`super::state_variable`]), or the `filter`'s derivatives beside the raw input.
+    #[serde(default)]
+    pub upright_filter: UprightFilter,
     /// A held-out log of the rig (never trained on): the identifier's simulation test runs
     /// on it, from its first state under its own input. Without it the test runs on the
     /// configured plant's response to `[test] signal`, which is not the rig.
@@ -97,6 +103,36 @@ pub struct RecordedConfig {
 
 fn default_node() -> u8 {
     1
+}
+
+/// How near-upright records become the design model's training pairs.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(rename_all = "kebab-case", tag = "kind", deny_unknown_fields)]
+pub enum UprightFilter {
+    /// Every signal through one Gaussian kernel of standard deviation `sigma` sample periods
+    /// ([`super::state_variable`]): the regression keeps the plant's equation under a fast
+    /// input, as a closed loop with an excitation has.
+    StateVariable {
+        /// The kernel's standard deviation, in sample periods (above 0, at most 20).
+        #[serde(default = "default_sigma")]
+        sigma: f64,
+    },
+    /// The `[data.recorded] filter`'s rates and accelerations beside the raw input, as the
+    /// main identifier's logs are read.
+    Derivative,
+}
+
+fn default_sigma() -> f64 {
+    2.0
+}
+
+impl Default for UprightFilter {
+    /// The state-variable filter with `sigma` = 2 sample periods.
+    fn default() -> Self {
+        Self::StateVariable {
+            sigma: default_sigma(),
+        }
+    }
 }
 
 /// Why recorded data cannot be used.
@@ -124,6 +160,14 @@ pub enum RecordedError {
     /// A log cannot be read.
     #[error(transparent)]
     Candump(#[from] CandumpError),
+    /// A near-upright record the state-variable filter refuses.
+    #[error("{path}: {source}")]
+    Filter {
+        /// The record.
+        path: PathBuf,
+        /// Why.
+        source: super::state_variable::StateVariableError,
+    },
     /// The DBC cannot be read.
     #[error(transparent)]
     Dbc(#[from] DbcError),
@@ -148,6 +192,13 @@ impl RecordedConfig {
             return Err(RecordedError::Config("`files` names no file".into()));
         }
         self.filter.validate().map_err(RecordedError::Config)?;
+        if let UprightFilter::StateVariable { sigma } = self.upright_filter {
+            if !(sigma.is_finite() && sigma > 0.0 && sigma <= 20.0) {
+                return Err(RecordedError::Config(format!(
+                    "`upright_filter` sigma = {sigma} must be above 0 and at most 20 (sample periods)"
+                )));
+            }
+        }
         if self.node > 15 {
             return Err(RecordedError::Config(format!(
                 "`node` = {} is not a node id (0..=15)",
@@ -174,7 +225,9 @@ impl RecordedConfig {
         self.load_files(&self.files, self.format, base_dir, unit)
     }
 
-    /// Read the near-upright drop records (`upright`; empty when there are none).
+    /// Read the near-upright records (`upright`; empty when there are none), each checked
+    /// for identifiability ([`super::candump::check_identifiable`]) and then re-paired for
+    /// the loop's delay and filtered as `upright_filter` says.
     pub fn load_upright(
         &self,
         base_dir: &Path,
@@ -182,10 +235,25 @@ impl RecordedConfig {
     ) -> Result<Vec<(PathBuf, Trajectory)>, RecordedError> {
         let format = self.upright_format.unwrap_or(self.format);
         let records = self.load_files(&self.upright, format, base_dir, unit)?;
-        Ok(records
+        records
             .into_iter()
-            .map(|(path, t)| (path, t.delay_input(self.upright_delay)))
-            .collect())
+            .map(|(path, t)| {
+                let t = t.delay_input(self.upright_delay);
+                // A closed-loop log of a state feedback alone cannot tell the plant from the
+                // law: every record must have an input a linear state feedback does not
+                // explain. Checked on the record as logged, before any filter.
+                super::candump::check_identifiable(&path, &t)?;
+                match self.upright_filter {
+                    UprightFilter::Derivative => Ok((path, t)),
+                    UprightFilter::StateVariable { sigma } => {
+                        match super::state_variable::filter(&t, sigma) {
+                            Ok(t) => Ok((path, t)),
+                            Err(source) => Err(RecordedError::Filter { path, source }),
+                        }
+                    }
+                }
+            })
+            .collect()
     }
 
     /// Read the held-out test log (`test`), if one is named.

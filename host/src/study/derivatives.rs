@@ -209,6 +209,7 @@ pub fn section(
             upright: Vec::new(),
             upright_format: None,
             upright_delay: 0,
+            upright_filter: Default::default(),
             test: None,
             filter,
             derive: DeriveConfig::Missing,

@@ -13,9 +13,9 @@
 //! Checks: every guest step passed; the cycle recorded [`RUNS`] excited runs and printed
 //! design-1's CRCs, which differ from design-0's in both nets and the LQR file. The issue's
 //! goals (the servo run stays up, each figure within 10 % of the oracle's, arm drift below
-//! 0.1 rad/s) are printed as a table with each shortfall named (`SHORT`): on this boot's
-//! bootstrap data design-1's LQR still falls (issue 22's note), so they are goals reported,
-//! not checks; `host/tests/rig_cycle.rs` asserts the servo goal on its own bootstrap set.
+//! 0.1 rad/s) are printed as a table with each shortfall named (`SHORT`): goals reported,
+//! not checks, because this boot is one draw of the guest's timing and seeds;
+//! `host/tests/rig_cycle.rs` asserts them on the in-process bus.
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
