@@ -18,8 +18,8 @@
 //! (made from the rig's true equations): the servo run stays up, the arm drift is below
 //! 0.1 rad/s, and settling time, servo RMS and largest recoverable angle (`neurocan scenario
 //! --recoverable`) are each within 10 % of the oracle's (better counts as within). The second
-//! cycle's design-2 meets the same goal against design-1 (a second cycle is no worse). On the
-//! thesis-lab rig the same, except design-1's settling time and servo RMS (see its test).
+//! cycle's design-2 meets the same goal against design-1 (a second cycle is no worse). The
+//! same on the thesis-lab rig.
 //! The NCTC+LQR-arm figures are printed, not asserted.
 
 use std::path::Path;
@@ -184,16 +184,12 @@ fn the_qube_rig_with_one_sample_of_delay_meets_the_goals_after_one_cycle() {
     cycle_meets_the_goals(&QUBE, &Goal::ALL);
 }
 
-/// On the worn thesis-lab rig design-1's LQR reaches the oracle's settling time and servo
-/// RMS on one of three excitation seeds (201; 101 and 301 settle in 1.55 s against 0.85 s,
-/// with 11 % more servo RMS: issue 22's note), so those two goals are printed, not asserted;
-/// the others are asserted, and so is the second cycle's whole goal.
+/// The worn thesis-lab rig met every goal on seeds 101, 201 and 301 once the tuning scored
+/// runs that leave the design model's data on its linearisation too (before, design-1's LQR
+/// saturated from 15° and settled in 1.55 s against the oracle's 0.85 s on two of them).
 #[test]
-fn the_worn_thesis_lab_rig_stays_up_after_one_cycle_and_a_second_is_no_worse() {
-    cycle_meets_the_goals(
-        &THESIS_LAB,
-        &[Goal::ServoUp, Goal::Drift, Goal::Recoverable],
-    );
+fn the_worn_thesis_lab_rig_meets_the_goals_after_one_cycle() {
+    cycle_meets_the_goals(&THESIS_LAB, &Goal::ALL);
 }
 
 /// The whole cycle on `rig` (bootstrap, two cycles of record runs, redesign), then the

@@ -1223,13 +1223,21 @@ pub fn run(args: HilArgs) -> Result<()> {
         figure_lines.extend(report.lines);
     }
     if let Some(prepared) = &prepared {
-        let (console, secs) = rig::boot(&vmlinuz, &initrd, args.timeout.max(1500))?;
+        let (console, secs) = rig::boot(&vmlinuz, &initrd, args.timeout.max(2400))?;
         times.push(format!("rig guest {secs:.1} s"));
         let console_path = hil.join("console-rig.log");
         std::fs::write(&console_path, &console)?;
         let report = rig::judge(&console, &host.neurocan, prepared)
             .with_context(|| format!("console saved in {}", console_path.display()))?;
-        println!("rig boot (issue 22's cycle on vcan0 against tests/rigs/qube-heavy.toml):");
+        println!(
+            "rig boot (issue 22's cycle on vcan0 against {}):",
+            prepared
+                .rigs
+                .iter()
+                .map(|r| format!("tests/rigs/{}", r.spec.file))
+                .collect::<Vec<_>>()
+                .join(" and ")
+        );
         for line in &report.lines {
             println!("{line}");
         }

@@ -548,7 +548,10 @@ pub fn write_control_outputs(
         "Tuning: each controller gets the same budget, a small grid (natural frequency of the \
          pendulum-error poles with ζ = 0.9 for PD, NCTC and NCTC+I; Q/R weights for the two LQR \
          designs), and keeps the candidate that stays up longest and then settles fastest in the \
-         nominal setpoint run.",
+         nominal setpoint run on the design model. A run that leaves the design model's \
+         training data is scored by the worse of it and the same run on the model's \
+         linearisation about upright (outside its data a net extrapolates flat; the \
+         linearisation as the physics near upright does).",
     );
     s.table(
         &["controller", "chosen", "nominal setpoint settling (s)"],

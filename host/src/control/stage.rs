@@ -10,7 +10,9 @@
 //!    controller, the one that settles fastest in the nominal setpoint run (a fair tuning
 //!    of every controller on the same budget); NCTC+LQR-arm from an LQR on the
 //!    feedback-linearised `n_CR`. The tuning's setpoint runs close the loop around the
-//!    *identified* model ([`IdentifiedDynamics`]), not the plant.
+//!    *identified* model ([`IdentifiedDynamics`]), not the plant; a run that leaves the
+//!    model's training data counts as the worse of it and the same run on the model's
+//!    linearisation ([`LinearisedDynamics`], [`leaves_data`]).
 //! 4. Run the setpoint and servo experiments, nominal and perturbed, on the evaluation
 //!    plant.
 //!
@@ -192,6 +194,51 @@ impl StageSettings {
         }
         s
     }
+}
+
+/// The identified model's linearisation about upright as four-state dynamics,
+/// `ẋ = A·x + B·u + [0, 0, offset]`: the tuning's second opinion on a closed-loop run that
+/// leaves the identified net's training data.
+///
+/// Inside its data the net is the better model; outside, a tanh net extrapolates flat (a
+/// saturated input looks as weak as the largest one it was trained on), while the
+/// linearisation extrapolates as a torque-driven pendulum near upright does. A candidate is
+/// only as good as the worse of the two says: closed-loop records of a balanced pendulum
+/// span a few degrees and a fraction of the input limit, and without this check the tuning
+/// picks gains that saturate from the start angle on the rig (issue 22's worn thesis-lab
+/// rig: 1.5 s settling against the oracle's 0.85 s).
+#[derive(Clone, Copy, Debug)]
+pub struct LinearisedDynamics {
+    /// `ẋ = A·x + B·u` on `[α, β, α̇, β̇]`.
+    pub model: LinearModel<4>,
+    /// The model's `[α̈, β̈]` at `x = 0, u = 0`.
+    pub offset: [f64; 2],
+}
+
+impl neurocan_shared::plant::Dynamics<4> for LinearisedDynamics {
+    fn derivative(&self, x: &[f64; 4], u: f64) -> [f64; 4] {
+        let dx = self.model.a * SVector::<f64, 4>::from(*x) + self.model.b * u;
+        [dx[0], dx[1], dx[2] + self.offset[0], dx[3] + self.offset[1]]
+    }
+}
+
+/// A `dyn Dynamics` as a sized one, so one closure runs either design model.
+struct AsDynamics<'a>(&'a dyn neurocan_shared::plant::Dynamics<4>);
+
+impl neurocan_shared::plant::Dynamics<4> for AsDynamics<'_> {
+    fn derivative(&self, x: &[f64; 4], u: f64) -> [f64; 4] {
+        self.0.derivative(x, u)
+    }
+}
+
+/// Whether `trace` leaves `envelope` (`[u, α, β, α̇, β̇]` ranges) at any sample.
+pub fn leaves_data(envelope: &SampleBox, trace: &Trace) -> bool {
+    let inside = |(lo, hi): (f64, f64), v: f64| (lo..=hi).contains(&v);
+    trace
+        .state
+        .iter()
+        .zip(&trace.torque)
+        .any(|(x, &u)| !inside(envelope[0], u) || (0..4).any(|i| !inside(envelope[i + 1], x[i])))
 }
 
 /// A tuning choice, for the report.
@@ -467,18 +514,37 @@ pub fn run_stage(
         incumbent.is_none_or(|b| score(m).partial_cmp(&score(b)) == Some(std::cmp::Ordering::Less))
     };
     // The tuning's closed loops run on the identified model, never on `plant`: the design
-    // knows the plant only through what was identified.
+    // knows the plant only through what was identified. A run that leaves the model's
+    // training data is scored by the worse of it and the same run on the identified
+    // linearisation (see [`LinearisedDynamics`]).
     let design_model = IdentifiedDynamics { model: identified };
+    let linearised = LinearisedDynamics {
+        model: linear,
+        offset,
+    };
     let setpoint = |set: &ControllerSet, id| -> Result<Metrics, StageError> {
-        Ok(metrics(&set.run_on(
-            id,
-            set.predictor,
-            &design_model,
-            &plant.integrator,
-            Experiment::Setpoint,
-            &nominal,
-            ex,
-        )?))
+        let run = |dynamics: &dyn neurocan_shared::plant::Dynamics<4>| {
+            set.run_on(
+                id,
+                set.predictor,
+                &AsDynamics(dynamics),
+                &plant.integrator,
+                Experiment::Setpoint,
+                &nominal,
+                ex,
+            )
+        };
+        let trace = run(&design_model)?;
+        let on_net = metrics(&trace);
+        if !envelope.is_some_and(|e| leaves_data(e, &trace)) {
+            return Ok(on_net);
+        }
+        let on_linear = metrics(&run(&linearised)?);
+        Ok(if score(&on_linear) > score(&on_net) {
+            on_linear
+        } else {
+            on_net
+        })
     };
     // Feedback-linearised model from the firmware n_CR's Jacobian at (a = 0, x = 0).
     let jac = n_cr.jacobian(&SVector::<f32, 5>::zeros()).map(f64::from);
@@ -756,4 +822,54 @@ pub fn lqr_gain_text(c: &LqrConfig) -> String {
         "K = [{:.3}, {:.3}, {:.3}, {:.3}]",
         c.gains[0], c.gains[1], c.gains[2], c.gains[3]
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_linearisation_runs_as_its_equations_with_the_offset() {
+        let mut a = SMatrix::<f64, 4, 4>::zeros();
+        a[(0, 2)] = 1.0;
+        a[(1, 3)] = 1.0;
+        a[(2, 1)] = -3.0;
+        a[(3, 1)] = 40.0;
+        let b = SVector::<f64, 4>::new(0.0, 0.0, 2.0, -5.0);
+        let dynamics = LinearisedDynamics {
+            model: LinearModel { a, b },
+            offset: [0.5, -0.25],
+        };
+        let dx =
+            neurocan_shared::plant::Dynamics::derivative(&dynamics, &[9.0, 0.1, 0.2, 0.3], 1.5);
+        // α̇, β̇ from the state; α̈ = −3·0.1 + 2·1.5 + 0.5, β̈ = 40·0.1 − 5·1.5 − 0.25.
+        let want = [0.2, 0.3, 3.2, -3.75];
+        for (got, want) in dx.iter().zip(want) {
+            assert!((got - want).abs() < 1e-12, "{dx:?}");
+        }
+    }
+
+    #[test]
+    fn a_run_leaves_the_data_when_any_sample_of_the_input_or_a_bounded_state_does() {
+        let envelope: SampleBox = [
+            (-5.0, 5.0),
+            (f64::NEG_INFINITY, f64::INFINITY),
+            (-0.1, 0.1),
+            (-2.0, 2.0),
+            (-1.0, 1.0),
+        ];
+        let trace = |state: [f64; 4], torque: f64| Trace {
+            state: vec![[0.0; 4], state],
+            torque: vec![0.0, torque],
+            ..Trace::default()
+        };
+        // The arm angle is unbounded: turns of the arm stay inside.
+        assert!(!leaves_data(
+            &envelope,
+            &trace([40.0, 0.05, 1.0, -0.5], 4.0)
+        ));
+        assert!(leaves_data(&envelope, &trace([0.0, 0.05, 1.0, -0.5], 6.0)));
+        assert!(leaves_data(&envelope, &trace([0.0, -0.2, 1.0, -0.5], 0.0)));
+        assert!(leaves_data(&envelope, &trace([0.0, 0.0, 0.0, 1.5], 0.0)));
+    }
 }
