@@ -102,7 +102,7 @@ pub struct HilArgs {
     #[arg(long, default_value_t = 300)]
     timeout: u64,
     /// Run only these boots (default: all three, vcan first; the rig boot gets at least
-    /// 1500 s: it trains in the guest).
+    /// 2400 s: it trains in the guest).
     #[arg(long, value_enum, value_delimiter = ',')]
     boot: Vec<Boot>,
 }
