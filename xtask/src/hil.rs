@@ -70,6 +70,7 @@ use crate::util::{display, exec, root};
 mod link;
 mod m4;
 mod rig;
+mod scope;
 mod stack;
 
 /// How late after its bound the watchdog frame may come: fw-sim polls every 1 ms, but the
@@ -295,17 +296,34 @@ fn initramfs(
     copy_into(&stage, &root().join("xtask/guest/init"), "/init")?;
     copy_into(&stage, &root().join("xtask/guest/m4"), "/m4")?;
     copy_into(&stage, &root().join("xtask/guest/rig"), "/rig-cycle")?;
+    // tmux (the rig boot's scope scenario) wants a UTF-8 locale and its terminal's
+    // description.
+    copy_tree(
+        &stage,
+        Path::new("/usr/lib/locale/C.utf8"),
+        "/usr/lib/locale/C.utf8",
+    )
+    .context("glibc's C.utf8 locale is needed by tmux in the guest")?;
+    for term in ["tmux", "tmux-256color"] {
+        copy_into(
+            &stage,
+            &Path::new("/lib/terminfo/t").join(term),
+            &format!("/lib/terminfo/t/{term}"),
+        )
+        .context("tmux's terminfo entries are needed (`cargo xtask setup`: ncurses-base)")?;
+    }
     if let Some(dir) = rig {
         copy_tree(&stage, dir, "/rig")?;
-        // The rig boot trains in the guest, and the report's plots need a font.
-        copy_tree(&stage, Path::new("/etc/fonts"), "/etc/fonts")?;
-        copy_tree(
-            &stage,
-            Path::new("/usr/share/fonts/truetype/dejavu"),
-            "/usr/share/fonts/truetype/dejavu",
-        )
-        .context("the DejaVu fonts are needed (`cargo xtask setup`)")?;
     }
+    // The rig boot trains in the guest and snapshots the scope to a PNG: the report's plots
+    // need a font.
+    copy_tree(&stage, Path::new("/etc/fonts"), "/etc/fonts")?;
+    copy_tree(
+        &stage,
+        Path::new("/usr/share/fonts/truetype/dejavu"),
+        "/usr/share/fonts/truetype/dejavu",
+    )
+    .context("the DejaVu fonts are needed (`cargo xtask setup`)")?;
     for (name, path) in [
         ("can", "kernel/net/can/can.ko"),
         ("can-dev", "kernel/drivers/net/can/dev/can-dev.ko"),
@@ -972,6 +990,7 @@ fn judge(console: &str, hil: &Path, neurocan: &Path, trained: &Trained) -> Resul
         status.contains(&format!("active_crc={want}")) && status.contains(&format!("law={last}")),
         format!("status: the node reports controller {last} {want}: {status}"),
     );
+
     // Corrupted upload.
     let corrupt_said = console
         .lines()
@@ -1161,6 +1180,7 @@ pub fn run(args: HilArgs) -> Result<()> {
         PathBuf::from("/usr/bin/slcand"),
         PathBuf::from("/usr/bin/isotpsend"),
         PathBuf::from("/usr/bin/isotpsniffer"),
+        PathBuf::from("/usr/bin/tmux"),
     ];
     for b in &binaries {
         ensure!(

@@ -26,6 +26,8 @@ const MAIN_PACKAGES: &[(&str, &str)] = &[
     ("busybox-static", "/bin/busybox"),
     ("can-utils", "/usr/bin/candump"),
     ("cpio", "/usr/bin/cpio"),
+    // The vcan boot runs `neurocan scope` in a tmux pane, as a person would (issue 28).
+    ("tmux", "/usr/bin/tmux"),
     // The emlearn C benchmark of `cargo xtask bench` (gcc -O3).
     ("gcc", "/usr/bin/gcc"),
     ("gcc-arm-none-eabi", "/usr/bin/arm-none-eabi-objdump"),

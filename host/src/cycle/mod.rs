@@ -70,11 +70,12 @@ pub struct CycleOptions {
     pub progress: bool,
 }
 
-/// How a cycle reaches the bus: a link for commands, and a capture link per record run.
+/// How a cycle reaches the bus: a command link per deploy and per record run, and a
+/// capture link per record run.
 pub trait Bus {
     /// The link type.
     type Link: CanLink;
-    /// The link the commands and uploads go through.
+    /// A link the commands and uploads go through, opened right before they are sent.
     fn command(&self) -> Result<Self::Link>;
     /// A link that hears every frame on the bus, opened before each record run.
     fn capture(&self) -> Result<Self::Link>;
@@ -141,7 +142,10 @@ fn cycles(
     bootstrap_dir: &Path,
     root: &Path,
 ) -> Result<()> {
-    let mut command = bus.command()?;
+    // Each deploy and record run opens its own command link: a link left open through a
+    // training hears every frame on the bus meanwhile, and once its receive queue is full the
+    // kernel drops what comes next, the node's answer included (measured in the rig guest:
+    // after a 626 s training, "no answer to transfer begin within 1s").
     let mut design = match &options.from {
         Some(from) => from.clone(),
         None => {
@@ -153,7 +157,7 @@ fn cycles(
     };
     print_design(0, &design)?;
     for cycle in 1..=options.cycles {
-        deploy_law(&mut command, options, &design)?;
+        deploy_law(&mut bus.command()?, options, &design)?;
         let dir = root.join(format!("cycle-{cycle}"));
         std::fs::create_dir_all(&dir).with_context(|| format!("{}", dir.display()))?;
         let mut logs = Vec::with_capacity(options.runs);
@@ -166,7 +170,7 @@ fn cycles(
             };
             let mut capture = bus.capture()?;
             let summary = record_run(
-                &mut command,
+                &mut bus.command()?,
                 &mut capture,
                 options,
                 spec,
@@ -204,7 +208,7 @@ fn cycles(
         print_design(cycle, &next)?;
         design = next;
     }
-    deploy_law(&mut command, options, &design)
+    deploy_law(&mut bus.command()?, options, &design)
 }
 
 fn train(config: ExperimentConfig, dir: &Path, progress: bool) -> Result<()> {

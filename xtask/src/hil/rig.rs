@@ -18,6 +18,9 @@
 //! below 0.1 rad/s) are printed as a table with each shortfall named (`SHORT`): goals
 //! reported, not checks, because this boot is one draw of the guest's timing and seeds;
 //! `host/tests/rig_cycle.rs` asserts them on the in-process bus over several seeds.
+//!
+//! The boot ends with the scope scenario ([`super::scope`]), here because this boot runs
+//! QEMU's `max` CPU, which the snapshot's plotting needs.
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -225,6 +228,7 @@ pub fn judge(console: &str, neurocan: &Path, prepared: &Prepared) -> Result<Repo
     for rig in &prepared.rigs {
         judge_rig(console, neurocan, rig, &mut r)?;
     }
+    super::scope::judge(console, &mut r);
     Ok(r)
 }
 
