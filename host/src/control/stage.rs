@@ -222,15 +222,6 @@ impl neurocan_shared::plant::Dynamics<4> for LinearisedDynamics {
     }
 }
 
-/// A `dyn Dynamics` as a sized one, so one closure runs either design model.
-struct AsDynamics<'a>(&'a dyn neurocan_shared::plant::Dynamics<4>);
-
-impl neurocan_shared::plant::Dynamics<4> for AsDynamics<'_> {
-    fn derivative(&self, x: &[f64; 4], u: f64) -> [f64; 4] {
-        self.0.derivative(x, u)
-    }
-}
-
 /// Whether `trace` leaves `envelope` (`[u, α, β, α̇, β̇]` ranges) at any sample.
 pub fn leaves_data(envelope: &SampleBox, trace: &Trace) -> bool {
     let inside = |(lo, hi): (f64, f64), v: f64| (lo..=hi).contains(&v);
@@ -527,7 +518,7 @@ pub fn run_stage(
             set.run_on(
                 id,
                 set.predictor,
-                &AsDynamics(dynamics),
+                &dynamics,
                 &plant.integrator,
                 Experiment::Setpoint,
                 &nominal,

@@ -15,6 +15,14 @@ pub trait Dynamics<const N: usize> {
     fn derivative(&self, x: &[f64; N], u: f64) -> [f64; N];
 }
 
+/// A reference to dynamics is the same dynamics, so a `&dyn Dynamics<N>` goes where sized
+/// dynamics are asked for (the integrators and the closed loops take `D: Dynamics<N>`).
+impl<const N: usize, D: Dynamics<N> + ?Sized> Dynamics<N> for &D {
+    fn derivative(&self, x: &[f64; N], u: f64) -> [f64; N] {
+        (**self).derivative(x, u)
+    }
+}
+
 /// Why an integrator cannot be built.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[non_exhaustive]
