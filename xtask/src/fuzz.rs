@@ -8,6 +8,11 @@
 //! corpus in `fuzz/corpus/TARGET/` (not checked in). A crash leaves its input in
 //! `fuzz/artifacts/TARGET/`; copy it into `regressions/` once it is fixed.
 //!
+//! `--dev` builds the targets without optimisation (still with AddressSanitizer, debug
+//! assertions and libFuzzer's coverage): a fraction of the release build's time and fewer
+//! executions a second. The test tier's smoke uses it (its few seconds per target are about
+//! the regression inputs and the harnesses, not depth); a campaign keeps the release build.
+//!
 //! Needs the nightly toolchain and cargo-fuzz (`cargo xtask setup` installs cargo-fuzz);
 //! without them this fails and says what is missing, never passes quietly.
 use std::path::PathBuf;
@@ -30,6 +35,28 @@ pub struct FuzzArgs {
     /// Only these targets (default: every target in fuzz/Cargo.toml).
     #[arg(long, value_delimiter = ',')]
     pub target: Vec<String>,
+    /// Build and run the targets unoptimised (`cargo fuzz --dev`): quicker to build.
+    #[arg(long)]
+    pub dev: bool,
+}
+
+/// The profile the fuzz targets are built in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Build {
+    /// cargo-fuzz's default: optimised, for fuzzing campaigns.
+    Release,
+    /// `cargo fuzz --dev`: unoptimised, for a quick smoke.
+    Dev,
+}
+
+impl Build {
+    /// The cargo-fuzz arguments that select this build.
+    fn args(self) -> &'static [&'static str] {
+        match self {
+            Build::Release => &[],
+            Build::Dev => &["--dev"],
+        }
+    }
 }
 
 /// What one target's run did.
@@ -140,7 +167,7 @@ fn artifact(stderr: &str) -> Option<String> {
     })
 }
 
-fn run_target(name: &str, seconds: u64) -> Result<TargetRun> {
+fn run_target(name: &str, seconds: u64, build: Build) -> Result<TargetRun> {
     let fuzz = dir();
     let corpus = fuzz.join("corpus").join(name);
     let regressions = fuzz.join("regressions").join(name);
@@ -149,7 +176,9 @@ fn run_target(name: &str, seconds: u64) -> Result<TargetRun> {
     std::fs::create_dir_all(&regressions)
         .with_context(|| format!("cannot create {}", regressions.display()))?;
     let mut cmd = nightly_cargo();
-    cmd.args(["fuzz", "run", name])
+    cmd.args(["fuzz", "run"])
+        .args(build.args())
+        .arg(name)
         .arg(&corpus)
         .arg(&regressions)
         .args([
@@ -185,8 +214,9 @@ fn run_target(name: &str, seconds: u64) -> Result<TargetRun> {
     })
 }
 
-/// Run the targets for `seconds` each; print one line per target; fail on any crash.
-pub fn fuzz(seconds: u64, only: &[String]) -> Result<Vec<TargetRun>> {
+/// Run the targets for `seconds` each, built as `build`; print one line per target; fail on
+/// any crash.
+pub fn fuzz(seconds: u64, only: &[String], build: Build) -> Result<Vec<TargetRun>> {
     check_tools()?;
     let manifest_path = dir().join("Cargo.toml");
     let manifest = std::fs::read_to_string(&manifest_path)
@@ -209,12 +239,12 @@ pub fn fuzz(seconds: u64, only: &[String]) -> Result<Vec<TargetRun>> {
         .filter(|n| only.is_empty() || only.contains(n))
         .collect();
     // One build of every target, so the runs below only link-check.
-    exec(nightly_cargo().args(["fuzz", "build"]))?;
+    exec(nightly_cargo().args(["fuzz", "build"]).args(build.args()))?;
     let mut runs = Vec::new();
     for name in names {
-        runs.push(run_target(name, seconds)?);
+        runs.push(run_target(name, seconds, build)?);
     }
-    println!("fuzz: {seconds} s per target");
+    println!("fuzz: {seconds} s per target, {build:?} build");
     for r in &runs {
         println!(
             "FUZZ target={} executions={} crashes={}{} seconds={:.1}",
@@ -240,7 +270,8 @@ pub fn fuzz(seconds: u64, only: &[String]) -> Result<Vec<TargetRun>> {
 
 /// `cargo xtask fuzz`.
 pub fn run(args: FuzzArgs) -> Result<()> {
-    fuzz(args.seconds, &args.target).map(|_| ())
+    let build = if args.dev { Build::Dev } else { Build::Release };
+    fuzz(args.seconds, &args.target, build).map(|_| ())
 }
 
 #[cfg(test)]

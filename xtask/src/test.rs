@@ -2,7 +2,7 @@
 //!
 //! Tiers: `lint` (fmt, clippy, rustdoc), `unit` (cargo test of every crate but the system
 //! tests), `thumb` (the no_std crates built for a Cortex-M4F, so std cannot creep in),
-//! `system` (the `neurocan-tests` crate), `fuzz` (every fuzz target for
+//! `system` (the `neurocan-tests` crate), `fuzz` (every fuzz target, built unoptimised, for
 //! [`FUZZ_SMOKE_SECONDS`] after replaying its checked-in regression inputs; fails, saying
 //! so, without the nightly toolchain and cargo-fuzz), `qemu` (the Cortex-M4 image against
 //! golden files) and `hil` (vcan scenarios in a QEMU Linux guest, then the Cortex-M4 image on
@@ -24,8 +24,9 @@ use crate::util::{cargo, exec, free_disk_bytes, gib, root, CrossToolchain};
 pub const DISK_NEEDED_BYTES: u64 = 8 << 30;
 /// Below this much free disk a failing tier's message says the disk may be the cause.
 const DISK_LOW_BYTES: u64 = 1 << 30;
-/// Seconds per fuzz target in the test tier (a smoke; `cargo xtask fuzz` runs longer).
-pub const FUZZ_SMOKE_SECONDS: u64 = 5;
+/// Seconds per fuzz target in the test tier (a smoke of the unoptimised build; `cargo xtask
+/// fuzz` runs longer, optimised).
+pub const FUZZ_SMOKE_SECONDS: u64 = 10;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Tier {
@@ -110,7 +111,13 @@ fn run_tier(tier: Tier) -> Result<()> {
         Tier::Unit => unit(),
         Tier::Thumb => thumb(),
         Tier::System => system(),
-        Tier::Fuzz => crate::fuzz::fuzz(FUZZ_SMOKE_SECONDS, &[]).map(|_| ()),
+        // The smoke's build is unoptimised: about 10 min of one core against the release
+        // build's 25-33 min beside the QEMU tiers. It executes 10-50x fewer inputs a second
+        // (csv: about 40/s against 1,400/s), so it runs twice as long as the release smoke
+        // did; depth is `cargo xtask fuzz`'s job.
+        Tier::Fuzz => {
+            crate::fuzz::fuzz(FUZZ_SMOKE_SECONDS, &[], crate::fuzz::Build::Dev).map(|_| ())
+        }
         Tier::Qemu => crate::qemu::run(Default::default()),
         Tier::Hil => crate::hil::run(Default::default()),
     }

@@ -120,12 +120,18 @@ pub fn prepare(hil: &Path, neurocan: &Path) -> Result<Prepared> {
     Ok(Prepared { guest_dir, rigs })
 }
 
+/// The rig guest's vCPUs (the vcan and M4 boots keep one: their real-time figures are
+/// measured on one).
+const RIG_VCPUS: &str = "2";
+
 /// Boot the guest on the rig scenario; the console.
 pub fn boot(vmlinuz: &Path, initrd: &Path, timeout: u64) -> Result<(String, f64)> {
     let mut cmd = qemu_x86(vmlinuz, initrd, timeout, "neurocan.hil=rig");
     // Training in the guest: on QEMU's default qemu64 CPU, `neurocan train` died of an
     // illegal instruction after the first plot; `max` is every feature TCG emulates.
-    cmd.args(["-cpu", "max"]);
+    // Two vCPUs, one host thread each (multi-threaded TCG): the training's independent
+    // closed loops (rayon) then use both of the host's cores, as they do on the host.
+    cmd.args(["-cpu", "max", "-smp", RIG_VCPUS]);
     eprintln!("$ {}", display(&cmd));
     let started = Instant::now();
     let out = cmd.output().context("cannot start qemu-system-x86_64")?;
@@ -225,6 +231,17 @@ pub fn judge(console: &str, neurocan: &Path, prepared: &Prepared) -> Result<Repo
     check_finished(console, "HIL-SCHED rig", "the rig cycle")?;
     let mut r = Report::new();
     check_steps(console, &[], &mut r);
+    let cpus = console
+        .lines()
+        .find_map(|l| l.strip_prefix("HIL-CPUS "))
+        .map(str::trim);
+    r.check(
+        cpus == Some(RIG_VCPUS),
+        format!(
+            "the rig guest runs on {RIG_VCPUS} vCPUs (it saw {})",
+            cpus.unwrap_or("no HIL-CPUS line")
+        ),
+    );
     for rig in &prepared.rigs {
         judge_rig(console, neurocan, rig, &mut r)?;
     }
@@ -260,6 +277,14 @@ fn judge_rig(console: &str, neurocan: &Path, prepared: &PreparedRig, r: &mut Rep
             .collect::<Vec<_>>()
             .join(" ")
     };
+    if let Some(seconds) = console
+        .lines()
+        .find_map(|l| l.strip_prefix(&format!("{cycle} CYCLE-TRAINED design-1 seconds=")))
+    {
+        r.lines.push(format!(
+            "  {name}: design-1 trained in the guest in {seconds} s"
+        ));
+    }
     r.lines.push(format!("  {name} design-0 {}", crcs(&d0)));
     r.lines.push(format!("  {name} design-1 {}", crcs(&d1)));
     for key in ["n_u", "n_cr", "lqr"] {
