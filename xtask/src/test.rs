@@ -7,9 +7,9 @@
 //! so, without the nightly toolchain and cargo-fuzz), `qemu` (the Cortex-M4 image against
 //! golden files) and `hil` (vcan scenarios in a QEMU Linux guest, then the Cortex-M4 image on
 //! its CAN bus). A tier that cannot run here fails with
-//! the reason; none is skipped silently. When `fuzz` and a QEMU tier both run, `fuzz` runs
-//! beside the QEMU tiers as a child process at nice 19 (they wait on emulation most of the
-//! time) and is reported at the end with its log.
+//! the reason; none is skipped silently. When `fuzz` runs with other tiers, it starts first
+//! as a child process at nice 19 beside them (it uses the idle time of the cores) and is
+//! reported at the end with its log.
 use std::time::Instant;
 
 use anyhow::{bail, Result};
@@ -200,29 +200,28 @@ pub fn run(args: TestArgs) -> Result<()> {
         ),
     }
     let mut results = Vec::new();
-    // The fuzz tier builds its own sanitizer workspace and the QEMU tiers wait on emulation
-    // most of the time, so with both to run the fuzz tier runs beside them at the lowest CPU
-    // priority (the hil tier's real-time checks keep the cores they need) and is waited for
-    // at the end; its log is printed then. See `BesideTier`.
+    // The fuzz tier builds its own sanitizer workspace, so with other tiers to run it starts
+    // first, beside them, at the lowest CPU priority: it takes the cores' idle time all run
+    // long (test binaries that leave a core free, emulation on one vCPU) while the others
+    // keep nearly all of the CPU (nice 19 against 0 is a weight of 15 against 1024; the
+    // hil tier's real-time checks keep the cores they need). It is waited for at the end and
+    // its log printed then. See `BesideTier`.
     let mut beside: Option<BesideTier> = None;
-    let qemu_after = |i: usize| {
-        tiers[i + 1..]
-            .iter()
-            .any(|t| matches!(t, Tier::Qemu | Tier::Hil))
-    };
-    for (index, &tier) in tiers.iter().enumerate() {
-        if tier == Tier::Fuzz && qemu_after(index) {
-            match BesideTier::start(tier) {
-                Ok(b) => {
-                    eprintln!(
-                        "\n=== tier {tier:?}: runs beside the QEMU tiers (nice 19), log in {} ===",
-                        b.log.display()
-                    );
-                    beside = Some(b);
-                    continue;
-                }
-                Err(e) => eprintln!("tier {tier:?} cannot run beside the others ({e:#}): in turn"),
+    if tiers.contains(&Tier::Fuzz) && tiers.len() > 1 {
+        match BesideTier::start(Tier::Fuzz) {
+            Ok(b) => {
+                eprintln!(
+                    "\n=== tier Fuzz: runs beside the other tiers (nice 19), log in {} ===",
+                    b.log.display()
+                );
+                beside = Some(b);
             }
+            Err(e) => eprintln!("tier Fuzz cannot run beside the others ({e:#}): in turn"),
+        }
+    }
+    for &tier in &tiers {
+        if tier == Tier::Fuzz && beside.is_some() {
+            continue;
         }
         let free_before = free_disk_bytes(&workspace);
         let disk = free_before.map_or("disk free unknown".to_owned(), |b| {
