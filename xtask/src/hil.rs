@@ -381,15 +381,7 @@ fn qemu_x86(vmlinuz: &Path, initrd: &Path, timeout: u64, extra: &str) -> Command
     let mut cmd = Command::new("timeout");
     cmd.arg(timeout.to_string())
         .arg("qemu-system-x86_64")
-        // thread=multi: one host thread per vCPU (the rig boot runs two).
-        .args([
-            "-accel",
-            "tcg,thread=multi",
-            "-m",
-            "512",
-            "-nographic",
-            "-no-reboot",
-        ])
+        .args(["-accel", "tcg", "-m", "512", "-nographic", "-no-reboot"])
         .arg("-kernel")
         .arg(vmlinuz)
         .arg("-initrd")

@@ -124,11 +124,12 @@ fn run_tier(tier: Tier) -> Result<()> {
 }
 
 /// A tier run as a child `cargo xtask test --tier T` at nice 19, its output in a log file.
+/// A thread waits for the child, so the time reported is the child's own run, not the time
+/// until the other tiers were done.
 struct BesideTier {
     tier: Tier,
-    child: std::process::Child,
+    waiter: std::thread::JoinHandle<(std::io::Result<std::process::ExitStatus>, f64)>,
     log: std::path::PathBuf,
-    started: Instant,
 }
 
 impl BesideTier {
@@ -139,25 +140,29 @@ impl BesideTier {
         let log = dir.join(format!("{name}-tier.log"));
         let out = std::fs::File::create(&log)?;
         let err = out.try_clone()?;
-        let child = std::process::Command::new("nice")
+        let started = Instant::now();
+        let mut child = std::process::Command::new("nice")
             .args(["-n", "19"])
             .arg(std::env::current_exe()?)
             .args(["test", "--tier", &name])
             .stdout(out)
             .stderr(err)
             .spawn()?;
-        Ok(Self {
-            tier,
-            child,
-            log,
-            started: Instant::now(),
-        })
+        let waiter = std::thread::spawn(move || {
+            let status = child.wait();
+            (status, started.elapsed().as_secs_f64())
+        });
+        Ok(Self { tier, waiter, log })
     }
 
     /// Wait for the child, print its log, and give its result and wall time.
-    fn finish(mut self) -> (Result<()>, f64) {
-        let status = self.child.wait();
-        let secs = self.started.elapsed().as_secs_f64();
+    fn finish(self) -> (Result<()>, f64) {
+        let (status, secs) = self.waiter.join().unwrap_or_else(|_| {
+            (
+                Err(std::io::Error::other("the thread waiting for it panicked")),
+                f64::NAN,
+            )
+        });
         eprintln!(
             "\n=== tier {:?} (ran beside the others): its log, {} ===",
             self.tier,

@@ -120,18 +120,16 @@ pub fn prepare(hil: &Path, neurocan: &Path) -> Result<Prepared> {
     Ok(Prepared { guest_dir, rigs })
 }
 
-/// The rig guest's vCPUs (the vcan and M4 boots keep one: their real-time figures are
-/// measured on one).
-const RIG_VCPUS: &str = "2";
-
 /// Boot the guest on the rig scenario; the console.
 pub fn boot(vmlinuz: &Path, initrd: &Path, timeout: u64) -> Result<(String, f64)> {
     let mut cmd = qemu_x86(vmlinuz, initrd, timeout, "neurocan.hil=rig");
     // Training in the guest: on QEMU's default qemu64 CPU, `neurocan train` died of an
     // illegal instruction after the first plot; `max` is every feature TCG emulates.
-    // Two vCPUs, one host thread each (multi-threaded TCG): the training's independent
-    // closed loops (rayon) then use both of the host's cores, as they do on the host.
-    cmd.args(["-cpu", "max", "-smp", RIG_VCPUS]);
+    // One vCPU: with two (-smp 2, one host thread each) the trainings took 490 and 474 s
+    // in CI against 523 and 399 s on one, on a run whose other guests were a third faster;
+    // the training's parallel part is small (1.27x on two host threads) and TCG pays for
+    // the second vCPU.
+    cmd.args(["-cpu", "max"]);
     eprintln!("$ {}", display(&cmd));
     let started = Instant::now();
     let out = cmd.output().context("cannot start qemu-system-x86_64")?;
@@ -231,17 +229,6 @@ pub fn judge(console: &str, neurocan: &Path, prepared: &Prepared) -> Result<Repo
     check_finished(console, "HIL-SCHED rig", "the rig cycle")?;
     let mut r = Report::new();
     check_steps(console, &[], &mut r);
-    let cpus = console
-        .lines()
-        .find_map(|l| l.strip_prefix("HIL-CPUS "))
-        .map(str::trim);
-    r.check(
-        cpus == Some(RIG_VCPUS),
-        format!(
-            "the rig guest runs on {RIG_VCPUS} vCPUs (it saw {})",
-            cpus.unwrap_or("no HIL-CPUS line")
-        ),
-    );
     for rig in &prepared.rigs {
         judge_rig(console, neurocan, rig, &mut r)?;
     }
